@@ -1,0 +1,333 @@
+"""The tabletop scene: a UR10e arm built from its DH parameters, the OpenAI ShadowHand on its flange,
+a table, and one free object made of a fixed template of primitive geom slots.
+
+Everything is built with `mujoco.MjSpec`, so the MJCF is generated, never hand-edited. The object's
+geoms are *slots* (a few boxes and capsules; a capsule of zero half-length is a sphere): their sizes,
+poses and the body's mass and inertia are overwritten per environment by `env.py`, which keeps one
+compiled MJX program for a batch of different objects (see ../shared/MJX_FACTS.md: box, capsule and
+sphere sizes are honoured under `vmap`; cylinders and ellipsoids are not, against boxes/capsules).
+
+Collision is filtered for speed (../shared/MJX_FACTS.md: collision is ~78% of an MJX step):
+  * hand geoms collide with the object and with the table plane, never with each other;
+  * object geoms collide with the hand and with the table box;
+  * the table is two geoms at the same top surface: a box that supports the object (so that an object
+    pushed over the edge falls off, which ends the episode) and a plane that only the robot touches
+    (capsule-plane is far cheaper than capsule-box; the hand never leaves the space above the table);
+  * arm links collide only with the table plane (their collisions with the object are off);
+  * visual meshes never collide. The one mesh collision geom of the model (the forearm's convex
+    hull) is replaced by a capsule.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pathlib
+import sys
+import tempfile
+import warnings
+
+import mujoco
+import numpy as np
+
+ASSETS = pathlib.Path(__file__).resolve().parent
+HAND_XML = ASSETS / "shadow_hand" / "hand.xml"
+
+# ---------------------------------------------------------------------------------------------
+# Table (the authors' code: a 1.0 x 0.8 x 0.05 m box at z 0.3; PAPER_NOTES.md "Task").
+TABLE_SIZE = (1.0, 0.8, 0.05)
+TABLE_CENTER = (0.0, 0.0, 0.3)
+TABLE_TOP_Z = TABLE_CENTER[2] + TABLE_SIZE[2] / 2
+
+# UR10e arm: Universal Robots' published DH parameters (d, a, alpha) per joint, link masses (kg) and
+# centres of mass in each link's DH frame (m), joint limits, torque limits (N m).
+UR10E_DH = (
+    (0.1807, 0.0, np.pi / 2),
+    (0.0, -0.6127, 0.0),
+    (0.0, -0.57155, 0.0),
+    (0.17415, 0.0, np.pi / 2),
+    (0.11985, 0.0, -np.pi / 2),
+    (0.11655, 0.0, 0.0),
+)
+UR10E_MASS = (7.369, 13.051, 3.989, 2.1, 1.98, 0.615)
+UR10E_COM = ((0.021, -0.027, 0.0), (0.38, 0.0, 0.158), (0.24, 0.0, 0.068),
+             (0.0, 0.007, 0.018), (0.0, 0.007, 0.018), (0.0, 0.0, -0.026))
+UR10E_LIMIT = (2 * np.pi, 2 * np.pi, np.pi, 2 * np.pi, 2 * np.pi, 2 * np.pi)
+UR10E_TORQUE = (330.0, 330.0, 150.0, 56.0, 56.0, 56.0)
+UR10E_RADIUS = (0.075, 0.065, 0.055, 0.047, 0.047, 0.045)  # collision capsule radii
+ARM_JOINTS = tuple(f"ur_joint{i + 1}" for i in range(6))
+# The arm stands on the floor beside the table's -x edge; its base is at the table-top height.
+ARM_BASE_POS = (-0.72, 0.0, TABLE_TOP_Z)
+
+# Position servos. MuJoCo's gains are not PhysX's (the authors' arm drives: stiffness 4000, damping
+# 80); these are tuned for MuJoCo at the control step below: stiff enough to track a 1/30 s IK step,
+# stable at the physics step, with the reflected rotor inertia (armature) of a geared joint.
+ARM_KP = (4000.0, 4000.0, 3000.0, 1000.0, 1000.0, 1000.0)
+ARM_DAMPING = (400.0, 400.0, 300.0, 100.0, 100.0, 100.0)
+ARM_ARMATURE = (2.0, 2.0, 1.0, 0.3, 0.3, 0.3)
+
+# The 24 hand joints in the OpenAI model's naming (its J0 is the Shadow distal joint J1, coupled to J1
+# by a tendon), the 20 actuated ones (2 wrist + 18 finger), and the 18 actuated finger joints that a
+# goal's joint distance is measured on (PAPER_NOTES.md "Task").
+HAND_JOINTS = ("WRJ1", "WRJ0", "FFJ3", "FFJ2", "FFJ1", "FFJ0", "MFJ3", "MFJ2", "MFJ1", "MFJ0",
+               "RFJ3", "RFJ2", "RFJ1", "RFJ0", "LFJ4", "LFJ3", "LFJ2", "LFJ1", "LFJ0",
+               "THJ4", "THJ3", "THJ2", "THJ1", "THJ0")
+HAND_ACTUATED = tuple(j for j in HAND_JOINTS if not (j.endswith("J0") and not j.startswith(("TH", "WR"))))
+FINGER_JOINTS = tuple(j for j in HAND_ACTUATED if not j.startswith("WR"))
+FINGERTIPS = ("fftip", "mftip", "rftip", "lftip", "thtip")
+HAND_PREFIX = "robot0:"
+
+# Contact bits: (contype & other.conaffinity) or (other.contype & conaffinity) decides a pair.
+OBJECT_BITS = (1, 0)  # contype, conaffinity
+ROBOT_BITS = (2, 1)  # hand and arm: touch the object (bit 1), not each other
+TABLE_BOX_BITS = (4, 1)  # supports the object only
+TABLE_PLANE_BITS = (8, 2)  # supports the robot only
+ARM_BITS = (2, 0)  # arm links: the table plane only
+
+# Physics. Control at 30 Hz with 2 substeps, as the authors' code (PAPER_NOTES.md "Task").
+CTRL_DT = 1.0 / 30.0
+N_SUBSTEPS = 2
+SOLVER_ITERATIONS = 4
+SOLVER_LS_ITERATIONS = 8
+FRICTION = (1.0, 0.005, 0.0001)  # hand, object and table; MuJoCo takes the max of a pair
+
+# Object template: slots for a compound of primitives (env.py fills them per env).
+NUM_BOX_SLOTS = 2
+NUM_CAPSULE_SLOTS = 3
+
+
+def _quat_axis_angle(axis, angle) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(q, np.asarray(axis, float), float(angle))
+    return q
+
+
+def _add_arm(spec: mujoco.MjSpec) -> mujoco.MjsSite:
+    """Adds the UR10e as a chain of DH frames; returns the flange site (tool frame)."""
+    parent = spec.worldbody.add_body(name="ur_base", pos=ARM_BASE_POS)
+    parent.add_geom(name="ur_base_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.04, 0],
+                    pos=[0, 0, 0.04], contype=0, conaffinity=0, rgba=[0.3, 0.3, 0.35, 1])
+    # pedestal down to the floor (visual only)
+    parent.add_geom(name="ur_pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.12, 0.12, TABLE_TOP_Z / 2],
+                    pos=[0, 0, -TABLE_TOP_Z / 2], contype=0, conaffinity=0, rgba=[0.25, 0.25, 0.25, 1])
+    for i, ((d, a, alpha), mass, com) in enumerate(zip(UR10E_DH, UR10E_MASS, UR10E_COM)):
+        body = parent.add_body(name=f"ur_link{i + 1}", gravcomp=1.0)
+        body.add_joint(name=ARM_JOINTS[i], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
+                       range=[-UR10E_LIMIT[i], UR10E_LIMIT[i]], damping=ARM_DAMPING[i],
+                       armature=ARM_ARMATURE[i], limited=True)
+        # The link's DH frame i, in this body's frame: translate (a, 0, d), then rotate alpha about x.
+        child_pos = np.array([a, 0.0, d])
+        child_quat = _quat_axis_angle([1, 0, 0], alpha)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, child_quat)
+        com_here = child_pos + rot.reshape(3, 3) @ np.asarray(com)
+        length = float(np.linalg.norm(child_pos))
+        r = UR10E_RADIUS[i]
+        body.mass = mass
+        body.ipos = com_here
+        # solid-cylinder inertia about the link's segment, a fair stand-in for the cast links
+        ia = 0.5 * mass * r**2
+        it = mass * (3 * r**2 + max(length, 2 * r) ** 2) / 12
+        body.inertia = [it, it, ia] if abs(a) < 1e-9 else [ia, it, it]
+        body.explicitinertial = True
+        contype, conaffinity = ARM_BITS if i >= 2 else (0, 0)  # shoulder links sit at the table plane
+        body.add_geom(name=f"ur_link{i + 1}_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0],
+                      fromto=[0, 0, 0, *child_pos] if length > 1e-6 else [0, 0, -r / 2, 0, 0, r / 2],
+                      contype=contype, conaffinity=conaffinity, rgba=[0.55, 0.6, 0.68, 1], group=0)
+        child = body.add_body(name=f"ur_frame{i + 1}", pos=child_pos, quat=child_quat)
+        parent = child
+    return parent.add_site(name="flange", size=[0.01, 0.01, 0.01], group=3)
+
+
+@contextlib.contextmanager
+def _without_prefix_notice():
+    """Drops MuJoCo's notice that a spec was attached without a prefix (the hand file's names already
+    carry "robot0:"), which MuJoCo prints from C at attach and warns again at compile; the rest of
+    stderr passes through."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*empty prefix.*")
+        try:
+            fd = sys.stderr.fileno()
+        except (AttributeError, OSError, ValueError):  # stderr is not a file (a notebook, say)
+            yield
+            return
+        sys.stderr.flush()
+        saved = os.dup(fd)
+        with tempfile.TemporaryFile() as tmp:
+            os.dup2(tmp.fileno(), fd)
+            try:
+                yield
+            finally:
+                os.dup2(saved, fd)
+                os.close(saved)
+                tmp.seek(0)
+                kept = [line for line in tmp.read().decode(errors="replace").splitlines()
+                        if line.strip() and "empty prefix" not in line]
+                if kept:
+                    sys.stderr.write("\n".join(kept) + "\n")
+
+
+def _add_hand(spec: mujoco.MjSpec, flange: mujoco.MjsSite) -> None:
+    """Loads the OpenAI ShadowHand, makes it MJX-friendly, and mounts its forearm on the flange."""
+    hand = mujoco.MjSpec.from_file(str(HAND_XML))
+    for sensor in list(hand.sensors):  # the env reads no sensors; each costs time
+        hand.delete(sensor)
+    for pair in list(hand.pairs):  # hand-hand contacts off (MJX_FACTS.md: halves the step time)
+        hand.delete(pair)
+    for exclude in list(hand.excludes):
+        hand.delete(exclude)
+    for geom in hand.geoms:
+        geom.margin = 0.0  # MJX rejects margins/gaps on several pairs
+        geom.gap = 0.0
+        geom.friction = FRICTION
+        geom.condim = 3
+        if geom.type == mujoco.mjtGeom.mjGEOM_MESH or geom.contype == 0 and geom.conaffinity == 0:
+            geom.contype, geom.conaffinity = 0, 0
+        elif geom.name.endswith("V_thbase") or geom.name.endswith("V_thhub"):
+            geom.contype, geom.conaffinity = 0, 0
+        else:
+            geom.contype, geom.conaffinity = ROBOT_BITS
+    for joint in hand.joints:
+        joint.margin = 0.0
+    forearm_mesh = hand.geom(HAND_PREFIX + "C_forearm")
+    forearm_mesh.contype, forearm_mesh.conaffinity = 0, 0
+    forearm_mesh.group = 5
+    mount = hand.body(HAND_PREFIX + "hand mount")
+    mount.pos = [0, 0, 0]
+    mount.quat = [1, 0, 0, 0]
+    mount.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # drop the file's euler angles
+    forearm = hand.body(HAND_PREFIX + "forearm")
+    # the forearm's convex hull, as a capsule the table plane can stop
+    forearm.add_geom(name=HAND_PREFIX + "C_forearm_capsule", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                     fromto=[0, 0.01, 0.06, 0, 0.01, 0.2], size=[0.045, 0, 0], contype=ROBOT_BITS[0],
+                     conaffinity=0, group=4, rgba=[0.4, 0.5, 0.6, 0.3])
+    forearm.add_site(name="hand_base", size=[0.01, 0.01, 0.01], group=3)
+    palm = hand.body(HAND_PREFIX + "palm")
+    palm.add_site(name="palm", size=[0.01, 0.01, 0.01], group=3)
+    for body in hand.bodies:
+        if body.name:
+            body.gravcomp = 1.0
+    for attr in ("njmax", "nconmax", "nuser_jnt", "nuser_site", "nuser_tendon", "nuser_actuator",
+                 "nuser_sensor"):
+        setattr(hand, attr, -1)  # sizes from the old file format; the scene keeps MuJoCo's defaults
+    with _without_prefix_notice():
+        spec.attach(hand, site=flange, prefix="")  # the file's names already carry "robot0:"
+
+
+def _add_table_and_object(spec: mujoco.MjSpec, num_boxes: int, num_capsules: int) -> None:
+    world = spec.worldbody
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], contype=0,
+                   conaffinity=0, rgba=[0.6, 0.6, 0.62, 1])
+    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(TABLE_SIZE) / 2,
+                   pos=TABLE_CENTER, contype=TABLE_BOX_BITS[0], conaffinity=TABLE_BOX_BITS[1],
+                   friction=FRICTION, condim=3, rgba=[0.72, 0.58, 0.42, 1])
+    world.add_geom(name="table_plane", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                   pos=[0, 0, TABLE_TOP_Z], contype=TABLE_PLANE_BITS[0], conaffinity=TABLE_PLANE_BITS[1],
+                   friction=FRICTION, condim=3, rgba=[0, 0, 0, 0], group=5)
+    for leg, (sx, sy) in enumerate([(1, 1), (1, -1), (-1, 1), (-1, -1)]):
+        world.add_geom(name=f"table_leg{leg}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[0.025, 0.025, TABLE_CENTER[2] / 2],
+                       pos=[sx * (TABLE_SIZE[0] / 2 - 0.05), sy * (TABLE_SIZE[1] / 2 - 0.05), TABLE_CENTER[2] / 2],
+                       contype=0, conaffinity=0, rgba=[0.5, 0.4, 0.3, 1])
+    obj = world.add_body(name="object", pos=[0, 0, TABLE_TOP_Z + 0.05])
+    obj.add_freejoint(name="object_joint")
+    obj.mass = 0.1
+    obj.inertia = [1e-4, 1e-4, 1e-4]
+    obj.explicitinertial = True
+    for i in range(num_boxes):
+        obj.add_geom(name=f"object_box{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, 0.02],
+                     contype=OBJECT_BITS[0], conaffinity=OBJECT_BITS[1], friction=FRICTION, condim=3,
+                     rgba=[0.85, 0.35, 0.25, 1], mass=0)
+    for i in range(num_capsules):
+        obj.add_geom(name=f"object_capsule{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.02, 0.02, 0],
+                     contype=OBJECT_BITS[0], conaffinity=OBJECT_BITS[1], friction=FRICTION, condim=3,
+                     rgba=[0.25, 0.45, 0.85, 1], mass=0)
+    obj.add_site(name="object_center", size=[0.005, 0.005, 0.005], group=3)
+
+
+def _add_actuators(spec: mujoco.MjSpec) -> None:
+    """Position servos: 6 arm joints first, then the hand's 20 (kept as the OpenAI model has them)."""
+    hand_acts = list(spec.actuators)
+    for act in hand_acts:  # re-add after the arm's so that ctrl = [arm 6, hand 20]
+        spec.delete(act)
+    for i, name in enumerate(ARM_JOINTS):
+        spec.add_actuator(name=f"A_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+                          gainprm=[ARM_KP[i]] + [0] * 9, biasprm=[0, -ARM_KP[i], 0] + [0] * 7,
+                          ctrlrange=[-UR10E_LIMIT[i], UR10E_LIMIT[i]], ctrllimited=True,
+                          forcerange=[-UR10E_TORQUE[i], UR10E_TORQUE[i]], forcelimited=True)
+    for act in hand_acts:
+        spec.add_actuator(name=act.name, target=act.target, trntype=act.trntype, gaintype=act.gaintype,
+                          biastype=act.biastype, gainprm=act.gainprm, biasprm=act.biasprm,
+                          ctrlrange=act.ctrlrange, ctrllimited=True, forcerange=act.forcerange,
+                          forcelimited=True)
+
+
+def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS) -> mujoco.MjSpec:
+    """The whole scene as an MjSpec (arm, hand, table, object template with the given slot counts)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "pregrasp_scene"
+    spec.compiler.degree = False
+    spec.option.timestep = CTRL_DT / N_SUBSTEPS
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.iterations = SOLVER_ITERATIONS
+    spec.option.ls_iterations = SOLVER_LS_ITERATIONS
+    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.stat.extent = 1.5
+    spec.stat.center = [0, 0, 0.4]
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 720
+    spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                             diffuse=[0.8, 0.8, 0.8], ambient=[0.3, 0.3, 0.3])
+    spec.worldbody.add_camera(name="front", pos=[1.4, -1.2, 1.1], xyaxes=[0.65, 0.76, 0, -0.35, 0.3, 0.89])
+    flange = _add_arm(spec)
+    _add_hand(spec, flange)
+    _add_table_and_object(spec, num_boxes, num_capsules)
+    _add_actuators(spec)
+    return spec
+
+
+# The start pose (PAPER_NOTES.md "Reset": clear of the object): palm 22 cm above the table top, facing
+# down, fingers pointing away from the arm (+x), the hand open.
+HOME_PALM_POS = (-0.12, 0.0, TABLE_TOP_Z + 0.22)
+HOME_PALM_MAT = ((0, 0, 1), (1, 0, 0), (0, 1, 0))  # palm z (fingers) -> +x, palm y (back of hand) -> +z
+_HOME_SEED = (np.pi, -2.0, 2.0, -1.5, -1.5, 0.0)  # elbow up
+
+
+def solve_arm_ik(model: mujoco.MjModel, pos, mat, seed=_HOME_SEED, site: str = "palm",
+                 iterations: int = 200) -> np.ndarray:
+    """Arm joints that put `site` at (pos, mat), by damped least squares on MuJoCo's Jacobian (CPU)."""
+    data = mujoco.MjData(model)
+    sid = model.site(site).id
+    target_quat = np.zeros(4)
+    mujoco.mju_mat2Quat(target_quat, np.asarray(mat, float).ravel())
+    q = np.asarray(seed, float).copy()
+    for _ in range(iterations):
+        data.qpos[:6] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+        mujoco.mj_jacSite(model, data, jacp, jacr, sid)
+        rot = data.site_xmat[sid].reshape(3, 3)
+        quat, err_rot = np.zeros(4), np.zeros(3)
+        mujoco.mju_mat2Quat(quat, rot.ravel())
+        mujoco.mju_subQuat(err_rot, target_quat, quat)
+        err = np.concatenate([np.asarray(pos) - data.site_xpos[sid], rot @ err_rot])
+        jac = np.concatenate([jacp[:, :6], jacr[:, :6]])
+        q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-3 * np.eye(6), err)
+    if np.linalg.norm(err) > 1e-6:
+        raise RuntimeError(f"arm IK did not converge (error {np.linalg.norm(err):.2e}); pick another target")
+    return (q + np.pi) % (2 * np.pi) - np.pi
+
+
+def build_model(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS) -> mujoco.MjModel:
+    """The compiled scene, with a keyframe "home": the arm at the start pose, the hand open, the object
+    resting at the table centre."""
+    spec = build_spec(num_boxes, num_capsules)
+    with _without_prefix_notice():
+        model = spec.compile()
+    qpos = model.qpos0.copy()
+    qpos[:6] = solve_arm_ik(model, HOME_PALM_POS, HOME_PALM_MAT)
+    spec.add_key(name="home", qpos=qpos, ctrl=np.concatenate([qpos[:6], np.zeros(model.nu - 6)]))
+    with _without_prefix_notice():
+        return spec.compile()

@@ -1,0 +1,519 @@
+"""The tabletop functional pre-grasp environment on MuJoCo MJX, in the MuJoCo Playground style.
+
+A UR10e arm with a right ShadowHand must push, roll and reorient one object on a table until the object's
+pose w.r.t. the palm and the 18 actuated finger joints match a functional grasp goal (Wu et al., RA-L 2024,
+Sec. III-A; numbers in ../shared/PAPER_NOTES.md "Task", "Action", "Observations").
+
+    env = PregraspEnv(tasks)                       # tasks: objects + goals (make_task_set)
+    state = jax.vmap(env.reset)(keys)               # (B,) batch of envs, each its own object and goal
+    state = jax.vmap(env.step)(state, actions)      # actions: (B, 26) in [-1, 1]; done envs auto-reset
+
+One compiled program serves envs holding different objects: the object body is a fixed template of geom
+slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
+mass and inertia gathered from the task set by index. Inside `vmap` those fields become batched, which
+MJX honours for boxes, capsules and spheres (../shared/MJX_FACTS.md).
+
+Conventions: quaternions are MuJoCo's (w, x, y, z); positions in metres; the palm frame is the ShadowHand
+palm body's frame (z along the fingers, -y the palm normal); the "hand base" is the forearm's mount on the
+arm flange, the frame the 6-D base action moves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+import mutual_reward
+from assets import scene
+from assets.objects import UNUSED_SIZE, ObjectGeometry
+
+ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (PAPER_NOTES.md "Action")
+TEACHER_OBS_DIM = 208
+STUDENT_OBS_DIM = 69
+NUM_FINGER_JOINTS = len(scene.FINGER_JOINTS)  # 18
+
+# Action scales of the authors' code (PAPER_NOTES.md "Action"): translation a * 1 m/s * dt, norm-clipped
+# to 1/30 m; rotation a * pi * dt; hand targets += a * 20 * dt rad; damped least squares, damping 0.05.
+BASE_SPEED = 1.0
+BASE_MAX_STEP = 0.0333
+BASE_ANGULAR_SPEED = np.pi
+HAND_SPEED = 20.0
+IK_DAMPING = 0.05
+ARM_MAX_LAG = 0.1  # rad: arm targets stay this close to the joints, so a blocked arm winds up no further
+VELOCITY_SCALE = 0.2  # joint velocities in observations (authors' code)
+OBS_CLIP = 5.0
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Episode, success and noise settings. Defaults are the paper's."""
+
+    episode_length: int = 300
+    """Maximum control steps per episode (Sec. V-A)."""
+    pos_threshold: float = 0.01
+    """Success: object position distance (m) (Sec. V-B: 1 cm)."""
+    ori_threshold: float = 0.1
+    """Success: object orientation distance (rad) (Sec. V-B: 0.1 rad)."""
+    joint_threshold: float = 0.2
+    """Success: finger-joint L2 distance (rad) (Sec. V-B: 0.2 rad)."""
+    reward: str = "mutual"
+    """Reward: mutual (ours), sum (PPO-Sum) or authors (the early code's variant)."""
+    obs_noise_pos_cm: float = 0.0
+    """Std of Gaussian noise on the observed object position, in cm (Table V: 2 or 5)."""
+    obs_noise_rot_deg: float = 0.0
+    """Std of Gaussian noise on the observed object orientation, in degrees (Table V: 2 or 5)."""
+    mass_range: tuple[float, float] = (0.01, 0.5)
+    """Object mass is uniform in this range at each reset (kg) (Sec. V-A)."""
+    nominal_orientation_prob: float = 0.2
+    """Share of resets with the object at its nominal orientation; the rest are uniform (authors' code)."""
+    object_xy_range: tuple[float, float] = (0.1, 0.1)
+    """Half-widths (m) of the uniform x/y placement around the table centre."""
+    fall_depth: float = 0.1
+    """Done when the object is this far below the table top (authors' code: 0.1 m)."""
+    resample_goal: bool = True
+    """At auto-reset, draw a new goal from the env's goal set (else keep the env's goal: evaluation)."""
+    point_cloud: bool = False
+    """Add the object's point cloud, placed by its observed pose in the palm frame, to the observations."""
+    num_substeps: int = scene.N_SUBSTEPS
+    """Physics steps per 1/30 s control step."""
+    impl: str = "jax"
+    """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
+
+
+@struct.dataclass
+class TaskSet:
+    """Objects (O) and goals (G) as device arrays. Object slots: NB boxes, NC capsules."""
+
+    box_size: jax.Array  # (O, NB, 3) half-extents
+    box_pos: jax.Array  # (O, NB, 3)
+    box_quat: jax.Array  # (O, NB, 4)
+    capsule_size: jax.Array  # (O, NC, 2) radius, half-length
+    capsule_pos: jax.Array  # (O, NC, 3)
+    capsule_quat: jax.Array  # (O, NC, 4)
+    mass: jax.Array  # (O,) nominal mass at the authors' density
+    inertia: jax.Array  # (O, 3) principal moments at the nominal mass
+    iquat: jax.Array  # (O, 4) principal axes
+    bbox: jax.Array  # (O, 2, 3) min/max corners in the object frame
+    points: jax.Array  # (O, P, 3) surface points in the object frame
+    goal_object: jax.Array  # (G,) int object index
+    goal_pos: jax.Array  # (G, 3) object centre of mass w.r.t. the palm
+    goal_quat: jax.Array  # (G, 4) object orientation w.r.t. the palm
+    goal_joints: jax.Array  # (G, 18) the actuated finger joints, scene.FINGER_JOINTS order
+
+    @property
+    def num_objects(self) -> int:
+        return self.mass.shape[0]
+
+    @property
+    def num_goals(self) -> int:
+        return self.goal_object.shape[0]
+
+
+def make_task_set(objects: list[ObjectGeometry], goal_object, goal_pos, goal_quat, goal_joints,
+                  num_boxes: int = scene.NUM_BOX_SLOTS, num_capsules: int = scene.NUM_CAPSULE_SLOTS) -> TaskSet:
+    """Packs objects into the scene's slot template and stacks the goals."""
+    goal_object = np.asarray(goal_object, np.int32).reshape(-1)
+    if len(objects) == 0 or goal_object.size == 0:
+        raise ValueError("the task set is empty: give at least one object and one goal")
+    if goal_object.min() < 0 or goal_object.max() >= len(objects):
+        raise ValueError(f"a goal names object {int(goal_object.max())} but there are {len(objects)} objects")
+    unused = (np.full(3, UNUSED_SIZE), np.zeros(3), np.array([1.0, 0, 0, 0]))
+
+    def slots(parts, count, width, name):
+        if len(parts) > count:
+            raise ValueError(f"object {name} has {len(parts)} parts of one kind but the scene has {count} slots; "
+                             "build the scene with more slots")
+        filled = [(np.asarray(s, float)[:width], p, q) for s, p, q in parts]
+        filled += [(unused[0][:width], unused[1], unused[2])] * (count - len(parts))
+        return [np.stack([f[i] for f in filled]) for i in range(3)]
+
+    boxes = [slots(o.boxes, num_boxes, 3, o.name) for o in objects]
+    caps = [slots(o.capsules, num_capsules, 2, o.name) for o in objects]
+    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
+    return TaskSet(
+        box_size=f32([b[0] for b in boxes]), box_pos=f32([b[1] for b in boxes]), box_quat=f32([b[2] for b in boxes]),
+        capsule_size=f32([c[0] for c in caps]), capsule_pos=f32([c[1] for c in caps]),
+        capsule_quat=f32([c[2] for c in caps]),
+        mass=f32([o.mass for o in objects]), inertia=f32([o.inertia for o in objects]),
+        iquat=f32([o.iquat for o in objects]), bbox=f32([o.bbox for o in objects]),
+        points=f32([o.points for o in objects]),
+        goal_object=jnp.asarray(goal_object), goal_pos=f32(np.reshape(goal_pos, (-1, 3))),
+        goal_quat=f32(np.reshape(goal_quat, (-1, 4))),
+        goal_joints=f32(np.reshape(goal_joints, (-1, NUM_FINGER_JOINTS))))
+
+
+@struct.dataclass
+class State:
+    data: mjx.Data
+    obs: dict[str, jax.Array]
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict[str, jax.Array]
+    info: dict[str, Any]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Quaternions (w, x, y, z)
+
+
+def quat_mul(a, b):
+    aw, ax, ay, az = jnp.moveaxis(a, -1, 0)
+    bw, bx, by, bz = jnp.moveaxis(b, -1, 0)
+    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def quat_conj(q):
+    return q * jnp.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_to_mat(q):
+    w, x, y, z = jnp.moveaxis(q, -1, 0)
+    return jnp.stack([
+        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def quat_from_rotvec(v):
+    angle = jnp.linalg.norm(v, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    scale = jnp.where(angle > 1e-9, jnp.sin(half) / jnp.maximum(angle, 1e-9), 0.5)
+    return jnp.concatenate([jnp.cos(half), scale * v], axis=-1)
+
+
+def rotvec_from_quat(q):
+    q = q * jnp.where(q[..., :1] < 0, -1.0, 1.0)
+    sin_half = jnp.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    angle = 2 * jnp.arctan2(sin_half, q[..., :1])
+    return jnp.where(sin_half > 1e-9, angle / jnp.maximum(sin_half, 1e-9), 2.0) * q[..., 1:]
+
+
+def random_quat(key):
+    """Uniform on SO(3) (a normalised 4-D Gaussian)."""
+    q = jax.random.normal(key, (4,))
+    return q / jnp.linalg.norm(q)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Distances and success (Sec. III-A, V-B)
+
+
+def orientation_distance(q_obj, q_goal):
+    """Geodesic angle 2 asin(|vec(q_obj * conj(q_goal))|), argument clipped to 1. The authors' code
+    computes this; the paper's printed formula uses one quaternion component and is garbled."""
+    vec = quat_mul(q_obj, quat_conj(q_goal))[..., 1:]
+    return 2.0 * jnp.arcsin(jnp.clip(jnp.linalg.norm(vec, axis=-1), 0.0, 1.0))
+
+
+def distances(obj_pos_palm, obj_quat_palm, finger_joints, goal_pos, goal_quat, goal_joints):
+    """(position m, orientation rad, finger-joint L2 rad) between the current and the goal grasp."""
+    return (jnp.linalg.norm(obj_pos_palm - goal_pos, axis=-1), orientation_distance(obj_quat_palm, goal_quat),
+            jnp.linalg.norm(finger_joints - goal_joints, axis=-1))
+
+
+def is_success(pos_dist, ori_dist, joint_dist, thresholds=(0.01, 0.1, 0.2)):
+    return (pos_dist <= thresholds[0]) & (ori_dist <= thresholds[1]) & (joint_dist <= thresholds[2])
+
+
+# ----------------------------------------------------------------------------------------------------------
+
+
+class PregraspEnv:
+    """Batched functional pre-grasp environment. `reset` and `step` act on one env; `vmap` them."""
+
+    def __init__(self, tasks: TaskSet, config: EnvConfig = EnvConfig(), goal_ids=None,
+                 mj_model: mujoco.MjModel | None = None):
+        """
+        Args:
+          tasks: the objects and goals (make_task_set, or the data set loaders of assets/).
+          config: episode, success and noise settings.
+          goal_ids: the goals this env draws from at reset (default: all of `tasks`).
+          mj_model: a scene from assets.scene.build_model with the task set's slot counts (default: built).
+        """
+        if config.impl not in ("jax", "warp"):
+            raise ValueError(f"unknown MJX backend {config.impl!r}; use 'jax' or 'warp'")
+        if config.reward not in ("mutual", "sum", "authors"):
+            raise ValueError(f"unknown reward {config.reward!r}; use 'mutual', 'sum' or 'authors'")
+        goal_ids = np.arange(tasks.num_goals) if goal_ids is None else np.asarray(goal_ids, np.int32).reshape(-1)
+        if goal_ids.size == 0:
+            raise ValueError("the goal set is empty: pass at least one goal id")
+        if goal_ids.min() < 0 or goal_ids.max() >= tasks.num_goals:
+            raise ValueError(f"goal id {int(goal_ids.max())} is out of range: the task set has {tasks.num_goals} goals")
+        nb, nc = tasks.box_size.shape[1], tasks.capsule_size.shape[1]
+        self.config = config
+        self.tasks = tasks
+        self.goal_ids = jnp.asarray(goal_ids)
+        self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
+        m = self.mj_model
+        self.mjx_model = mjx.put_model(m, impl=config.impl)
+        self.dt = scene.CTRL_DT
+        self._substeps = config.num_substeps
+        self._physics_dt = scene.CTRL_DT / config.num_substeps
+
+        # ids, cached once (algorithm files never touch them)
+        name = lambda obj, n: mujoco.mj_name2id(m, obj, n)  # noqa: E731
+        self._box_geoms = np.array([name(mujoco.mjtObj.mjOBJ_GEOM, f"object_box{i}") for i in range(nb)])
+        self._cap_geoms = np.array([name(mujoco.mjtObj.mjOBJ_GEOM, f"object_capsule{i}") for i in range(nc)])
+        if (self._box_geoms < 0).any() or (self._cap_geoms < 0).any():
+            raise ValueError(f"the scene has fewer object slots than the task set ({nb} boxes, {nc} capsules)")
+        self._obj_body = m.body("object").id
+        obj_joint = m.joint("object_joint")
+        self._obj_qpos = int(obj_joint.qposadr[0])
+        self._obj_dof = int(obj_joint.dofadr[0])
+        self._hand_qpos = np.array([m.joint(scene.HAND_PREFIX + j).qposadr[0] for j in scene.HAND_JOINTS])
+        self._hand_dof = np.array([m.joint(scene.HAND_PREFIX + j).dofadr[0] for j in scene.HAND_JOINTS])
+        self._finger_qpos = np.array([m.joint(scene.HAND_PREFIX + j).qposadr[0] for j in scene.FINGER_JOINTS])
+        self._arm_qpos = np.array([m.joint(j).qposadr[0] for j in scene.ARM_JOINTS])
+        self._arm_dof = np.array([m.joint(j).dofadr[0] for j in scene.ARM_JOINTS])
+        if not (np.array_equal(self._arm_dof, np.arange(6)) and np.array_equal(self._arm_qpos, np.arange(6))):
+            raise ValueError("the scene's first six dofs must be the arm's")
+        self._base_site = m.site("hand_base").id
+        self._base_body = int(m.site_bodyid[self._base_site])
+        self._palm_site = m.site("palm").id
+        self._palm_body = int(m.site_bodyid[self._palm_site])
+        self._tip_sites = np.array([m.site(scene.HAND_PREFIX + "S_" + t).id for t in scene.FINGERTIPS])
+        self._tip_bodies = m.site_bodyid[self._tip_sites]
+        self._tip_roots = m.body_rootid[self._tip_bodies]
+        jnt_range = m.jnt_range
+        self._arm_lo, self._arm_hi = jnp.asarray(jnt_range[self._arm_qpos, 0]), jnp.asarray(jnt_range[self._arm_qpos, 1])
+        hand_jnt = [m.joint(scene.HAND_PREFIX + j).id for j in scene.HAND_JOINTS]
+        self._hand_lo, self._hand_hi = jnp.asarray(jnt_range[hand_jnt, 0]), jnp.asarray(jnt_range[hand_jnt, 1])
+        self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[6:, 0])
+        self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[6:, 1])
+        key = m.key("home")
+        self._home_qpos = jnp.asarray(key.qpos)
+        self._home_ctrl = jnp.asarray(key.ctrl)
+        self._tmpl_mass = float(m.body_mass[self._obj_body])
+        self._tmpl_inertia = float(np.mean(m.body_inertia[self._obj_body]))
+        self._tmpl_body_invweight = jnp.asarray(m.body_invweight0[self._obj_body])
+        self._tmpl_dof_invweight = jnp.asarray(m.dof_invweight0[self._obj_dof:self._obj_dof + 6])
+        self.table_top = scene.TABLE_TOP_Z
+
+    # ------------------------------------------------------------------------------------------------------
+    # per-env physics model
+
+    def physics_model(self, obj: jax.Array, mass: jax.Array) -> mjx.Model:
+        """The shared model with object `obj`'s geometry in the slots and mass `mass` (inertia scaled)."""
+        t, mx = self.tasks, self.mjx_model
+        bs, cs = t.box_size[obj], t.capsule_size[obj]  # (NB, 3), (NC, 2)
+        cap_size = jnp.concatenate([cs, jnp.zeros((cs.shape[0], 1))], axis=-1)
+        geoms = np.concatenate([self._box_geoms, self._cap_geoms])
+        size = jnp.concatenate([bs, cap_size])
+        pos = jnp.concatenate([t.box_pos[obj], t.capsule_pos[obj]])
+        quat = jnp.concatenate([t.box_quat[obj], t.capsule_quat[obj]])
+        rbound = jnp.concatenate([jnp.linalg.norm(bs, axis=-1), cs[:, 0] + cs[:, 1]])
+        half = jnp.concatenate([bs, jnp.stack([cs[:, 0], cs[:, 0], cs[:, 0] + cs[:, 1]], -1)])
+        aabb = jnp.concatenate([jnp.zeros_like(half), half], axis=-1)
+        inertia = t.inertia[obj] * (mass / t.mass[obj])
+        inv_mass_ratio = self._tmpl_mass / mass
+        inv_inertia_ratio = self._tmpl_inertia / jnp.mean(inertia)
+        b = self._obj_body
+        return mx.tree_replace({
+            "geom_size": jnp.asarray(mx.geom_size).at[geoms].set(size),
+            "geom_pos": jnp.asarray(mx.geom_pos).at[geoms].set(pos),
+            "geom_quat": jnp.asarray(mx.geom_quat).at[geoms].set(quat),
+            "geom_rbound": jnp.asarray(mx.geom_rbound).at[geoms].set(rbound),
+            "geom_aabb": jnp.asarray(mx.geom_aabb).at[geoms].set(aabb),
+            "body_mass": jnp.asarray(mx.body_mass).at[b].set(mass),
+            "body_inertia": jnp.asarray(mx.body_inertia).at[b].set(inertia),
+            "body_iquat": jnp.asarray(mx.body_iquat).at[b].set(t.iquat[obj]),
+            "body_ipos": jnp.asarray(mx.body_ipos).at[b].set(jnp.zeros(3)),
+            "body_invweight0": jnp.asarray(mx.body_invweight0).at[b].set(
+                self._tmpl_body_invweight * jnp.stack([inv_mass_ratio, inv_inertia_ratio])),
+            "dof_invweight0": jnp.asarray(mx.dof_invweight0).at[self._obj_dof:self._obj_dof + 6].set(
+                self._tmpl_dof_invweight * jnp.repeat(jnp.stack([inv_mass_ratio, inv_inertia_ratio]), 3)),
+        })
+
+    def _lowest_point(self, obj, quat):
+        """Height of the object's lowest point below its centre of mass at orientation `quat`."""
+        t = self.tasks
+        rot = quat_to_mat(quat)
+        box_rot = rot @ quat_to_mat(t.box_quat[obj])  # (NB, 3, 3)
+        box_z = (rot @ t.box_pos[obj].T).T[:, 2] - jnp.sum(jnp.abs(box_rot[:, 2, :]) * t.box_size[obj], -1)
+        cap_rot = rot @ quat_to_mat(t.capsule_quat[obj])
+        cap_c = (rot @ t.capsule_pos[obj].T).T[:, 2]
+        r, hl = t.capsule_size[obj][:, 0], t.capsule_size[obj][:, 1]
+        cap_z = cap_c - jnp.abs(cap_rot[:, 2, 2]) * hl - r
+        return -jnp.minimum(box_z.min(), cap_z.min())
+
+    # ------------------------------------------------------------------------------------------------------
+    # reset / step
+
+    def reset(self, key: jax.Array, goal: jax.Array | None = None) -> State:
+        """A new episode: a goal from the env's set (or `goal`), its object dropped at a random x/y and
+        orientation onto the table, random mass, the arm and hand at the start pose."""
+        k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(key, 6)
+        if goal is None:
+            goal = self.goal_ids[jax.random.randint(k_goal, (), 0, self.goal_ids.shape[0])]
+        return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next)
+
+    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next) -> State:
+        cfg = self.config
+        obj = self.tasks.goal_object[goal]
+        mass = jax.random.uniform(k_mass, (), minval=cfg.mass_range[0], maxval=cfg.mass_range[1])
+        quat = jnp.where(jax.random.uniform(k_nom) < cfg.nominal_orientation_prob,
+                         jnp.array([1.0, 0.0, 0.0, 0.0]), random_quat(k_rot))
+        xy = jax.random.uniform(k_xy, (2,), minval=-1.0, maxval=1.0) * jnp.asarray(cfg.object_xy_range)
+        z = self.table_top + self._lowest_point(obj, quat) + 0.002
+        qpos = self._home_qpos.at[self._obj_qpos:self._obj_qpos + 7].set(jnp.concatenate([xy, z[None], quat]))
+        info = {"goal": goal, "object": obj, "mass": mass, "step": jnp.zeros((), jnp.int32),
+                "arm_target": self._home_ctrl[:6], "hand_target": self._home_ctrl[6:], "rng": k_next,
+                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32)}
+        model = self.physics_model(obj, mass)
+        data = mjx.make_data(model, impl=cfg.impl).replace(qpos=qpos, ctrl=self._home_ctrl)
+        data = self._kinematics(model, data)
+        obs, pose = self._observe(data, info, k_next)
+        dist = distances(*pose, *self._goal(goal))
+        info["final_obs"] = obs
+        metrics = self._metrics(dist, jnp.zeros(()), jnp.zeros(6), jnp.zeros((), bool), jnp.zeros((), bool))
+        return State(data=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()), metrics=metrics, info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One 1/30 s control step; an env that is done is reset (its last observation in info["final_obs"])."""
+        if action.shape != (ACTION_DIM,):
+            raise ValueError(f"an action must have shape ({ACTION_DIM},) per env (6 base + 20 hand), "
+                             f"got {action.shape}; vmap step over a batch")
+        cfg, info = self.config, dict(state.info)
+        action = jnp.clip(action, -1.0, 1.0)
+        model = self.physics_model(info["object"], info["mass"])
+        data = state.data
+
+        # ARM: relative hand-base motion -> arm joint targets by damped least squares on the MJX Jacobian
+        move = action[:3] * BASE_SPEED * self.dt
+        move = move * jnp.minimum(1.0, BASE_MAX_STEP / jnp.maximum(jnp.linalg.norm(move), 1e-9))
+        turn = action[3:6] * BASE_ANGULAR_SPEED * self.dt  # a world-frame rotation vector
+        dq = self._ik(model, data, move, turn)
+        arm_q = data.qpos[:6]
+        arm_target = jnp.clip(info["arm_target"] + dq, arm_q - ARM_MAX_LAG, arm_q + ARM_MAX_LAG)
+        arm_target = jnp.clip(arm_target, self._arm_lo, self._arm_hi)
+        # HAND: relative joint targets, clipped to the actuators' ranges
+        hand_target = jnp.clip(info["hand_target"] + action[6:] * HAND_SPEED * self.dt, self._ctrl_lo, self._ctrl_hi)
+        data = data.replace(ctrl=jnp.concatenate([arm_target, hand_target]))
+        data = jax.lax.fori_loop(0, self._substeps, lambda _, d: mjx.step(model, d), data)
+        data = self._kinematics(model, data)
+
+        info.update(arm_target=arm_target, hand_target=hand_target, step=info["step"] + 1)
+        key, k_noise, k_reset = jax.random.split(info["rng"], 3)
+        info["rng"] = key
+        obs, pose = self._observe(data, info, k_noise)
+        dist = distances(*pose, *self._goal(info["goal"]))
+        thresholds = (cfg.pos_threshold, cfg.ori_threshold, cfg.joint_threshold)
+        success = is_success(*dist, thresholds)
+        fell = data.qpos[self._obj_qpos + 2] < self.table_top - cfg.fall_depth
+        reward = mutual_reward.total_reward(*dist, action[:6], success, kind=cfg.reward)
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        timeout = info["step"] >= cfg.episode_length
+        done = success | fell | timeout | ~finite
+        reward = jnp.where(finite, reward, 0.0)
+        obs = jax.tree_util.tree_map(lambda x: jnp.where(finite, x, 0.0), obs)
+        metrics = self._metrics(dist, reward, action[:6], success, fell)
+        metrics["timeout"] = (timeout & ~success & ~fell).astype(jnp.float32)
+
+        # AUTO-RESET: done envs start over; NaN envs too, counted, never passed on
+        info["truncation"] = ((timeout | ~finite) & ~success & ~fell).astype(jnp.float32)
+        info["nan_resets"] = info["nan_resets"] + (~finite).astype(jnp.int32)
+        info["final_obs"] = obs
+        k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(k_reset, 6)
+        goal = jnp.where(cfg.resample_goal,
+                         self.goal_ids[jax.random.randint(k_goal, (), 0, self.goal_ids.shape[0])], info["goal"])
+        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next)
+        fresh.info.update(nan_resets=info["nan_resets"], truncation=info["truncation"], final_obs=obs)
+        stepped = State(data=data, obs=obs, reward=reward, done=done.astype(jnp.float32), metrics=metrics, info=info)
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
+        metrics["nan_reset"] = (~finite).astype(jnp.float32)
+        return out.replace(reward=reward, done=done.astype(jnp.float32), metrics=metrics)
+
+    # ------------------------------------------------------------------------------------------------------
+    # pieces
+
+    def _kinematics(self, model, data):
+        """Positions, centres of mass and body velocities of the current qpos/qvel (mjx.step leaves them
+        one substep behind)."""
+        data = mjx.kinematics(model, data)
+        data = mjx.com_pos(model, data)
+        return mjx.com_vel(model, data)
+
+    def _ik(self, model, data, move, turn):
+        """dq = J^T (J J^T + lambda^2 I)^-1 [dx; dtheta] for the hand base, arm columns only."""
+        jacp, jacr = mjx.jac(model, data, data.site_xpos[self._base_site], self._base_body)
+        jac = jnp.concatenate([jacp[:6].T, jacr[:6].T])  # (6, 6)
+        err = jnp.concatenate([move, turn])
+        return jac.T @ jnp.linalg.solve(jac @ jac.T + IK_DAMPING**2 * jnp.eye(6), err)
+
+    def _goal(self, goal):
+        t = self.tasks
+        return t.goal_pos[goal], t.goal_quat[goal], t.goal_joints[goal]
+
+    def palm_pose(self, data):
+        return data.site_xpos[self._palm_site], data.xquat[self._palm_body]
+
+    def object_pose(self, data):
+        q = data.qpos[self._obj_qpos:self._obj_qpos + 7]
+        return q[:3], q[3:]
+
+    def to_palm(self, data, pos, quat):
+        """A world pose in the palm frame."""
+        palm_pos, palm_quat = self.palm_pose(data)
+        rot = quat_to_mat(palm_quat)
+        return (pos - palm_pos) @ rot, quat_mul(quat_conj(palm_quat), quat)
+
+    def _observe(self, data, info, key):
+        """Teacher (208), student (69) and geometry observations; and the true object pose in the palm frame
+        with the finger joints, for distances."""
+        cfg, t = self.config, self.tasks
+        obj, goal = info["object"], info["goal"]
+        obj_pos, obj_quat = self.object_pose(data)
+        pose_palm = self.to_palm(data, obj_pos, obj_quat)
+        finger_q = data.qpos[self._finger_qpos]
+        # observed object pose: the true one, with Gaussian noise if configured (Table V)
+        k_pos, k_rot = jax.random.split(key)
+        seen_pos = obj_pos + cfg.obs_noise_pos_cm / 100.0 * jax.random.normal(k_pos, (3,))
+        seen_quat = quat_mul(quat_from_rotvec(np.deg2rad(cfg.obs_noise_rot_deg) * jax.random.normal(k_rot, (3,))),
+                             obj_quat)
+        seen_pos_palm, seen_quat_palm = self.to_palm(data, seen_pos, seen_quat)
+
+        base_pos, base_quat = data.site_xpos[self._base_site], data.xquat[self._base_body]
+        arm_q = 2 * (data.qpos[:6] - self._arm_lo) / (self._arm_hi - self._arm_lo) - 1
+        hand_q = 2 * (data.qpos[self._hand_qpos] - self._hand_lo) / (self._hand_hi - self._hand_lo) - 1
+        arm_v = VELOCITY_SCALE * data.qvel[:6]
+        hand_v = VELOCITY_SCALE * data.qvel[self._hand_dof]
+        palm_pos, palm_quat = self.palm_pose(data)
+        palm_rot = quat_to_mat(palm_quat)
+        tip_pos = (data.site_xpos[self._tip_sites] - palm_pos) @ palm_rot  # (5, 3)
+        tip_quat = quat_mul(quat_conj(palm_quat)[None], data.xquat[self._tip_bodies])  # (5, 4)
+        cvel = data.cvel[self._tip_bodies]  # (5, 6) [angular, linear at the root's subtree com]
+        offset = data.site_xpos[self._tip_sites] - data.subtree_com[self._tip_roots]
+        tip_lin = cvel[:, 3:] + jnp.cross(cvel[:, :3], offset)
+        tip_ang = cvel[:, :3]
+        obj_lin = data.qvel[self._obj_dof:self._obj_dof + 3]
+        obj_ang = quat_to_mat(obj_quat) @ data.qvel[self._obj_dof + 3:self._obj_dof + 6]  # body -> world
+        bbox = t.bbox[obj].reshape(6)
+        goal_pos, goal_quat, goal_joints = self._goal(goal)
+        teacher = jnp.concatenate([
+            base_pos, base_quat, arm_q, arm_v, hand_q, hand_v,
+            tip_pos.reshape(-1), tip_quat.reshape(-1), tip_lin.reshape(-1), tip_ang.reshape(-1),
+            seen_pos, seen_quat, seen_pos_palm, seen_quat_palm, obj_lin, obj_ang, bbox,
+            goal_pos, goal_pos - seen_pos_palm, goal_quat, quat_mul(seen_quat_palm, quat_conj(goal_quat)),
+            goal_joints, goal_joints - finger_q])
+        student = jnp.concatenate([base_pos, base_quat, arm_q, hand_q, seen_pos_palm, seen_quat_palm,
+                                   goal_pos, goal_quat, goal_joints])
+        obs = {"teacher": jnp.clip(teacher, -OBS_CLIP, OBS_CLIP), "student": jnp.clip(student, -OBS_CLIP, OBS_CLIP),
+               "bbox": bbox}
+        if cfg.point_cloud:
+            points = t.points[obj] @ quat_to_mat(seen_quat_palm).T + seen_pos_palm  # (P, 3) in the palm frame
+            obs["points"] = points
+        return obs, (pose_palm[0], pose_palm[1], finger_q)
+
+    @staticmethod
+    def _metrics(dist, reward, base_action, success, fell):
+        return {"dist/pos": dist[0], "dist/ori": dist[1], "dist/joint": dist[2], "reward/total": reward,
+                "reward/action": jnp.linalg.norm(base_action), "success": success.astype(jnp.float32),
+                "fell": fell.astype(jnp.float32), "timeout": jnp.zeros(()), "nan_reset": jnp.zeros(())}
