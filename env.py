@@ -13,6 +13,11 @@ slots (assets/scene.py), and each env's `mjx.Model` is the shared model with tha
 mass and inertia gathered from the task set by index. Inside `vmap` those fields become batched, which
 MJX honours for boxes, capsules and spheres (../shared/MJX_FACTS.md).
 
+Timing: observations, distances and success read the kinematics that MJX computed inside the last physics
+substep (positions at its start, 1/60 s old), so palm and object poses are consistent with each other; the
+joint positions are current. Resets compute no physics: the robot always starts at the same pose, whose
+kinematics are computed once on the CPU.
+
 Conventions: quaternions are MuJoCo's (w, x, y, z); positions in metres; the palm frame is the ShadowHand
 palm body's frame (z along the fingers, -y the palm normal); the "hand base" is the forearm's mount on the
 arm flange, the frame the 6-D base action moves.
@@ -226,6 +231,13 @@ def is_success(pos_dist, ori_dist, joint_dist, thresholds=(0.01, 0.1, 0.2)):
 # ----------------------------------------------------------------------------------------------------------
 
 
+# The Data fields a reset sets: the state, and the kinematics that observations and IK read before the next
+# mjx.step recomputes everything. Selecting only these (not the constraint and contact arrays) between a
+# stepped and a reset env keeps large constants out of the compiled step.
+_RESET_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time", "xpos", "xquat", "xmat", "site_xpos",
+                 "site_xmat", "subtree_com", "cdof", "cvel", "qacc")
+
+
 class PregraspEnv:
     """Batched functional pre-grasp environment. `reset` and `step` act on one env; `vmap` them."""
 
@@ -291,6 +303,12 @@ class PregraspEnv:
         key = m.key("home")
         self._home_qpos = jnp.asarray(key.qpos)
         self._home_ctrl = jnp.asarray(key.ctrl)
+        # Every episode starts with the robot at the same pose, so its kinematics are computed once, here,
+        # on the CPU; a reset only moves the object (whose own kinematics mjx.step recomputes).
+        home = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, home, key.id)
+        mujoco.mj_forward(m, home)
+        self._home_data = mjx.put_data(m, home, impl=config.impl)
         self._tmpl_mass = float(m.body_mass[self._obj_body])
         self._tmpl_inertia = float(np.mean(m.body_inertia[self._obj_body]))
         self._tmpl_body_invweight = jnp.asarray(m.body_invweight0[self._obj_body])
@@ -355,7 +373,7 @@ class PregraspEnv:
             goal = self.goal_ids[jax.random.randint(k_goal, (), 0, self.goal_ids.shape[0])]
         return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next)
 
-    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next) -> State:
+    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next, data: mjx.Data | None = None) -> State:
         cfg = self.config
         obj = self.tasks.goal_object[goal]
         mass = jax.random.uniform(k_mass, (), minval=cfg.mass_range[0], maxval=cfg.mass_range[1])
@@ -367,9 +385,12 @@ class PregraspEnv:
         info = {"goal": goal, "object": obj, "mass": mass, "step": jnp.zeros((), jnp.int32),
                 "arm_target": self._home_ctrl[:6], "hand_target": self._home_ctrl[6:], "rng": k_next,
                 "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32)}
-        model = self.physics_model(obj, mass)
-        data = mjx.make_data(model, impl=cfg.impl).replace(qpos=qpos, ctrl=self._home_ctrl)
-        data = self._kinematics(model, data)
+        data = self._home_data if data is None else data
+        home = {f: getattr(self._home_data, f) for f in _RESET_FIELDS}
+        b = self._obj_body
+        home.update(qpos=qpos, xpos=home["xpos"].at[b].set(qpos[self._obj_qpos:][:3]),
+                    xquat=home["xquat"].at[b].set(quat))
+        data = data.replace(**home)
         obs, pose = self._observe(data, info, k_next)
         dist = distances(*pose, *self._goal(goal))
         info["final_obs"] = obs
@@ -398,7 +419,6 @@ class PregraspEnv:
         hand_target = jnp.clip(info["hand_target"] + action[6:] * HAND_SPEED * self.dt, self._ctrl_lo, self._ctrl_hi)
         data = data.replace(ctrl=jnp.concatenate([arm_target, hand_target]))
         data = jax.lax.fori_loop(0, self._substeps, lambda _, d: mjx.step(model, d), data)
-        data = self._kinematics(model, data)
 
         info.update(arm_target=arm_target, hand_target=hand_target, step=info["step"] + 1)
         key, k_noise, k_reset = jax.random.split(info["rng"], 3)
@@ -424,7 +444,7 @@ class PregraspEnv:
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(k_reset, 6)
         goal = jnp.where(cfg.resample_goal,
                          self.goal_ids[jax.random.randint(k_goal, (), 0, self.goal_ids.shape[0])], info["goal"])
-        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next)
+        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, data=data)
         fresh.info.update(nan_resets=info["nan_resets"], truncation=info["truncation"], final_obs=obs)
         stepped = State(data=data, obs=obs, reward=reward, done=done.astype(jnp.float32), metrics=metrics, info=info)
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
@@ -434,12 +454,20 @@ class PregraspEnv:
     # ------------------------------------------------------------------------------------------------------
     # pieces
 
-    def _kinematics(self, model, data):
-        """Positions, centres of mass and body velocities of the current qpos/qvel (mjx.step leaves them
-        one substep behind)."""
-        data = mjx.kinematics(model, data)
-        data = mjx.com_pos(model, data)
-        return mjx.com_vel(model, data)
+    def set_state(self, state: State, qpos: jax.Array, qvel: jax.Array | None = None) -> State:
+        """`state` moved to `qpos` (and `qvel`, default zero), its kinematics and observations recomputed
+        and its joint targets set to the new joint positions: for tests and scripted starts."""
+        model = self.physics_model(state.info["object"], state.info["mass"])
+        qvel = jnp.zeros(self.mj_model.nv) if qvel is None else qvel
+        data = mjx.forward(model, state.data.replace(qpos=qpos, qvel=qvel))
+        hand_act = np.array([self.mj_model.actuator_trnid[i, 0] for i in range(6, self.mj_model.nu)])
+        act_qpos = self.mj_model.jnt_qposadr[hand_act]
+        info = dict(state.info, arm_target=qpos[:6], hand_target=qpos[act_qpos])
+        obs, pose = self._observe(data, info, info["rng"])
+        dist = distances(*pose, *self._goal(info["goal"]))
+        metrics = dict(state.metrics, **{"dist/pos": dist[0], "dist/ori": dist[1], "dist/joint": dist[2]})
+        return state.replace(data=data.replace(ctrl=jnp.concatenate([qpos[:6], qpos[act_qpos]])), obs=obs,
+                             metrics=metrics, info=info)
 
     def _ik(self, model, data, move, turn):
         """dq = J^T (J J^T + lambda^2 I)^-1 [dx; dtheta] for the hand base, arm columns only."""
@@ -456,8 +484,8 @@ class PregraspEnv:
         return data.site_xpos[self._palm_site], data.xquat[self._palm_body]
 
     def object_pose(self, data):
-        q = data.qpos[self._obj_qpos:self._obj_qpos + 7]
-        return q[:3], q[3:]
+        """The object's pose from the kinematics of `data`, consistent in time with the palm's."""
+        return data.xpos[self._obj_body], data.xquat[self._obj_body]
 
     def to_palm(self, data, pos, quat):
         """A world pose in the palm frame."""

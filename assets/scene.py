@@ -103,28 +103,33 @@ def _quat_axis_angle(axis, angle) -> np.ndarray:
 
 
 def _add_arm(spec: mujoco.MjSpec) -> mujoco.MjsSite:
-    """Adds the UR10e as a chain of DH frames; returns the flange site (tool frame)."""
-    parent = spec.worldbody.add_body(name="ur_base", pos=ARM_BASE_POS)
-    parent.add_geom(name="ur_base_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.04, 0],
-                    pos=[0, 0, 0.04], contype=0, conaffinity=0, rgba=[0.3, 0.3, 0.35, 1])
+    """Adds the UR10e as a chain of DH frames; returns the flange site (tool frame).
+
+    Body i+1 sits at link i's DH transform (translate (a, 0, d), rotate alpha about x) and turns about its
+    own z axis. The transforms go into the bodies themselves, with no massless frame bodies in between:
+    MJX-JAX runs a deep chain of massless bodies orders of magnitude slower (a 6-joint chain with a frame
+    body per joint: 27 s per step on a CPU, against 15 ms without).
+    """
+    base = spec.worldbody.add_body(name="ur_base", pos=ARM_BASE_POS)
+    base.add_geom(name="ur_base_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.04, 0],
+                  pos=[0, 0, 0.04], contype=0, conaffinity=0, rgba=[0.3, 0.3, 0.35, 1])
     # pedestal down to the floor (visual only)
-    parent.add_geom(name="ur_pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.12, 0.12, TABLE_TOP_Z / 2],
-                    pos=[0, 0, -TABLE_TOP_Z / 2], contype=0, conaffinity=0, rgba=[0.25, 0.25, 0.25, 1])
+    base.add_geom(name="ur_pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.12, 0.12, TABLE_TOP_Z / 2],
+                  pos=[0, 0, -TABLE_TOP_Z / 2], contype=0, conaffinity=0, rgba=[0.25, 0.25, 0.25, 1])
+    parent, pos, quat = base, np.zeros(3), np.array([1.0, 0, 0, 0])
     for i, ((d, a, alpha), mass, com) in enumerate(zip(UR10E_DH, UR10E_MASS, UR10E_COM)):
-        body = parent.add_body(name=f"ur_link{i + 1}", gravcomp=1.0)
+        body = parent.add_body(name=f"ur_link{i + 1}", pos=pos, quat=quat, gravcomp=1.0)
         body.add_joint(name=ARM_JOINTS[i], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
                        range=[-UR10E_LIMIT[i], UR10E_LIMIT[i]], damping=ARM_DAMPING[i],
                        armature=ARM_ARMATURE[i], limited=True)
         # The link's DH frame i, in this body's frame: translate (a, 0, d), then rotate alpha about x.
-        child_pos = np.array([a, 0.0, d])
-        child_quat = _quat_axis_angle([1, 0, 0], alpha)
+        pos, quat = np.array([a, 0.0, d]), _quat_axis_angle([1, 0, 0], alpha)
         rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, child_quat)
-        com_here = child_pos + rot.reshape(3, 3) @ np.asarray(com)
-        length = float(np.linalg.norm(child_pos))
+        mujoco.mju_quat2Mat(rot, quat)
+        length = float(np.linalg.norm(pos))
         r = UR10E_RADIUS[i]
         body.mass = mass
-        body.ipos = com_here
+        body.ipos = pos + rot.reshape(3, 3) @ np.asarray(com)  # UR's centre of mass is given in frame i
         # solid-cylinder inertia about the link's segment, a fair stand-in for the cast links
         ia = 0.5 * mass * r**2
         it = mass * (3 * r**2 + max(length, 2 * r) ** 2) / 12
@@ -132,11 +137,10 @@ def _add_arm(spec: mujoco.MjSpec) -> mujoco.MjsSite:
         body.explicitinertial = True
         contype, conaffinity = ARM_BITS if i >= 2 else (0, 0)  # shoulder links sit at the table plane
         body.add_geom(name=f"ur_link{i + 1}_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0],
-                      fromto=[0, 0, 0, *child_pos] if length > 1e-6 else [0, 0, -r / 2, 0, 0, r / 2],
+                      fromto=[0, 0, 0, *pos] if length > 1e-6 else [0, 0, -r / 2, 0, 0, r / 2],
                       contype=contype, conaffinity=conaffinity, rgba=[0.55, 0.6, 0.68, 1], group=0)
-        child = body.add_body(name=f"ur_frame{i + 1}", pos=child_pos, quat=child_quat)
-        parent = child
-    return parent.add_site(name="flange", size=[0.01, 0.01, 0.01], group=3)
+        parent = body
+    return parent.add_site(name="flange", pos=pos, quat=quat, size=[0.01, 0.01, 0.01], group=3)
 
 
 @contextlib.contextmanager

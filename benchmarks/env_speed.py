@@ -1,0 +1,86 @@
+"""Control steps per second of the full arm + hand + object scene (env.step under vmap, in a lax.scan).
+
+    python benchmarks/env_speed.py --batch 1024 4096 16384 --impl jax
+
+Timing starts after two warm-up calls (the first call's output can differ in weak types from its input
+and compile again). Each row is appended to results/env_speed.jsonl with the card, date and command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tyro
+
+import env as E
+from assets import objects
+
+
+@dataclasses.dataclass
+class Args:
+    batch: tuple[int, ...] = (1024, 4096, 16384)
+    """Numbers of parallel envs."""
+    steps: int = 50
+    """Control steps per timed call (one lax.scan)."""
+    repeats: int = 3
+    """Timed calls per batch size."""
+    impl: str = "jax"
+    """MJX backend: jax or warp."""
+    substeps: int = E.scene.N_SUBSTEPS
+    """Physics steps per control step."""
+    out: str = "results/env_speed.jsonl"
+    """Where rows are appended ('' to skip)."""
+
+
+def main(args: Args) -> None:
+    objs = objects.primitive_objects()
+    g = len(objs)
+    tasks = E.make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
+                            np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
+    env = E.PregraspEnv(tasks, E.EnvConfig(impl=args.impl, num_substeps=args.substeps))
+    device = jax.devices()[0]
+    rows = []
+    for batch in args.batch:
+        @jax.jit
+        def rollout(state, key):
+            def body(s, k):
+                a = jax.random.uniform(k, (batch, E.ACTION_DIM), minval=-1, maxval=1)
+                return jax.vmap(env.step)(s, a), ()
+            return jax.lax.scan(body, state, jax.random.split(key, args.steps))[0]
+
+        state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+        t = time.time()
+        state = rollout(state, jax.random.PRNGKey(1))
+        state = rollout(state, jax.random.PRNGKey(2))
+        jax.block_until_ready(state)
+        compile_s = time.time() - t
+        t = time.time()
+        for r in range(args.repeats):
+            state = rollout(state, jax.random.PRNGKey(3 + r))
+        jax.block_until_ready(state)
+        elapsed = time.time() - t
+        row = dict(benchmark="env_speed", batch=batch, impl=args.impl, substeps=args.substeps,
+                   control_steps_per_s=round(batch * args.steps * args.repeats / elapsed),
+                   warmup_s=round(compile_s, 1), finite=bool(jnp.all(jnp.isfinite(state.obs["teacher"]))),
+                   nan_resets=int(state.info["nan_resets"].sum()), device=device.device_kind,
+                   date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    if args.out:
+        path = pathlib.Path(args.out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as f:
+            for row in rows:
+                f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
