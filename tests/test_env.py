@@ -1,0 +1,151 @@
+"""env.py: reset/step under jit, per-env objects, IK, distances, robustness (CPU, BATCH envs)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import env as E
+from assets import objects, scene
+from conftest import BATCH
+
+
+def _keys(seed, n=BATCH):
+    return jax.random.split(jax.random.PRNGKey(seed), n)
+
+
+def _zeros():
+    return jnp.zeros((BATCH, E.ACTION_DIM))
+
+
+def test_reset_step_shapes_and_finite(fns):
+    state = fns["reset"](_keys(0))
+    assert state.obs["teacher"].shape == (BATCH, E.TEACHER_OBS_DIM)
+    assert state.obs["student"].shape == (BATCH, E.STUDENT_OBS_DIM)
+    assert state.obs["bbox"].shape == (BATCH, 6)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (BATCH, E.ACTION_DIM), minval=-1, maxval=1)
+    for _ in range(5):
+        state = fns["step"](state, actions)
+    for leaf in jax.tree_util.tree_leaves(state.obs) + [state.reward, state.data.qpos, state.data.qvel]:
+        assert bool(jnp.all(jnp.isfinite(leaf)))
+    assert state.reward.shape == (BATCH,) and state.done.shape == (BATCH,)
+    assert np.all(np.asarray(state.info["step"]) == 5)
+    # the student's vector is a subset of what the teacher sees: base pose, arm and hand joints, goal
+    t, s = np.asarray(state.obs["teacher"]), np.asarray(state.obs["student"])
+    np.testing.assert_allclose(s[:, :13], t[:, :13])  # base pos, base quat, arm joints
+    np.testing.assert_allclose(s[:, 13:37], t[:, 19:43])  # hand joints
+    np.testing.assert_allclose(s[:, -18:], t[:, -36:-18])  # goal finger joints
+
+
+def test_objects_differ_per_env_and_come_to_rest(env, fns):
+    """Block, ball, knife and bar in one batch: each comes to rest on the table at the height its own
+    geometry gives (so the batched sizes are honoured), and the four heights differ."""
+    goals = jnp.array([0, 2, 4, 5])  # goal i is on object i: block, ball, knife, bar
+    state = fns["reset_to"](_keys(2), goals)
+    for _ in range(60):  # 2 s
+        state = fns["step"](state, _zeros())
+    z = np.asarray(state.data.qpos[:, env._obj_qpos + 2])
+    quat = state.data.qpos[:, env._obj_qpos + 3:env._obj_qpos + 7]
+    expected = scene.TABLE_TOP_Z + np.asarray(jax.vmap(env._lowest_point)(state.info["object"], quat))
+    np.testing.assert_allclose(z, expected, atol=0.004)
+    assert np.all(np.linalg.norm(np.asarray(state.data.qvel[:, env._obj_dof:env._obj_dof + 3]), axis=1) < 0.02)
+    assert np.all(np.asarray(state.done) == 0)
+    assert np.diff(np.sort(z)).min() > 0.003, z  # four objects, four rest heights
+
+
+def test_ik_reaches_commanded_palm_pose(env, fns):
+    """100 random commanded deltas of up to 1 cm and 0.05 rad in free space: the palm lands within 2 mm
+    and 0.02 rad of the target (the hand base's commanded motion carried to the palm)."""
+    rng = np.random.default_rng(0)
+    pos_err, rot_err = [], []
+    for trial in range(100 // BATCH):
+        state = fns["reset"](_keys(100 + trial))
+        move = rng.uniform(-1, 1, (BATCH, 3))
+        move *= rng.uniform(0, 0.01, (BATCH, 1)) / np.linalg.norm(move, axis=1, keepdims=True)
+        turn = rng.uniform(-1, 1, (BATCH, 3))
+        turn *= rng.uniform(0, 0.05, (BATCH, 1)) / np.linalg.norm(turn, axis=1, keepdims=True)
+        action = np.zeros((BATCH, E.ACTION_DIM))
+        action[:, :3] = move / (E.BASE_SPEED * env.dt)
+        action[:, 3:6] = turn / (E.BASE_ANGULAR_SPEED * env.dt)
+        d = state.data
+        base_pos, base_quat = d.site_xpos[:, env._base_site], d.xquat[:, env._base_body]
+        palm_pos, palm_quat = d.site_xpos[:, env._palm_site], d.xquat[:, env._palm_body]
+        # palm target: the rigid base->palm transform applied to the commanded base pose
+        rel_pos = jnp.einsum("bji,bj->bi", E.quat_to_mat(base_quat), palm_pos - base_pos)
+        rel_quat = E.quat_mul(E.quat_conj(base_quat), palm_quat)
+        target_base_quat = E.quat_mul(E.quat_from_rotvec(jnp.asarray(turn)), base_quat)
+        target_pos = base_pos + move + jnp.einsum("bij,bj->bi", E.quat_to_mat(target_base_quat), rel_pos)
+        target_quat = E.quat_mul(target_base_quat, rel_quat)
+        state = fns["step"](state, jnp.asarray(action, jnp.float32))
+        for _ in range(20):
+            state = fns["step"](state, _zeros())
+        d = state.data
+        pos_err.append(np.linalg.norm(np.asarray(d.site_xpos[:, env._palm_site] - target_pos), axis=1))
+        rot_err.append(np.asarray(E.orientation_distance(d.xquat[:, env._palm_body], target_quat)))
+    pos_err, rot_err = np.concatenate(pos_err), np.concatenate(rot_err)
+    assert pos_err.max() < 0.002, pos_err.max()
+    assert rot_err.max() < 0.02, rot_err.max()
+
+
+def _np_geodesic(q1, q2):
+    """Angle of R1^T R2 from rotation matrices, a reference independent of the quaternion formula."""
+    def mat(q):
+        w, x, y, z = q
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.arccos(np.clip((np.trace(mat(q1).T @ mat(q2)) - 1) / 2, -1, 1))
+
+
+def test_distances_and_success_match_numpy():
+    rng = np.random.default_rng(1)
+    n = 256
+    q1 = rng.normal(size=(n, 4))
+    q1 /= np.linalg.norm(q1, axis=1, keepdims=True)
+    small = rng.normal(size=(n, 3)) * rng.uniform(0, 0.2, (n, 1))
+    q2 = np.asarray(E.quat_mul(jnp.asarray(E.quat_from_rotvec(jnp.asarray(small))), jnp.asarray(q1)))
+    q2[::2] = rng.normal(size=(n // 2, 4))
+    q2 /= np.linalg.norm(q2, axis=1, keepdims=True)
+    p1, p2 = rng.normal(size=(n, 3)) * 0.02, rng.normal(size=(n, 3)) * 0.02
+    j1, j2 = rng.normal(size=(n, 18)) * 0.1, rng.normal(size=(n, 18)) * 0.1
+    dp, do, dj = (np.asarray(x) for x in E.distances(p1, q1, j1, p2, q2, j2))
+    np.testing.assert_allclose(dp, np.linalg.norm(p1 - p2, axis=1), rtol=1e-5)
+    np.testing.assert_allclose(do, [_np_geodesic(a, b) for a, b in zip(q1, q2)], atol=2e-3)
+    np.testing.assert_allclose(dj, np.linalg.norm(j1 - j2, axis=1), rtol=1e-5)
+    ok = np.asarray(E.is_success(dp, do, dj))
+    np.testing.assert_array_equal(ok, (dp <= 0.01) & (do <= 0.1) & (dj <= 0.2))
+    assert ok.any() and not ok.all()
+    # the orientation distance ignores the quaternion's sign (q and -q are one rotation)
+    np.testing.assert_allclose(np.asarray(E.orientation_distance(q1, -q1)), 0.0, atol=2e-3)
+
+
+def test_nan_state_is_reset_and_counted(fns):
+    state = fns["reset"](_keys(3))
+    bad = state.data.qvel.at[1, 0].set(jnp.nan)
+    state = state.replace(data=state.data.replace(qvel=bad))
+    state = fns["step"](state, _zeros())
+    assert np.asarray(state.metrics["nan_reset"]).tolist() == [0, 1, 0, 0]
+    assert np.asarray(state.info["nan_resets"]).tolist() == [0, 1, 0, 0]
+    assert float(state.done[1]) == 1.0 and float(state.info["truncation"][1]) == 1.0
+    assert bool(jnp.all(jnp.isfinite(state.data.qvel))) and bool(jnp.all(jnp.isfinite(state.obs["teacher"])))
+    assert int(state.info["step"][1]) == 0  # that env starts over
+    state = fns["step"](state, _zeros())
+    assert bool(jnp.all(jnp.isfinite(state.data.qpos)))
+
+
+def test_bad_arguments_get_one_clear_error(env, tasks):
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(state, jnp.zeros(25))
+    with pytest.raises(ValueError, match="goal set is empty"):
+        E.PregraspEnv(tasks, goal_ids=[], mj_model=env.mj_model)
+    with pytest.raises(ValueError, match="out of range"):
+        E.PregraspEnv(tasks, goal_ids=[99], mj_model=env.mj_model)
+    with pytest.raises(ValueError, match="names object"):
+        E.make_task_set(objects.primitive_objects()[:1], [3], [[0, 0, 0]], [[1, 0, 0, 0]], [np.zeros(18)])
+    with pytest.raises(ValueError, match="empty"):
+        E.make_task_set([], [], np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 18)))
+    with pytest.raises(ValueError, match="reward"):
+        E.PregraspEnv(tasks, E.EnvConfig(reward="max"), mj_model=env.mj_model)
