@@ -56,8 +56,9 @@ UR10E_LIMIT = (2 * np.pi, 2 * np.pi, np.pi, 2 * np.pi, 2 * np.pi, 2 * np.pi)
 UR10E_TORQUE = (330.0, 330.0, 150.0, 56.0, 56.0, 56.0)
 UR10E_RADIUS = (0.075, 0.065, 0.055, 0.047, 0.047, 0.045)  # collision capsule radii
 ARM_JOINTS = tuple(f"ur_joint{i + 1}" for i in range(6))
-# The arm stands on the floor beside the table's -x edge; its base is at the table-top height.
-ARM_BASE_POS = (-0.72, 0.0, TABLE_TOP_Z)
+# The arm stands on a pedestal 0.55 m beyond the table's -x edge, its base at the table-top height: far enough
+# that the start pose is well away from singularities (smallest Jacobian singular value 0.3).
+ARM_BASE_POS = (-1.05, 0.0, TABLE_TOP_Z)
 
 # Position servos. MuJoCo's gains are not PhysX's (the authors' arm drives: stiffness 4000, damping
 # 80); these are tuned for MuJoCo at the control step below: stiff enough to track a 1/30 s IK step,

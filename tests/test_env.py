@@ -105,7 +105,7 @@ def test_distances_and_success_match_numpy():
     q1 = rng.normal(size=(n, 4))
     q1 /= np.linalg.norm(q1, axis=1, keepdims=True)
     small = rng.normal(size=(n, 3)) * rng.uniform(0, 0.2, (n, 1))
-    q2 = np.asarray(E.quat_mul(jnp.asarray(E.quat_from_rotvec(jnp.asarray(small))), jnp.asarray(q1)))
+    q2 = np.array(E.quat_mul(E.quat_from_rotvec(jnp.asarray(small)), jnp.asarray(q1)))
     q2[::2] = rng.normal(size=(n // 2, 4))
     q2 /= np.linalg.norm(q2, axis=1, keepdims=True)
     p1, p2 = rng.normal(size=(n, 3)) * 0.02, rng.normal(size=(n, 3)) * 0.02

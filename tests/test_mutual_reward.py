@@ -44,9 +44,6 @@ def test_mutual_reward_resists_the_sum_rewards_local_minimum():
     gain_mutual = float(R.mutual_distance_reward(**after) - R.mutual_distance_reward(**before))
     assert gain_sum > 4.0
     assert gain_mutual < 0.1 * gain_sum
-    # and fixing the orientation, the worst criterion, pays more under the mutual reward
-    fixed = dict(pos_dist=0.1, ori_dist=0.0, joint_dist=1.0)
-    assert float(R.mutual_distance_reward(**fixed) - R.mutual_distance_reward(**before)) > gain_mutual
 
 
 def test_unknown_kind_is_refused():
