@@ -108,8 +108,10 @@ def test_distances_and_success_match_numpy():
     q2 = np.array(E.quat_mul(E.quat_from_rotvec(jnp.asarray(small)), jnp.asarray(q1)))
     q2[::2] = rng.normal(size=(n // 2, 4))
     q2 /= np.linalg.norm(q2, axis=1, keepdims=True)
-    p1, p2 = rng.normal(size=(n, 3)) * 0.02, rng.normal(size=(n, 3)) * 0.02
-    j1, j2 = rng.normal(size=(n, 18)) * 0.1, rng.normal(size=(n, 18)) * 0.1
+    p1 = rng.normal(size=(n, 3)) * 0.02
+    p2 = p1 + rng.normal(size=(n, 3)) * rng.uniform(0, 0.01, (n, 1))
+    j1 = rng.normal(size=(n, 18)) * 0.5
+    j2 = j1 + rng.normal(size=(n, 18)) * rng.uniform(0, 0.08, (n, 1))
     dp, do, dj = (np.asarray(x) for x in E.distances(p1, q1, j1, p2, q2, j2))
     np.testing.assert_allclose(dp, np.linalg.norm(p1 - p2, axis=1), rtol=1e-5)
     np.testing.assert_allclose(do, [_np_geodesic(a, b) for a, b in zip(q1, q2)], atol=2e-3)
