@@ -295,7 +295,8 @@ class PregraspEnv:
         self._tip_bodies = m.site_bodyid[self._tip_sites]
         self._tip_roots = m.body_rootid[self._tip_bodies]
         jnt_range = m.jnt_range
-        self._arm_lo, self._arm_hi = jnp.asarray(jnt_range[self._arm_qpos, 0]), jnp.asarray(jnt_range[self._arm_qpos, 1])
+        self._arm_lo = jnp.asarray(jnt_range[self._arm_qpos, 0])
+        self._arm_hi = jnp.asarray(jnt_range[self._arm_qpos, 1])
         hand_jnt = [m.joint(scene.HAND_PREFIX + j).id for j in scene.HAND_JOINTS]
         self._hand_lo, self._hand_hi = jnp.asarray(jnt_range[hand_jnt, 0]), jnp.asarray(jnt_range[hand_jnt, 1])
         self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[6:, 0])

@@ -118,7 +118,7 @@ def _add_arm(spec: mujoco.MjSpec) -> mujoco.MjsSite:
     base.add_geom(name="ur_pedestal", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.12, 0.12, TABLE_TOP_Z / 2],
                   pos=[0, 0, -TABLE_TOP_Z / 2], contype=0, conaffinity=0, rgba=[0.25, 0.25, 0.25, 1])
     parent, pos, quat = base, np.zeros(3), np.array([1.0, 0, 0, 0])
-    for i, ((d, a, alpha), mass, com) in enumerate(zip(UR10E_DH, UR10E_MASS, UR10E_COM)):
+    for i, ((d, a, alpha), mass, com) in enumerate(zip(UR10E_DH, UR10E_MASS, UR10E_COM, strict=True)):
         body = parent.add_body(name=f"ur_link{i + 1}", pos=pos, quat=quat, gravcomp=1.0)
         body.add_joint(name=ARM_JOINTS[i], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
                        range=[-UR10E_LIMIT[i], UR10E_LIMIT[i]], damping=ARM_DAMPING[i],

@@ -50,7 +50,7 @@ def main(args: Args) -> None:
     rows = []
     for batch in args.batch:
         @jax.jit
-        def rollout(state, key):
+        def rollout(state, key, batch=batch):
             def body(s, k):
                 a = jax.random.uniform(k, (batch, E.ACTION_DIM), minval=-1, maxval=1)
                 return jax.vmap(env.step)(s, a), ()

@@ -6,10 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import BATCH
 
 import env as E
 from assets import objects, scene
-from conftest import BATCH
 
 
 def _keys(seed, n=BATCH):
@@ -114,7 +114,7 @@ def test_distances_and_success_match_numpy():
     j2 = j1 + rng.normal(size=(n, 18)) * rng.uniform(0, 0.08, (n, 1))
     dp, do, dj = (np.asarray(x) for x in E.distances(p1, q1, j1, p2, q2, j2))
     np.testing.assert_allclose(dp, np.linalg.norm(p1 - p2, axis=1), rtol=1e-5)
-    np.testing.assert_allclose(do, [_np_geodesic(a, b) for a, b in zip(q1, q2)], atol=2e-3)
+    np.testing.assert_allclose(do, [_np_geodesic(a, b) for a, b in zip(q1, q2, strict=True)], atol=2e-3)
     np.testing.assert_allclose(dj, np.linalg.norm(j1 - j2, axis=1), rtol=1e-5)
     ok = np.asarray(E.is_success(dp, do, dj))
     np.testing.assert_array_equal(ok, (dp <= 0.01) & (do <= 0.1) & (dj <= 0.2))
