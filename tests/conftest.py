@@ -40,9 +40,5 @@ def env(tasks):
 
 @pytest.fixture(scope="session")
 def fns(env):
-    """Jitted, vmapped reset / reset-to-goal / step of the session env."""
-    return {
-        "reset": jax.jit(jax.vmap(env.reset)),
-        "reset_to": jax.jit(jax.vmap(env.reset)),  # called with (keys, goals)
-        "step": jax.jit(jax.vmap(env.step)),
-    }
+    """Jitted, vmapped reset (keys, or keys and goals) and step of the session env."""
+    return {"reset": jax.jit(jax.vmap(env.reset)), "step": jax.jit(jax.vmap(env.step))}

@@ -43,7 +43,7 @@ def test_objects_differ_per_env_and_come_to_rest(env, fns):
     """Block, ball, knife and bar in one batch: each comes to rest on the table at the height its own
     geometry gives (so the batched sizes are honoured), and the four heights differ."""
     goals = jnp.array([0, 2, 4, 5])  # goal i is on object i: block, ball, knife, bar
-    state = fns["reset_to"](_keys(2), goals)
+    state = fns["reset"](_keys(2), goals)
     for _ in range(60):  # 2 s
         state = fns["step"](state, _zeros())
     z = np.asarray(state.data.qpos[:, env._obj_qpos + 2])
