@@ -268,7 +268,6 @@ class PregraspEnv:
         self.mjx_model = mjx.put_model(m, impl=config.impl)
         self.dt = scene.CTRL_DT
         self._substeps = config.num_substeps
-        self._physics_dt = scene.CTRL_DT / config.num_substeps
 
         # ids, cached once (algorithm files never touch them)
         name = lambda obj, n: mujoco.mj_name2id(m, obj, n)  # noqa: E731

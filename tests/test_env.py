@@ -71,7 +71,7 @@ def test_ik_reaches_commanded_palm_pose(env, fns):
         action[:, 3:6] = turn / (E.BASE_ANGULAR_SPEED * env.dt)
         d = state.data
         base_pos, base_quat = d.site_xpos[:, env._base_site], d.xquat[:, env._base_body]
-        palm_pos, palm_quat = d.site_xpos[:, env._palm_site], d.xquat[:, env._palm_body]
+        palm_pos, palm_quat = jax.vmap(env.palm_pose)(d)
         # palm target: the rigid base->palm transform applied to the commanded base pose
         rel_pos = jnp.einsum("bji,bj->bi", E.quat_to_mat(base_quat), palm_pos - base_pos)
         rel_quat = E.quat_mul(E.quat_conj(base_quat), palm_quat)
@@ -82,8 +82,9 @@ def test_ik_reaches_commanded_palm_pose(env, fns):
         for _ in range(20):
             state = fns["step"](state, _zeros())
         d = state.data
-        pos_err.append(np.linalg.norm(np.asarray(d.site_xpos[:, env._palm_site] - target_pos), axis=1))
-        rot_err.append(np.asarray(E.orientation_distance(d.xquat[:, env._palm_body], target_quat)))
+        palm_pos, palm_quat = jax.vmap(env.palm_pose)(d)
+        pos_err.append(np.linalg.norm(np.asarray(palm_pos - target_pos), axis=1))
+        rot_err.append(np.asarray(E.orientation_distance(palm_quat, target_quat)))
     pos_err, rot_err = np.concatenate(pos_err), np.concatenate(rot_err)
     assert pos_err.max() < 0.002, pos_err.max()
     assert rot_err.max() < 0.02, rot_err.max()
