@@ -90,7 +90,12 @@ CTRL_DT = 1.0 / 30.0
 N_SUBSTEPS = 2
 SOLVER_ITERATIONS = 4
 SOLVER_LS_ITERATIONS = 8
-FRICTION = (1.0, 0.005, 0.0001)  # hand, object and table; MuJoCo takes the max of a pair
+FRICTION = (1.0, 0.005, 0.0001)
+# Semi-implicit Euler (joint damping integrated implicitly; the servos have no velocity gain, so nothing
+# else would be). MuJoCo 4.0.1's CPU implicitfast adds momentum to a ball that falls from the palm into
+# the fingers at this step (the velocity update disagrees with the solved acceleration; Euler, implicit
+# and MJX's implicitfast agree with it), and Euler is the cheaper step in MJX.
+INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER  # hand, object and table; MuJoCo takes the max of a pair
 
 # Object template: slots for a compound of primitives (env.py fills them per env).
 NUM_BOX_SLOTS = 2
@@ -237,6 +242,8 @@ def _add_table_and_object(spec: mujoco.MjSpec, num_boxes: int, num_capsules: int
     obj = world.add_body(name="object", pos=[0, 0, TABLE_TOP_Z + 0.05])
     obj.add_freejoint(name="object_joint")
     obj.mass = 0.1
+    obj.ipos = [0, 0, 0]  # the body frame is the centre of mass (unset, the compiler puts it at body pos)
+    obj.iquat = [1, 0, 0, 0]
     obj.inertia = [1e-4, 1e-4, 1e-4]
     obj.explicitinertial = True
     for i in range(num_boxes):
@@ -274,7 +281,7 @@ def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_S
     spec.modelname = "pregrasp_scene"
     spec.compiler.degree = False
     spec.option.timestep = CTRL_DT / N_SUBSTEPS
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.integrator = INTEGRATOR
     spec.option.iterations = SOLVER_ITERATIONS
     spec.option.ls_iterations = SOLVER_LS_ITERATIONS
     spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
