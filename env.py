@@ -154,6 +154,14 @@ def make_task_set(objects: list[ObjectGeometry], goal_object, goal_pos, goal_qua
         goal_joints=f32(np.reshape(goal_joints, (-1, NUM_FINGER_JOINTS))))
 
 
+def tasks_from_dataset(data, goal_mask=None, extra_objects: list[ObjectGeometry] = ()) -> TaskSet:
+    """A TaskSet from an assets.dataset.Dataset: all its objects and the goals where `goal_mask` holds
+    (default: all). `extra_objects` are appended after the data set's objects (with no goals)."""
+    goals = data.goals if goal_mask is None else data.select(goal_mask)
+    return make_task_set(list(data.objects) + list(extra_objects), goals["object_id"], goals["obj_pos"],
+                         goals["obj_quat"], goals["finger_joints"])
+
+
 @struct.dataclass
 class State:
     data: mjx.Data

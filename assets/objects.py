@@ -22,10 +22,14 @@ UNUSED_SIZE = 1e-4  # an unused slot: a speck at the centre of mass, inside the 
 
 @dataclasses.dataclass(frozen=True)
 class Part:
+    """One primitive of an object. A capsule's axis is its local z; `label` names the functional part it
+    belongs to ("body", "handle", "blade", ...); several primitives may share a label."""
+
     kind: str  # "box" | "capsule" | "sphere"
     size: tuple  # box: 3 half-extents; capsule: (radius, half-length); sphere: (radius,)
     pos: tuple = (0.0, 0.0, 0.0)
     quat: tuple = (1.0, 0.0, 0.0, 0.0)  # w, x, y, z (MuJoCo's order)
+    label: str = "body"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +38,7 @@ class ObjectGeometry:
 
     name: str
     category: str
+    parts: tuple  # of Part, in the object (centre-of-mass) frame
     boxes: tuple  # of (size(3), pos(3), quat(4))
     capsules: tuple  # of (size(2), pos(3), quat(4))
     mass: float  # at DENSITY
@@ -70,8 +75,13 @@ def farthest_point_sample(points: np.ndarray, k: int, seed: int = 0) -> np.ndarr
     return points[chosen]
 
 
-def make_object(name: str, category: str, parts: list[Part], seed: int = 0) -> ObjectGeometry:
-    """Builds an object from parts; its frame is moved to the centre of mass."""
+def make_object(name: str, category: str, parts: list[Part], seed: int = 0,
+                surface: trimesh.Trimesh | None = None) -> ObjectGeometry:
+    """Builds an object from parts; its frame is moved to the centre of mass (of the parts).
+
+    The point cloud and bounding box come from the parts' surface, or from `surface` (a mesh in the same
+    frame as the parts, e.g. the original of an imported object) when it is given.
+    """
     spec = mujoco.MjSpec()
     body = spec.worldbody.add_body(name="o")
     body.add_freejoint()
@@ -84,23 +94,33 @@ def make_object(name: str, category: str, parts: list[Part], seed: int = 0) -> O
         body.add_geom(type=gtype, size=size, pos=part.pos, quat=part.quat, density=DENSITY)
     model = spec.compile()
     com = model.body_ipos[1].copy()  # the compiler's centre of mass of the compound
+    shifted = [dataclasses.replace(p, pos=tuple(float(x) for x in np.asarray(p.pos) - com)) for p in parts]
+    if surface is None:
+        mesh = trimesh.util.concatenate([_mesh(p) for p in shifted])
+    else:
+        mesh = surface.copy()
+        mesh.apply_translation(-com)
+    dense, _ = trimesh.sample.sample_surface(mesh, 8 * NUM_POINTS, seed=seed)
+    return from_parts(name, category, shifted, points=farthest_point_sample(np.asarray(dense), NUM_POINTS, seed),
+                      mass=float(model.body_mass[1]), inertia=model.body_inertia[1], iquat=model.body_iquat[1],
+                      bbox=np.stack([mesh.bounds[0], mesh.bounds[1]]))
+
+
+def from_parts(name: str, category: str, parts, *, points, mass, inertia, iquat, bbox) -> ObjectGeometry:
+    """An ObjectGeometry from parts already in the centre-of-mass frame and precomputed mass data
+    (what a data set stores; `make_object` computes them)."""
     boxes, capsules = [], []
     for part in parts:
-        pos = np.asarray(part.pos, float) - com
+        pos, quat = np.asarray(part.pos, float), np.asarray(part.quat, float)
         if part.kind == "box":
-            boxes.append((np.asarray(part.size, float), pos, np.asarray(part.quat, float)))
+            boxes.append((np.asarray(part.size, float), pos, quat))
         else:
-            radius = part.size[0]
             half = part.size[1] if part.kind == "capsule" else 0.0
-            capsules.append((np.array([radius, half]), pos, np.asarray(part.quat, float)))
-    shifted = [dataclasses.replace(p, pos=tuple(np.asarray(p.pos) - com)) for p in parts]
-    mesh = trimesh.util.concatenate([_mesh(p) for p in shifted])
-    dense, _ = trimesh.sample.sample_surface(mesh, 8 * NUM_POINTS, seed=seed)
-    return ObjectGeometry(
-        name=name, category=category, boxes=tuple(boxes), capsules=tuple(capsules),
-        mass=float(model.body_mass[1]), inertia=model.body_inertia[1].copy(),
-        iquat=model.body_iquat[1].copy(), bbox=np.stack([mesh.bounds[0], mesh.bounds[1]]),
-        points=farthest_point_sample(np.asarray(dense), NUM_POINTS, seed).astype(np.float32))
+            capsules.append((np.array([part.size[0], half]), pos, quat))
+    return ObjectGeometry(name=name, category=category, parts=tuple(parts), boxes=tuple(boxes),
+                          capsules=tuple(capsules), mass=float(mass), inertia=np.array(inertia, float),
+                          iquat=np.array(iquat, float), bbox=np.array(bbox, float),
+                          points=np.asarray(points, np.float32))
 
 
 def primitive_objects() -> list[ObjectGeometry]:

@@ -21,10 +21,7 @@ Collision is filtered for speed (../shared/MJX_FACTS.md: collision is ~78% of an
 from __future__ import annotations
 
 import contextlib
-import os
 import pathlib
-import sys
-import tempfile
 import warnings
 
 import mujoco
@@ -95,7 +92,14 @@ FRICTION = (1.0, 0.005, 0.0001)
 # else would be). MuJoCo 4.0.1's CPU implicitfast adds momentum to a ball that falls from the palm into
 # the fingers at this step (the velocity update disagrees with the solved acceleration; Euler, implicit
 # and MJX's implicitfast agree with it), and Euler is the cheaper step in MJX.
-INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER  # hand, object and table; MuJoCo takes the max of a pair
+INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER
+# Elliptic friction cones: with pyramidal ones, grasps creep (a held knife turns 0.1-0.3 rad in 1 s) and about
+# half as many synthesised grasps pass the validity test of assets/grasps.py.
+CONE = mujoco.mjtCone.mjCONE_ELLIPTIC
+# Contact impedance of hand and object geoms. MuJoCo's default (dmax 0.95) lets a finger sink 5-10 mm into a
+# held object at this time step (a finger link is light, and the contact time constant is clamped to two
+# steps, 1/30 s); dmax 0.99 keeps grasp penetration near 1 mm (assets/grasps.py validates at 3 mm).
+CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # hand, object and table; MuJoCo takes the max of a pair
 
 # Object template: slots for a compound of primitives (env.py fills them per env).
 NUM_BOX_SLOTS = 2
@@ -151,30 +155,22 @@ def _add_arm(spec: mujoco.MjSpec) -> mujoco.MjsSite:
 
 @contextlib.contextmanager
 def _without_prefix_notice():
-    """Drops MuJoCo's notice that a spec was attached without a prefix (the hand file's names already
-    carry "robot0:"), which MuJoCo prints from C at attach and warns again at compile; the rest of
-    stderr passes through."""
+    """Drops MuJoCo's notice that a spec was attached without a prefix (the hand file's names already carry
+    "robot0:"), which MuJoCo issues from C at attach and warns again in Python; other MuJoCo warnings
+    raised meanwhile pass on as Python warnings."""
+    previous = mujoco.get_mju_user_warning()
+
+    def forward(message: str) -> None:
+        if "empty prefix" not in message:
+            warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
+
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*empty prefix.*")
+        mujoco.set_mju_user_warning(forward)
         try:
-            fd = sys.stderr.fileno()
-        except (AttributeError, OSError, ValueError):  # stderr is not a file (a notebook, say)
             yield
-            return
-        sys.stderr.flush()
-        saved = os.dup(fd)
-        with tempfile.TemporaryFile() as tmp:
-            os.dup2(tmp.fileno(), fd)
-            try:
-                yield
-            finally:
-                os.dup2(saved, fd)
-                os.close(saved)
-                tmp.seek(0)
-                kept = [line for line in tmp.read().decode(errors="replace").splitlines()
-                        if line.strip() and "empty prefix" not in line]
-                if kept:
-                    sys.stderr.write("\n".join(kept) + "\n")
+        finally:
+            mujoco.set_mju_user_warning(previous)
 
 
 def _add_hand(spec: mujoco.MjSpec, flange: mujoco.MjsSite) -> None:
@@ -186,11 +182,18 @@ def _add_hand(spec: mujoco.MjSpec, flange: mujoco.MjsSite) -> None:
         hand.delete(pair)
     for exclude in list(hand.excludes):
         hand.delete(exclude)
+    # Of the model's 44 limited tendons, only the four T_*J1c couple joints (a finger's distal joint to its
+    # middle one); the other 40 restate joint ranges more loosely than the joints' own limits and never
+    # engage, yet each would be a constraint row in every MJX step.
+    for tendon in list(hand.tendons):
+        if not tendon.name.endswith("J1c"):
+            hand.delete(tendon)
     for geom in hand.geoms:
         geom.margin = 0.0  # MJX rejects margins/gaps on several pairs
         geom.gap = 0.0
         geom.friction = FRICTION
         geom.condim = 3
+        geom.solimp = CONTACT_SOLIMP
         if geom.type == mujoco.mjtGeom.mjGEOM_MESH or geom.contype == 0 and geom.conaffinity == 0:
             geom.contype, geom.conaffinity = 0, 0
         elif geom.name.endswith("V_thbase") or geom.name.endswith("V_thhub"):
@@ -239,22 +242,39 @@ def _add_table_and_object(spec: mujoco.MjSpec, num_boxes: int, num_capsules: int
                        size=[0.025, 0.025, TABLE_CENTER[2] / 2],
                        pos=[sx * (TABLE_SIZE[0] / 2 - 0.05), sy * (TABLE_SIZE[1] / 2 - 0.05), TABLE_CENTER[2] / 2],
                        contype=0, conaffinity=0, rgba=[0.5, 0.4, 0.3, 1])
-    obj = world.add_body(name="object", pos=[0, 0, TABLE_TOP_Z + 0.05])
+    _add_object(world, [TABLE_CENTER[0], TABLE_CENTER[1], TABLE_TOP_Z + 0.05], num_boxes, num_capsules)
+
+
+def _add_object(parent: mujoco.MjsBody, pos, num_boxes: int, num_capsules: int, parts=None, mass=0.1,
+                inertia=(1e-4, 1e-4, 1e-4), iquat=(1, 0, 0, 0)) -> mujoco.MjsBody:
+    """The free object body: a template of slots (num_boxes boxes, then num_capsules capsules) that env.py
+    fills per env, or, when `parts` (assets.objects.Part, centre-of-mass frame) are given, exactly those
+    primitives (CPU models for grasp validation and rendering)."""
+    obj = parent.add_body(name="object", pos=pos)
     obj.add_freejoint(name="object_joint")
-    obj.mass = 0.1
+    obj.mass = mass
     obj.ipos = [0, 0, 0]  # the body frame is the centre of mass (unset, the compiler puts it at body pos)
-    obj.iquat = [1, 0, 0, 0]
-    obj.inertia = [1e-4, 1e-4, 1e-4]
+    obj.iquat = iquat
+    obj.inertia = inertia
     obj.explicitinertial = True
-    for i in range(num_boxes):
-        obj.add_geom(name=f"object_box{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, 0.02],
-                     contype=OBJECT_BITS[0], conaffinity=OBJECT_BITS[1], friction=FRICTION, condim=3,
-                     rgba=[0.85, 0.35, 0.25, 1], mass=0)
-    for i in range(num_capsules):
-        obj.add_geom(name=f"object_capsule{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.02, 0.02, 0],
-                     contype=OBJECT_BITS[0], conaffinity=OBJECT_BITS[1], friction=FRICTION, condim=3,
-                     rgba=[0.25, 0.45, 0.85, 1], mass=0)
+    common = dict(contype=OBJECT_BITS[0], conaffinity=OBJECT_BITS[1], friction=FRICTION, condim=3, mass=0,
+                  solimp=CONTACT_SOLIMP)
+    if parts is None:
+        for i in range(num_boxes):
+            obj.add_geom(name=f"object_box{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, 0.02],
+                         rgba=[0.85, 0.35, 0.25, 1], **common)
+        for i in range(num_capsules):
+            obj.add_geom(name=f"object_capsule{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.02, 0.02, 0],
+                         rgba=[0.25, 0.45, 0.85, 1], **common)
+    else:
+        kinds = {"box": mujoco.mjtGeom.mjGEOM_BOX, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+                 "sphere": mujoco.mjtGeom.mjGEOM_SPHERE}
+        for i, part in enumerate(parts):
+            size = list(part.size) + [0.0] * (3 - len(part.size))
+            obj.add_geom(name=f"object_part{i}", type=kinds[part.kind], size=size, pos=part.pos, quat=part.quat,
+                         rgba=[0.85, 0.35, 0.25, 1] if part.kind == "box" else [0.25, 0.45, 0.85, 1], **common)
     obj.add_site(name="object_center", size=[0.005, 0.005, 0.005], group=3)
+    return obj
 
 
 def _add_actuators(spec: mujoco.MjSpec) -> None:
@@ -277,14 +297,24 @@ def _add_actuators(spec: mujoco.MjSpec) -> None:
 
 def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS) -> mujoco.MjSpec:
     """The whole scene as an MjSpec (arm, hand, table, object template with the given slot counts)."""
+    spec = _new_spec("pregrasp_scene")
+    flange = _add_arm(spec)
+    _add_hand(spec, flange)
+    _add_table_and_object(spec, num_boxes, num_capsules)
+    _add_actuators(spec)
+    return spec
+
+
+def _new_spec(name: str) -> mujoco.MjSpec:
+    """An empty spec with the scene's physics options, light and camera."""
     spec = mujoco.MjSpec()
-    spec.modelname = "pregrasp_scene"
+    spec.modelname = name
     spec.compiler.degree = False
     spec.option.timestep = CTRL_DT / N_SUBSTEPS
     spec.option.integrator = INTEGRATOR
     spec.option.iterations = SOLVER_ITERATIONS
     spec.option.ls_iterations = SOLVER_LS_ITERATIONS
-    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.cone = CONE
     spec.stat.extent = 1.5
     spec.stat.center = [0, 0, 0.4]
     spec.visual.global_.offwidth = 1280
@@ -292,10 +322,6 @@ def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_S
     spec.worldbody.add_light(name="sun", pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                              diffuse=[0.8, 0.8, 0.8], ambient=[0.3, 0.3, 0.3])
     spec.worldbody.add_camera(name="front", pos=[1.4, -1.2, 1.1], xyaxes=[0.65, 0.76, 0, -0.35, 0.3, 0.89])
-    flange = _add_arm(spec)
-    _add_hand(spec, flange)
-    _add_table_and_object(spec, num_boxes, num_capsules)
-    _add_actuators(spec)
     return spec
 
 
@@ -343,3 +369,34 @@ def build_model(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_
     spec.add_key(name="home", qpos=qpos, ctrl=np.concatenate([qpos[:6], np.zeros(model.nu - 6)]))
     with _without_prefix_notice():
         return spec.compile()
+
+
+def build_grasp_model(obj) -> mujoco.MjModel:
+    """A CPU model for grasp synthesis and validation: the ShadowHand alone, its forearm fixed with the
+    palm frame at the world origin (wrist joints at zero), and `obj` (assets.objects.ObjectGeometry) as a
+    free body made of exactly its primitives. Collision bits, friction, solver and time step are the
+    scene's, so a grasp that holds here is judged on the env's contact model. Gravity is the caller's
+    to set (model.opt.gravity)."""
+    spec = _new_spec("grasp_" + obj.name)
+    spec.worldbody.add_camera(name="palm_view", pos=[0.0, -0.45, 0.1], xyaxes=[1, 0, 0, 0, 0, 1])
+    mount = spec.worldbody.add_site(name="hand_mount", pos=[0, 0, 0])
+    _add_hand(spec, mount)
+    _add_object(spec.worldbody, [0, 0, 0], 0, 0, parts=obj.parts, mass=obj.mass, inertia=obj.inertia,
+                iquat=obj.iquat)
+    with _without_prefix_notice():
+        model = spec.compile()
+    # move the forearm so that the palm frame (wrist joints at zero) is the world frame
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    palm = model.site("palm").id
+    rot = data.site_xmat[palm].reshape(3, 3)
+    forearm = model.body(HAND_PREFIX + "forearm").id
+    root = model.body_rootid[forearm]
+    inv_pos, inv_quat, quat = np.zeros(3), np.zeros(4), np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rot.ravel())
+    mujoco.mju_negPose(inv_pos, inv_quat, data.site_xpos[palm], quat)
+    # the root body's current world pose is (body_pos, body_quat); compose the palm's inverse onto it
+    new_pos, new_quat = np.zeros(3), np.zeros(4)
+    mujoco.mju_mulPose(new_pos, new_quat, inv_pos, inv_quat, model.body_pos[root], model.body_quat[root])
+    model.body_pos[root], model.body_quat[root] = new_pos, new_quat
+    return model

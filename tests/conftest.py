@@ -7,6 +7,7 @@ between runs.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pathlib
 
@@ -19,18 +20,37 @@ jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_C
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 import env as E  # noqa: E402
-from assets import objects  # noqa: E402
+from assets import build, dataset, objects  # noqa: E402
 
 BATCH = 4  # every batched test uses this many envs, so that one compiled program serves all
+NUM_PRIMITIVES = len(objects.primitive_objects())  # goals 0..5: placeholders on the primitive objects
+
+_SOURCES = ["assets/build.py", "assets/dataset.py", "assets/grasps.py", "assets/object_set.py", "assets/objects.py",
+            "assets/scene.py"]
 
 
 @pytest.fixture(scope="session")
-def tasks():
-    objs = objects.primitive_objects()
-    g = len(objs)
-    # placeholder goals (one per object) for physics tests; goal-driven tests build their own
-    return E.make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
-                           np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
+def tiny_data() -> dataset.Dataset:
+    """The `tiny` preset, built once per version of the code that makes it (cached under .test_cache/)."""
+    digest = hashlib.sha256(b"".join((ROOT / f).read_bytes() for f in _SOURCES)).hexdigest()[:16]
+    root = ROOT / ".test_cache" / f"tiny-{digest}"
+    if not (root / "meta.json").exists():
+        build.build("tiny", root, workers=2, progress=False)
+    return dataset.load(root)
+
+
+@pytest.fixture(scope="session")
+def tasks(tiny_data):
+    """The primitive objects with one placeholder goal each (goals 0..5, for physics tests), then the tiny
+    data set's objects and validated goals (goals 6..)."""
+    prims = objects.primitive_objects()
+    g = len(prims)
+    goals = tiny_data.goals
+    return E.make_task_set(
+        prims + list(tiny_data.objects), np.concatenate([np.arange(g), goals["object_id"] + g]),
+        np.concatenate([np.tile([0.0, -0.05, 0.07], (g, 1)), goals["obj_pos"]]),
+        np.concatenate([np.tile([1.0, 0, 0, 0], (g, 1)), goals["obj_quat"]]),
+        np.concatenate([np.zeros((g, 18)), goals["finger_joints"]]))
 
 
 @pytest.fixture(scope="session")

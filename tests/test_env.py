@@ -152,3 +152,53 @@ def test_bad_arguments_get_one_clear_error(env, tasks):
         E.make_task_set([], [], np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 18)))
     with pytest.raises(ValueError, match="reward"):
         E.PregraspEnv(tasks, E.EnvConfig(reward="max"), mj_model=env.mj_model)
+
+
+def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
+    """A validated goal, set up exactly: the hand at the goal's joints and the object at the goal's pose
+    w.r.t. the palm give distances of about zero and success; with the table removed, the grasp (servos at
+    the goal's hold targets) holds the object for 1 s of MJX simulation with the arm at its start pose."""
+    from conftest import NUM_PRIMITIVES
+
+    n = min(BATCH, tiny_data.num_goals)
+    assert n >= 1, "the tiny data set has no goals"
+    goal_ids = np.arange(n) % tiny_data.num_goals
+    pick = lambda a: jnp.asarray(np.resize(a[goal_ids], (BATCH, *a.shape[1:])))  # noqa: E731
+    hand_joints, hold = pick(tiny_data.goals["hand_joints"]), pick(tiny_data.goals["hold_ctrl"])
+    obj = tiny_data.goals["object_id"][np.resize(goal_ids, BATCH)]
+    mass = jnp.asarray(np.clip([tiny_data.objects[o].mass for o in obj], 0.05, 0.5), jnp.float32)
+    state = fns["reset"](_keys(7), jnp.asarray(np.resize(goal_ids, BATCH) + NUM_PRIMITIVES))
+    table = np.array([env.mj_model.geom("table").id, env.mj_model.geom("table_plane").id])
+
+    @jax.jit
+    @jax.vmap
+    def place_and_hold(state, hand_joints, hold, mass):
+        state = state.replace(info=dict(state.info, mass=mass))
+        qpos = state.data.qpos.at[env._hand_qpos].set(hand_joints)
+        state = env.set_state(state, qpos)  # forward kinematics: the palm where the goal's wrist puts it
+        palm_pos, palm_quat = env.palm_pose(state.data)
+        goal_pos, goal_quat, _ = env._goal(state.info["goal"])
+        obj_pos = palm_pos + E.quat_to_mat(palm_quat) @ goal_pos
+        qpos = qpos.at[env._obj_qpos:env._obj_qpos + 7].set(jnp.concatenate([obj_pos, E.quat_mul(palm_quat, goal_quat)]))
+        placed = env.set_state(state, qpos)
+        model = env.physics_model(state.info["object"], mass)
+        model = model.replace(geom_contype=model.geom_contype.at[table].set(0),
+                              geom_conaffinity=model.geom_conaffinity.at[table].set(0))
+        data = placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold]))
+        steps = int(round(1.0 / model.opt.timestep))
+        data = jax.lax.fori_loop(0, steps, lambda _, d: E.mjx.step(model, d), data)
+        data = E.mjx.forward(model, data)
+        rel0 = env.to_palm(placed.data, *env.object_pose(placed.data))
+        rel1 = env.to_palm(data, *env.object_pose(data))
+        drift = (jnp.linalg.norm(rel1[0] - rel0[0]), E.orientation_distance(rel1[1], rel0[1]))
+        return placed.metrics, drift
+
+    metrics, (drift_pos, drift_rot) = place_and_hold(state, hand_joints, hold, mass)
+    np.testing.assert_array_less(np.asarray(metrics["dist/pos"]), 1e-4)
+    np.testing.assert_array_less(np.asarray(metrics["dist/ori"]), 1e-3)
+    np.testing.assert_array_less(np.asarray(metrics["dist/joint"]), 1e-4)
+    success = E.is_success(metrics["dist/pos"], metrics["dist/ori"], metrics["dist/joint"])
+    assert np.all(np.asarray(success))
+    print("MJX hold drift (m, rad):", np.asarray(drift_pos).round(4), np.asarray(drift_rot).round(3))
+    np.testing.assert_array_less(np.asarray(drift_pos), 0.01)
+    np.testing.assert_array_less(np.asarray(drift_rot), 0.1)

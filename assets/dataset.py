@@ -1,0 +1,236 @@
+"""The data set on disk: objects and validated functional grasp goals.
+
+Layout of a data set directory (schema version `SCHEMA_VERSION`):
+
+    DIR/meta.json      counts, categories, preset, seed, generator and schema versions
+    DIR/objects.json   one record per object: name, category, instance, split, parts (kind, size, pos,
+                       quat, label) in the object frame, whose origin is the centre of mass
+    DIR/objects.npz    per-object arrays, in objects.json's order: points (O, 512, 3) in the object frame,
+                       mass (O,) at 1000 kg/m^3, inertia (O, 3), iquat (O, 4), bbox (O, 2, 3)
+    DIR/goals.npz      per-goal arrays, GOAL_FIELDS below
+    DIR/clusters.npz   (added by cluster_ae.py) per-goal cluster labels
+
+Conventions: quaternions are (w, x, y, z); the goal's object pose is the object frame (centre of mass)
+expressed in the palm frame (assets/scene.py: the ShadowHand palm body; z along the fingers, -y the palm
+normal).
+
+Every file is written to a temporary name in the same directory and renamed into place, meta.json
+last: a directory without meta.json is not a data set, and a killed build leaves nothing that looks
+complete. `load` checks the schema version, the fields and their shapes, and names the file and the
+problem when something is wrong.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import pathlib
+import tempfile
+
+import numpy as np
+
+from assets import objects as objects_lib
+from assets import scene
+
+SCHEMA_VERSION = 1
+INTENTS = ("use", "hold", "lift_up", "hand_over")  # OakInk's intents (PAPER_NOTES.md "Data in the paper")
+NUM_HAND_POINTS = 512
+
+# name -> (dtype, trailing shape); the leading axis is the goal index.
+GOAL_FIELDS = {
+    "object_id": (np.int32, ()),  # index into objects.json
+    "intent": (np.int32, ()),  # index into INTENTS
+    "part": (np.str_, ()),  # label of the part the grasp is on
+    "obj_pos": (np.float32, (3,)),  # object centre of mass in the palm frame (m)
+    "obj_quat": (np.float32, (4,)),  # object orientation in the palm frame (w, x, y, z)
+    "finger_joints": (np.float32, (len(scene.FINGER_JOINTS),)),  # the 18 actuated finger joints
+    "hand_joints": (np.float32, (len(scene.HAND_JOINTS),)),  # all 24 hand joints, scene.HAND_JOINTS order
+    "hold_ctrl": (np.float32, (len(scene.HAND_ACTUATED),)),  # hand servo targets that hold the grasp
+    "hand_points": (np.float32, (NUM_HAND_POINTS, 3)),  # hand surface samples at the grasp, palm frame
+}
+OBJECT_ARRAYS = {
+    "points": (np.float32, (objects_lib.NUM_POINTS, 3)),
+    "mass": (np.float32, ()),
+    "inertia": (np.float32, (3,)),
+    "iquat": (np.float32, (4,)),
+    "bbox": (np.float32, (2, 3)),
+}
+
+
+class DatasetError(ValueError):
+    """A data set file is missing, malformed, truncated or of another schema version."""
+
+
+@dataclasses.dataclass
+class Dataset:
+    """A loaded data set: objects (with their split) and goals as numpy arrays."""
+
+    root: pathlib.Path
+    meta: dict
+    objects: list[objects_lib.ObjectGeometry]
+    object_split: np.ndarray  # (O,) "train" | "test"
+    object_instance: np.ndarray  # (O,) int, the instance number within its category
+    goals: dict[str, np.ndarray]
+
+    @property
+    def num_goals(self) -> int:
+        return len(self.goals["object_id"])
+
+    def goal_split(self) -> np.ndarray:
+        """(G,) "train" | "test": a goal belongs to its object's split."""
+        return self.object_split[self.goals["object_id"]]
+
+    def select(self, mask) -> dict[str, np.ndarray]:
+        """The goals where `mask` (G,) holds."""
+        return {k: v[mask] for k, v in self.goals.items()}
+
+
+# ------------------------------------------------------------------------------------------------------
+# Writing
+
+
+@contextlib.contextmanager
+def _atomic_path(path: pathlib.Path):
+    """Yields a temporary path beside `path`; renames it onto `path` only if the block succeeds."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        yield pathlib.Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: pathlib.Path, obj) -> None:
+    with _atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=1))
+
+
+def write_npz(path: pathlib.Path, arrays: dict[str, np.ndarray]) -> None:
+    with _atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def check_goals(goals: dict[str, np.ndarray], where: str = "goals") -> None:
+    """Raises DatasetError unless `goals` has exactly GOAL_FIELDS with matching lengths and shapes."""
+    missing = set(GOAL_FIELDS) - set(goals)
+    if missing:
+        raise DatasetError(f"{where}: missing fields {sorted(missing)}; rebuild the data set")
+    n = len(goals["object_id"])
+    for name, (dtype, shape) in GOAL_FIELDS.items():
+        arr = goals[name]
+        if arr.shape != (n, *shape):
+            raise DatasetError(f"{where}: field {name!r} has shape {arr.shape}, expected {(n, *shape)}; "
+                               "the file is truncated or from another generator; rebuild the data set")
+        if dtype is not np.str_ and not np.all(np.isfinite(arr)):
+            raise DatasetError(f"{where}: field {name!r} holds non-finite values; rebuild the data set")
+
+
+def _object_record(obj: objects_lib.ObjectGeometry, instance: int, split: str) -> dict:
+    return {"name": obj.name, "category": obj.category, "instance": int(instance), "split": split,
+            "parts": [{"kind": p.kind, "size": [float(x) for x in p.size], "pos": [float(x) for x in p.pos],
+                       "quat": [float(x) for x in p.quat], "label": p.label} for p in obj.parts]}
+
+
+def save(root, objs: list[objects_lib.ObjectGeometry], instances, splits, goals: dict[str, np.ndarray],
+         meta: dict) -> pathlib.Path:
+    """Writes a data set to `root` (created if needed); meta.json goes last."""
+    root = pathlib.Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    check_goals(goals)
+    with contextlib.suppress(FileNotFoundError):
+        (root / "meta.json").unlink()  # an overwrite in progress is not a data set
+    write_json(root / "objects.json", [_object_record(o, i, s) for o, i, s in zip(objs, instances, splits,
+                                                                                   strict=True)])
+    write_npz(root / "objects.npz", {
+        "points": np.stack([o.points for o in objs]).astype(np.float32),
+        "mass": np.array([o.mass for o in objs], np.float32),
+        "inertia": np.stack([o.inertia for o in objs]).astype(np.float32),
+        "iquat": np.stack([o.iquat for o in objs]).astype(np.float32),
+        "bbox": np.stack([o.bbox for o in objs]).astype(np.float32)})
+    write_npz(root / "goals.npz", {k: np.asarray(goals[k], GOAL_FIELDS[k][0]) for k in GOAL_FIELDS})
+    meta = dict(meta, schema_version=SCHEMA_VERSION, num_objects=len(objs), num_goals=len(goals["object_id"]))
+    write_json(root / "meta.json", meta)
+    return root
+
+
+# ------------------------------------------------------------------------------------------------------
+# Reading
+
+
+def _read_npz(path: pathlib.Path, fields: dict, count: int | None) -> dict[str, np.ndarray]:
+    if not path.exists():
+        raise DatasetError(f"{path} is missing; rebuild the data set (python -m assets --out {path.parent})")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError, OSError ...
+        raise DatasetError(f"{path} cannot be read ({type(e).__name__}: {e}); it is truncated or corrupt; "
+                           f"rebuild the data set (python -m assets --out {path.parent})") from e
+    for name, (_, shape) in fields.items():
+        if name not in arrays:
+            raise DatasetError(f"{path}: missing array {name!r}; rebuild the data set")
+        n = count if count is not None else len(arrays[name])
+        if arrays[name].shape != (n, *shape):
+            raise DatasetError(f"{path}: array {name!r} has shape {arrays[name].shape}, expected {(n, *shape)}; "
+                               "rebuild the data set")
+    return arrays
+
+
+def load(root) -> Dataset:
+    """Loads and validates a data set directory written by `save`."""
+    root = pathlib.Path(root)
+    meta_path = root / "meta.json"
+    if not meta_path.exists():
+        raise DatasetError(f"{root} is not a data set (no meta.json; a build may have been interrupted); "
+                           f"build it with: python -m assets --out {root}")
+    try:
+        meta = json.loads(meta_path.read_text())
+        records = json.loads((root / "objects.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{root}: meta.json or objects.json cannot be read ({e}); rebuild the data set") from e
+    if meta.get("schema_version") != SCHEMA_VERSION:
+        raise DatasetError(f"{meta_path}: schema version {meta.get('schema_version')!r}, this code reads "
+                           f"{SCHEMA_VERSION}; rebuild the data set with this version")
+    arrays = _read_npz(root / "objects.npz", OBJECT_ARRAYS, len(records))
+    goals = _read_npz(root / "goals.npz", {k: (None, v[1]) for k, v in GOAL_FIELDS.items()}, None)
+    check_goals(goals, str(root / "goals.npz"))
+    if len(goals["object_id"]) and (goals["object_id"].min() < 0 or goals["object_id"].max() >= len(records)):
+        raise DatasetError(f"{root / 'goals.npz'}: a goal names an object outside objects.json; rebuild")
+    objs = []
+    for i, rec in enumerate(records):
+        parts = [objects_lib.Part(p["kind"], tuple(p["size"]), tuple(p["pos"]), tuple(p["quat"]), p["label"])
+                 for p in rec["parts"]]
+        objs.append(objects_lib.from_parts(rec["name"], rec["category"], parts, points=arrays["points"][i],
+                                           mass=float(arrays["mass"][i]), inertia=arrays["inertia"][i],
+                                           iquat=arrays["iquat"][i], bbox=arrays["bbox"][i]))
+    return Dataset(root=root, meta=meta, objects=objs, object_split=np.array([r["split"] for r in records]),
+                   object_instance=np.array([r["instance"] for r in records]), goals=goals)
+
+
+def split_objects(categories: list[str], seed: int, min_instances: int = 10) -> np.ndarray:
+    """Stratified train/test split by object instance: 70/30 within each category that has at least
+    `min_instances` objects, 50/50 within the others (the paper gives no cut-off; this is ours).
+    Every category with two or more objects gets at least one of each; a lone object goes to train."""
+    rng = np.random.default_rng(seed)
+    categories = np.asarray(categories)
+    split = np.empty(len(categories), dtype="<U5")
+    for cat in np.unique(categories):
+        idx = np.flatnonzero(categories == cat)
+        rng.shuffle(idx)
+        frac = 0.7 if len(idx) >= min_instances else 0.5
+        n_train = int(round(frac * len(idx)))
+        if len(idx) >= 2:
+            n_train = min(max(n_train, 1), len(idx) - 1)
+        else:
+            n_train = 1  # a category's only object trains
+        split[idx[:n_train]] = "train"
+        split[idx[n_train:]] = "test"
+    return split
