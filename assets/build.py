@@ -151,6 +151,7 @@ def ensure(preset: str = "default", root: str | os.PathLike | None = None) -> da
     """Loads a preset's data set, building it first if it is missing (the main job's default data)."""
     path = pathlib.Path(root) if root is not None else default_root(preset)
     if not (path / "meta.json").exists():
-        print(f"data set {path} not found; building preset {preset!r} (python -m assets --preset {preset} --out {path})")
+        print(f"data set {path} not found; building preset {preset!r} "
+              f"(python -m assets --preset {preset} --out {path})")
         build(preset, path)
     return dataset.load(path)

@@ -17,11 +17,12 @@ import time
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import tyro
 
 import env as E
-from assets import objects
+from assets import build, objects
 
 
 @dataclasses.dataclass
@@ -38,14 +39,26 @@ class Args:
     """Physics steps per control step."""
     out: str = "results/env_speed.jsonl"
     """Where rows are appended ('' to skip)."""
+    cone: str = "elliptic"
+    """Friction cone: elliptic (the scene's) or pyramidal (cheaper, grasps creep; for comparison)."""
+    data: str = "primitives"
+    """Objects and goals: 'primitives' (six plain shapes, nothing to build), a preset (tiny, default, paper:
+    built if missing) or a data set directory."""
 
 
 def main(args: Args) -> None:
-    objs = objects.primitive_objects()
-    g = len(objs)
-    tasks = E.make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
-                            np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
-    env = E.PregraspEnv(tasks, E.EnvConfig(impl=args.impl, num_substeps=args.substeps))
+    if args.data == "primitives":
+        objs = objects.primitive_objects()
+        g = len(objs)
+        tasks = E.make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
+                                np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
+    else:
+        preset = args.data if args.data in build.PRESETS else "default"
+        tasks = E.tasks_from_dataset(build.ensure(preset, None if args.data in build.PRESETS else args.data))
+    model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1])
+    cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
+    model.opt.cone = cones[args.cone]
+    env = E.PregraspEnv(tasks, E.EnvConfig(impl=args.impl, num_substeps=args.substeps), mj_model=model)
     device = jax.devices()[0]
     rows = []
     for batch in args.batch:
@@ -67,7 +80,8 @@ def main(args: Args) -> None:
             state = rollout(state, jax.random.PRNGKey(3 + r))
         jax.block_until_ready(state)
         elapsed = time.time() - t
-        row = dict(benchmark="env_speed", batch=batch, impl=args.impl, substeps=args.substeps,
+        row = dict(benchmark="env_speed", batch=batch, impl=args.impl, substeps=args.substeps, cone=args.cone,
+                   data=args.data,
                    control_steps_per_s=round(batch * args.steps * args.repeats / elapsed),
                    warmup_s=round(compile_s, 1), finite=bool(jnp.all(jnp.isfinite(state.obs["teacher"]))),
                    nan_resets=int(state.info["nan_resets"].sum()), device=device.device_kind,

@@ -61,7 +61,7 @@ def test_ik_reaches_commanded_palm_pose(env, fns):
     rng = np.random.default_rng(0)
     pos_err, rot_err = [], []
     for trial in range(100 // BATCH):
-        state = fns["reset"](_keys(100 + trial))
+        state = fns["reset"](_keys(100 + trial), jnp.array([0, 2, 0, 2]))  # block and ball: well clear of the hand
         move = rng.uniform(-1, 1, (BATCH, 3))
         move *= rng.uniform(0, 0.01, (BATCH, 1)) / np.linalg.norm(move, axis=1, keepdims=True)
         turn = rng.uniform(-1, 1, (BATCH, 3))
@@ -179,13 +179,15 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
         palm_pos, palm_quat = env.palm_pose(state.data)
         goal_pos, goal_quat, _ = env._goal(state.info["goal"])
         obj_pos = palm_pos + E.quat_to_mat(palm_quat) @ goal_pos
-        qpos = qpos.at[env._obj_qpos:env._obj_qpos + 7].set(jnp.concatenate([obj_pos, E.quat_mul(palm_quat, goal_quat)]))
+        obj_qpos = jnp.concatenate([obj_pos, E.quat_mul(palm_quat, goal_quat)])
+        qpos = qpos.at[env._obj_qpos:env._obj_qpos + 7].set(obj_qpos)
         placed = env.set_state(state, qpos)
         model = env.physics_model(state.info["object"], mass)
-        model = model.replace(geom_contype=model.geom_contype.at[table].set(0),
-                              geom_conaffinity=model.geom_conaffinity.at[table].set(0))
+        # the table (box and plane) moved 10 m down: MJX fixes the colliding pairs, and so the data's sizes,
+        # when it traces, so the table is taken out of reach rather than out of the model
+        model = model.replace(geom_pos=model.geom_pos.at[table, 2].add(-10.0))
         data = placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold]))
-        steps = int(round(1.0 / model.opt.timestep))
+        steps = int(round(1.0 / env.mj_model.opt.timestep))
         data = jax.lax.fori_loop(0, steps, lambda _, d: E.mjx.step(model, d), data)
         data = E.mjx.forward(model, data)
         rel0 = env.to_palm(placed.data, *env.object_pose(placed.data))

@@ -1,0 +1,588 @@
+"""Real meshes (OakInk, YCB, scans) as objects of the same kind as the procedural ones.
+
+The batched simulator holds every object in one fixed template of geom slots (assets/scene.py:
+`NUM_BOX_SLOTS` boxes and `NUM_CAPSULE_SLOTS` capsules, a sphere being a capsule of zero half-length),
+so a mesh has to become a compound of at most that many primitives. The method, per file:
+
+1. Load with trimesh, apply `scale` (the file's unit to metres) and check that the longest side is
+   between `MIN_SIDE` and `MAX_SIDE`; otherwise the error names the file and a scale that would fit (a
+   mesh in millimetres read as metres is 1000 times too large). Recentre on the bounding-box centre.
+2. Split into convex parts with CoACD (`coacd` on PyPI), at most `DecompositionConfig.max_hulls`
+   of them. Without coacd the whole mesh's convex hull is the one part (with a warning).
+3. Fit every part with the best box, capsule and sphere: candidates from the part's minimum-volume
+   oriented bounding box and its principal axis, with radii at quantiles of the surface points' distance
+   to the axis or centre. A candidate's score is the symmetric mean surface distance between it and the
+   part: part surface samples to the primitive (its exact signed distance function) and primitive
+   surface samples to the part (the distance to the part's face planes). The first term alone, which is
+   cheaper, picks the few candidates of each kind that are scored both ways.
+4. Meet the slot budget: merge the pair of parts whose joint convex hull adds the least volume (the
+   most adjacent / smallest pair) until the parts are no more than the slots, and on down to one part.
+   Every level with few enough parts gets the kinds that fit the budget with the least area-weighted
+   fit error (an exhaustive search over 3 kinds per part, a few hundred assignments); the level whose
+   compound is closest to the original mesh wins.
+5. `make_object` builds the object from the primitives (frame at their centre of mass, mass at 1000
+   kg/m^3; MuJoCo adds up the primitives' masses, so an overlap counts twice) with its point cloud
+   sampled from the original mesh. A `FitReport` gives each primitive's kind and size and the
+   compound's error: mean, 95th-percentile and max surface distance to the original mesh (both
+   directions pooled; point-triangle distances, computed without rtree), the volume ratio, and the
+   ratio of the volume that the mass is made of.
+
+`import_folder` does this for a directory tree, the category being the subfolder name or taken from a
+mapping. The CLI prints the fit table:
+
+    python -m assets.mesh_import DIR --scale 1.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import itertools
+import math
+import pathlib
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from typing import Literal
+
+import mujoco
+import numpy as np
+import trimesh
+import tyro
+from scipy.spatial import cKDTree
+
+from assets import objects, scene
+
+try:
+    import coacd
+except ImportError:  # optional (the `mesh` extra); without it every mesh is one convex hull
+    coacd = None
+
+MESH_SUFFIXES = (".obj", ".stl", ".ply")
+MIN_SIDE, MAX_SIDE = 0.02, 0.50  # m, the longest side of a graspable object (2 cm to 50 cm)
+TYPICAL_SIDE = math.sqrt(MIN_SIDE * MAX_SIDE)  # m, what a suggested scale aims at
+UNIT_NAMES = {1e-3: "millimetres", 1e-2: "centimetres", 1e-1: "decimetres", 1.0: "metres"}
+NEAR_RANGE = math.sqrt(10.0)  # a side within this factor of the range is more likely an odd object than a wrong unit
+
+KINDS = ("box", "capsule", "sphere")
+SLOT_BUDGET = {"box": scene.NUM_BOX_SLOTS, "round": scene.NUM_CAPSULE_SLOTS}  # capsules and spheres share
+MAX_PARTS = scene.NUM_BOX_SLOTS + scene.NUM_CAPSULE_SLOTS
+
+# Fitting candidates (step 3).
+RADIUS_QUANTILES = (0.5, 0.75, 0.9, 1.0)  # of the surface points' distance to a capsule axis / sphere centre
+CAP_SHRINK = (0.0, 0.5, 1.0)  # capsule half-length = axial half-extent - CAP_SHRINK * radius
+BOX_SCALES = (1.0, 0.95, 0.9)  # of the oriented bounding box: a box a little inside can fit a round part better
+NUM_RESCORED = 4  # best candidates per kind by the one-way distance that are scored both ways
+
+# Sample counts. Fitting compares many candidates on few samples, with the same random stream for all
+# (common random numbers, so that scores differ by the shapes, not by the draws); the report uses more.
+NUM_FIT_SAMPLES = 1000
+NUM_LEVEL_SAMPLES = 2000  # per surface, when choosing among merge levels
+NUM_REPORT_SAMPLES = 8192  # per surface, for the report
+NUM_VOLUME_SAMPLES = 100_000  # Monte Carlo points for the volume of the union of primitives
+NUM_CANDIDATE_TRIANGLES = 8  # nearest dense samples whose triangles are searched for the exact distance
+DENSE_SPACING = 0.5e-3  # m between dense samples of a mesh, for that search (so a miss costs at most about this)
+MAX_DENSE_SAMPLES = 200_000  # ... but no more samples than this (a 50 cm object's surface is far larger)
+MIN_PART_VOLUME = 1e-9  # m^3 (1 mm^3): a decomposition part below this is a sliver, dropped
+INSIDE_TOL = 1e-6  # m: a sample deeper than this inside another primitive is not on the compound's surface
+M_TO_MM = 1000.0
+
+
+class MeshImportError(ValueError):
+    """A mesh file that cannot become an object; the message names the file and what to do."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DecompositionConfig:
+    """CoACD's settings (its defaults, https://github.com/SarahWeiii/CoACD) and the cap on the hulls."""
+
+    threshold: float = 0.05
+    """CoACD's concavity threshold (0.01-1): lower gives more, tighter hulls."""
+    max_hulls: int = 8
+    """At most this many hulls (CoACD merges down to it); step 4 merges further, to the slot budget."""
+    preprocess_resolution: int = 50
+    """Voxel resolution of CoACD's manifold remeshing."""
+    resolution: int = 2000
+    """Samples per hull for CoACD's concavity."""
+    mcts_nodes: int = 20
+    mcts_iterations: int = 150
+    mcts_max_depth: int = 3
+    seed: int = 0
+
+
+# A coarser search, about 4x faster than the defaults on a mug (tests, quick looks at a folder).
+FAST_DECOMPOSITION = DecompositionConfig(preprocess_resolution=30, resolution=1000, mcts_nodes=10,
+                                         mcts_iterations=60, mcts_max_depth=2)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitReport:
+    """How well one imported object's primitives match its mesh. Lengths in mm, positions in the object's
+    (centre-of-mass) frame."""
+
+    name: str
+    category: str
+    file: str
+    scale: float
+    decomposition: str  # "coacd X.Y.Z" or "convex hull"
+    num_hulls: int  # convex parts before merging
+    parts: tuple  # of dict(kind, size_mm, pos_mm, fit_mm: that part's symmetric mean distance to its hull)
+    mean_mm: float  # surface distance compound <-> mesh, both directions pooled
+    p95_mm: float
+    max_mm: float
+    # union of primitives / mesh volume; None when the mesh does not enclose a volume (not watertight).
+    # The mesh volume is trimesh's, by the divergence theorem: overlapping closed components count twice.
+    volume_ratio: float | None
+    mass_volume_ratio: float | None  # sum of primitive volumes (what MuJoCo's mass is made of) / mesh volume
+    seconds: float
+
+
+# ---------------------------------------------------------------------------------------------
+# Primitives: exact signed distance, uniform surface samples, volume, area.
+
+
+@dataclasses.dataclass(frozen=True)
+class _Primitive:
+    kind: str  # "box" | "capsule" | "sphere"
+    size: tuple  # box: half-extents; capsule: (radius, half-length); sphere: (radius,)
+    pos: np.ndarray  # (3,)
+    rot: np.ndarray  # (3, 3), columns are the local axes (a capsule's axis is local z)
+
+    def local(self, points: np.ndarray) -> np.ndarray:
+        return (points - self.pos) @ self.rot
+
+    def sdf(self, points: np.ndarray) -> np.ndarray:
+        x = self.local(points)
+        if self.kind == "box":
+            q = np.abs(x) - np.asarray(self.size)
+            return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+        if self.kind == "capsule":
+            radius, half = self.size
+            x = x.copy()
+            x[:, 2] -= np.clip(x[:, 2], -half, half)  # offset from the nearest point of the segment
+            return np.linalg.norm(x, axis=1) - radius
+        return np.linalg.norm(x, axis=1) - self.size[0]
+
+    def area(self) -> float:
+        if self.kind == "box":
+            a, b, c = self.size
+            return 8.0 * (a * b + b * c + c * a)
+        radius = self.size[0]
+        half = self.size[1] if self.kind == "capsule" else 0.0
+        return 4.0 * np.pi * radius * (radius + half)
+
+    def volume(self) -> float:
+        if self.kind == "box":
+            return 8.0 * float(np.prod(self.size))
+        radius = self.size[0]
+        half = self.size[1] if self.kind == "capsule" else 0.0
+        return np.pi * radius**2 * (2.0 * half + 4.0 / 3.0 * radius)
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n points uniform (by area) on the surface, in the parent frame."""
+        if self.kind == "box":
+            e = np.asarray(self.size)
+            face_area = np.array([e[1] * e[2], e[0] * e[2], e[0] * e[1]])  # the faces normal to x, y, z
+            axis = rng.choice(3, size=n, p=face_area / face_area.sum())
+            x = rng.uniform(-1.0, 1.0, (n, 3)) * e
+            x[np.arange(n), axis] = np.where(rng.random(n) < 0.5, -1.0, 1.0) * e[axis]
+        else:
+            radius = self.size[0]
+            half = self.size[1] if self.kind == "capsule" else 0.0
+            direction = rng.normal(size=(n, 3))
+            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            x = radius * direction
+            on_side = rng.random(n) < half / (half + radius)  # side 4 pi r h of the total 4 pi r (r + h)
+            angle = rng.uniform(0.0, 2.0 * np.pi, n)
+            x[on_side] = np.stack([radius * np.cos(angle), radius * np.sin(angle),
+                                   rng.uniform(-half, half, n)], axis=1)[on_side]
+            x[~on_side, 2] += np.sign(x[~on_side, 2]) * half  # the hemispheres sit at the segment's ends
+        return x @ self.rot.T + self.pos
+
+    def part(self, label: str = "body") -> objects.Part:
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(self.rot, float).ravel())
+        return objects.Part(self.kind, tuple(float(s) for s in self.size), pos=tuple(float(p) for p in self.pos),
+                            quat=tuple(float(q) for q in quat), label=label)
+
+
+def _frame(axis: np.ndarray) -> np.ndarray:
+    """A right-handed rotation whose third column is `axis`."""
+    z = axis / np.linalg.norm(axis)
+    helper = np.eye(3)[np.argmin(np.abs(z))]
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def _union_sdf(prims: list[_Primitive], points: np.ndarray) -> np.ndarray:
+    """The union's signed distance: exact outside; inside, the depth in the deepest primitive."""
+    return np.min([p.sdf(points) for p in prims], axis=0)
+
+
+def _compound_surface(prims: list[_Primitive], n: int, rng: np.random.Generator) -> np.ndarray:
+    """About n points uniform on the union's surface: each primitive's samples that no other one covers."""
+    areas = np.array([p.area() for p in prims])
+    counts = rng.multinomial(n, areas / areas.sum())
+    kept = []
+    for i, (prim, count) in enumerate(zip(prims, counts, strict=True)):
+        x = prim.sample(int(count), rng)
+        for j, other in enumerate(prims):
+            if j != i:
+                x = x[other.sdf(x) >= -INSIDE_TOL]
+        kept.append(x)
+    return np.concatenate(kept)
+
+
+def _union_volume(prims: list[_Primitive], rng: np.random.Generator) -> float:
+    """Monte Carlo volume of the union of primitives, in the box around them."""
+    corners = np.concatenate([p.sample(NUM_FIT_SAMPLES, rng) for p in prims])  # covers each surface
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    x = rng.uniform(lo, hi, (NUM_VOLUME_SAMPLES, 3))
+    return float(np.prod(hi - lo) * np.mean(_union_sdf(prims, x) <= 0.0))
+
+
+# ---------------------------------------------------------------------------------------------
+# Distance to a triangle mesh, without rtree (which trimesh's proximity queries need).
+
+
+class _MeshDistance:
+    """Unsigned distance from points to a mesh's surface: the exact point-triangle distance to the
+    triangles of the nearest dense surface samples (the true nearest triangle is among them unless the
+    mesh has long slivers; otherwise this is an upper bound, still far tighter than sample distance)."""
+
+    def __init__(self, mesh: trimesh.Trimesh, seed: int = 0):
+        count = int(np.clip(mesh.area / DENSE_SPACING**2, NUM_FIT_SAMPLES, MAX_DENSE_SAMPLES))
+        samples, self._face = trimesh.sample.sample_surface(mesh, count, seed=seed)
+        self._tree = cKDTree(samples)
+        self._triangles = mesh.triangles
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        k = min(NUM_CANDIDATE_TRIANGLES, self._tree.n)
+        _, nearest = self._tree.query(points, k=k)
+        faces = self._face[nearest.reshape(len(points), k)]
+        closest = trimesh.triangles.closest_point(self._triangles[faces.ravel()], np.repeat(points, k, axis=0))
+        return np.linalg.norm(closest - np.repeat(points, k, axis=0), axis=1).reshape(len(points), k).min(axis=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. Loading.
+
+
+def load_mesh(path: str | pathlib.Path, scale: float = 1.0) -> trimesh.Trimesh:
+    """The mesh in `path` in metres (`scale` is the file's unit in metres), recentred on its bounding box."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise MeshImportError(f"{path}: no such file")
+    try:
+        loaded = trimesh.load(path, force="mesh")
+    except Exception as e:  # trimesh raises many kinds; all mean the same to the caller
+        raise MeshImportError(f"{path}: cannot be read as a mesh ({type(e).__name__}: {e})") from e
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshImportError(f"{path}: holds no triangles (is it a point cloud, or not a mesh file?)")
+    if not np.all(np.isfinite(loaded.vertices)):
+        raise MeshImportError(f"{path}: has non-finite vertex coordinates")
+    mesh = loaded.copy()
+    mesh.apply_scale(scale)
+    side = float(mesh.extents.max())
+    if not MIN_SIDE <= side <= MAX_SIDE:
+        raise MeshImportError(f"{path}: the longest side is {side * M_TO_MM:.1f} mm at scale {scale:g}, outside "
+                              f"{MIN_SIDE * M_TO_MM:g}-{MAX_SIDE * M_TO_MM:g} mm; {_scale_hint(side, scale)}")
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    return mesh
+
+
+def _scale_hint(side: float, scale: float) -> str:
+    """What to do about a longest side out of range: the power-of-ten scale that brings it nearest the
+    typical object size (named by its unit), and whether the object may just be too small or large."""
+    if not side > 0:
+        return "check that the file holds one object"
+    suggested = scale * 10.0 ** round(math.log10(TYPICAL_SIDE / side))
+    unit = next((name for s, name in UNIT_NAMES.items() if math.isclose(suggested, s)), None)
+    hint = f"if the file is in {unit}, pass scale={suggested:g}" if unit else f"try scale={suggested:g}"
+    if MIN_SIDE / NEAR_RANGE < side < MAX_SIDE * NEAR_RANGE:  # the unit may be right, the object odd
+        hint += f" (or the object is too {'small' if side < MIN_SIDE else 'large'} to grasp)"
+    return hint
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. Convex decomposition.
+
+
+def decompose(mesh: trimesh.Trimesh, config: DecompositionConfig = DecompositionConfig()) -> tuple[list, str]:
+    """Convex parts of the mesh (closed trimesh hulls) and the method's name."""
+    if coacd is None:
+        warnings.warn("coacd is not installed (pip install coacd, or the project's `mesh` extra): every mesh is "
+                      "fitted as its single convex hull, so concave objects (mugs, handles) lose their shape",
+                      stacklevel=2)
+        return [mesh.convex_hull], "convex hull"
+    coacd.set_log_level("error")
+    result = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=config.threshold,
+                             max_convex_hull=config.max_hulls, preprocess_resolution=config.preprocess_resolution,
+                             resolution=config.resolution, mcts_nodes=config.mcts_nodes,
+                             mcts_iterations=config.mcts_iterations, mcts_max_depth=config.mcts_max_depth,
+                             seed=config.seed)
+    # CoACD's parts are hulls already; hulling again makes them closed and consistently wound for trimesh.
+    hulls = [trimesh.Trimesh(v, f).convex_hull for v, f in result if len(v) >= 4]
+    hulls = [h for h in hulls if h.volume > MIN_PART_VOLUME]
+    if not hulls:  # CoACD found nothing usable (a flat or broken input): the hull is still an answer
+        return [mesh.convex_hull], "convex hull"
+    return hulls, f"coacd {importlib.metadata.version('coacd')}"
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Fitting one convex part.
+
+
+@dataclasses.dataclass(frozen=True)
+class _Fit:
+    error: float  # symmetric mean surface distance to the part (m), face-plane distance one way
+    prim: _Primitive
+
+
+def _candidates(hull: trimesh.Trimesh, points: np.ndarray) -> list[_Primitive]:
+    """Boxes, capsules and spheres that could fit the convex part `hull` (surface samples `points`)."""
+    obb = hull.bounding_box_oriented.primitive
+    rot, centre = obb.transform[:3, :3].copy(), obb.transform[:3, 3].copy()
+    if np.linalg.det(rot) < 0:  # a reflection; a box is symmetric, so flipping one axis changes nothing
+        rot[:, 0] *= -1.0
+    half_extents = np.asarray(obb.extents) / 2.0
+    cands = [_Primitive("box", tuple(half_extents * s), centre, rot) for s in BOX_SCALES]
+
+    mean = points.mean(axis=0)
+    _, _, principal = np.linalg.svd(points - mean, full_matrices=False)
+    lines = [(centre, rot[:, i]) for i in range(3)] + [(mean, principal[0])]  # box axes, then the principal one
+    for origin, axis in lines:
+        frame = _frame(axis)
+        x = (points - origin) @ frame
+        lo, hi = x[:, 2].min(), x[:, 2].max()
+        mid = origin + frame[:, 2] * (lo + hi) / 2.0  # centred on the extent along the axis
+        radial = np.linalg.norm(x[:, :2], axis=1)
+        for radius in np.quantile(radial, RADIUS_QUANTILES):
+            for shrink in CAP_SHRINK:
+                half = (hi - lo) / 2.0 - shrink * radius
+                if radius > 0 and half > 0:
+                    cands.append(_Primitive("capsule", (float(radius), float(half)), mid, frame))
+
+    for origin in (centre, mean):
+        dist = np.linalg.norm(points - origin, axis=1)
+        cands += [_Primitive("sphere", (float(r),), origin, np.eye(3)) for r in np.quantile(dist, RADIUS_QUANTILES)]
+    return cands
+
+
+def _convex_distance(hull: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Unsigned distance from points to a convex hull's surface by its face planes: exact inside and
+    where the nearest point lies inside a face, a slight underestimate near edges and corners. It ranks
+    candidates as well as the exact distance does, at a fraction of the cost."""
+    normals = hull.face_normals
+    offsets = np.einsum("ij,ij->i", normals, hull.triangles[:, 0])
+    return np.abs((points @ normals.T - offsets).max(axis=1))
+
+
+def fit_part(hull: trimesh.Trimesh, seed: int = 0) -> dict[str, _Fit]:
+    """The best primitive of each kind for a convex part, by symmetric mean surface distance.
+
+    Candidates are ranked first by the cheap one-way distance (part samples to the primitive's exact
+    signed distance); the best few of each kind are then scored both ways."""
+    points, _ = trimesh.sample.sample_surface(hull, NUM_FIT_SAMPLES, seed=seed)
+    by_kind = {}
+    for prim in _candidates(hull, points):
+        by_kind.setdefault(prim.kind, []).append((np.abs(prim.sdf(points)).mean(), prim))
+    best = {}
+    for kind, ranked in by_kind.items():
+        ranked.sort(key=lambda pair: pair[0])
+        for one_way, prim in ranked[:NUM_RESCORED]:
+            rng = np.random.default_rng(seed)  # the same stream for every candidate
+            error = 0.5 * (one_way + _convex_distance(hull, prim.sample(NUM_FIT_SAMPLES, rng)).mean())
+            if kind not in best or error < best[kind].error:
+                best[kind] = _Fit(float(error), prim)
+    return best
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. The slot budget.
+
+
+def _fits_budget(kinds: tuple) -> bool:
+    boxes = kinds.count("box")
+    return boxes <= SLOT_BUDGET["box"] and len(kinds) - boxes <= SLOT_BUDGET["round"]
+
+
+def assign_kinds(fits: list[dict[str, _Fit]], weights: np.ndarray) -> tuple | None:
+    """The kinds, one per part, within the slot budget, with the least weighted fit error (None if the
+    parts outnumber the slots)."""
+    options = [kinds for kinds in itertools.product(KINDS, repeat=len(fits))
+               if _fits_budget(kinds) and all(k in f for f, k in zip(fits, kinds, strict=True))]
+    if not options:
+        return None
+    return min(options, key=lambda kinds: sum(w * f[k].error for w, f, k in zip(weights, fits, kinds, strict=True)))
+
+
+def _merge_cheapest(hulls: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
+    """The hulls with the pair whose joint hull adds the least volume replaced by that joint hull."""
+    best = None
+    for i, j in itertools.combinations(range(len(hulls)), 2):
+        joint = trimesh.convex.convex_hull(np.concatenate([hulls[i].vertices, hulls[j].vertices]))
+        added = joint.volume - hulls[i].volume - hulls[j].volume
+        if best is None or added < best[0]:
+            best = (added, i, j, joint)
+    _, i, j, joint = best
+    return [h for k, h in enumerate(hulls) if k not in (i, j)] + [joint]
+
+
+def _surface_errors(prims: list[_Primitive], mesh_points: np.ndarray, to_mesh: _MeshDistance, n: int,
+                    rng: np.random.Generator) -> np.ndarray:
+    """Distances (m) from the mesh's samples to the compound and from the compound's samples to the mesh."""
+    return np.concatenate([np.abs(_union_sdf(prims, mesh_points)), to_mesh(_compound_surface(prims, n, rng))])
+
+
+def fit_compound(mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], seed: int = 0) -> tuple[list, list]:
+    """Primitives (within the slot budget) for a mesh split into convex `hulls`, and each one's fit error."""
+    mesh_points, _ = trimesh.sample.sample_surface(mesh, NUM_LEVEL_SAMPLES, seed=seed)
+    to_mesh = _MeshDistance(mesh, seed)
+    cache = {}  # id(hull) -> its fits; every merge level shares all but one hull with the one before
+
+    def fits_of(hull):
+        if id(hull) not in cache:
+            cache[id(hull)] = (hull, fit_part(hull, seed))
+        return cache[id(hull)][1]
+
+    best = None
+    while True:
+        if len(hulls) <= MAX_PARTS:
+            fits = [fits_of(h) for h in hulls]
+            kinds = assign_kinds(fits, np.array([h.area for h in hulls]))
+            chosen = [f[k] for f, k in zip(fits, kinds, strict=True)]
+            prims = [c.prim for c in chosen]
+            error = _surface_errors(prims, mesh_points, to_mesh, NUM_LEVEL_SAMPLES, np.random.default_rng(seed)).mean()
+            if best is None or error < best[0]:
+                best = (error, prims, [c.error for c in chosen])
+        if len(hulls) == 1:
+            return best[1], best[2]
+        hulls = _merge_cheapest(hulls)
+
+
+# ---------------------------------------------------------------------------------------------
+# 5. Objects and reports.
+
+
+def import_mesh(path: str | pathlib.Path, category: str, *, name: str | None = None, scale: float = 1.0,
+                config: DecompositionConfig = DecompositionConfig(),
+                seed: int = 0) -> tuple[objects.ObjectGeometry, FitReport]:
+    """One mesh file as an object (primitives within the slot budget, point cloud from the mesh)."""
+    start = time.perf_counter()
+    path = pathlib.Path(path)
+    name = name or path.stem
+    mesh = load_mesh(path, scale)
+    hulls, method = decompose(mesh, config)
+    prims, part_errors = fit_compound(mesh, hulls, seed)
+    obj = objects.make_object(name, category, [p.part() for p in prims], seed=seed, surface=mesh)
+
+    # The report, in the object's frame (make_object moved it to the primitives' centre of mass).
+    com = np.asarray(prims[0].pos) - np.asarray(obj.parts[0].pos)
+    prims = [dataclasses.replace(p, pos=p.pos - com) for p in prims]
+    mesh = mesh.copy()
+    mesh.apply_translation(-com)
+    rng = np.random.default_rng(seed)
+    mesh_points, _ = trimesh.sample.sample_surface(mesh, NUM_REPORT_SAMPLES, seed=seed)
+    errors = _surface_errors(prims, mesh_points, _MeshDistance(mesh, seed), NUM_REPORT_SAMPLES, rng) * M_TO_MM
+    # The divergence-theorem volume is right only for a closed, consistently wound surface.
+    mesh_volume = float(mesh.volume) if mesh.is_volume else None
+    union, total = _union_volume(prims, rng), sum(p.volume() for p in prims)
+    report = FitReport(
+        name=name, category=category, file=str(path), scale=scale, decomposition=method, num_hulls=len(hulls),
+        parts=tuple(dict(kind=p.kind, size_mm=tuple(round(s * M_TO_MM, 2) for s in p.size),
+                         pos_mm=tuple(round(float(x) * M_TO_MM, 2) for x in p.pos), fit_mm=round(e * M_TO_MM, 3))
+                    for p, e in zip(prims, part_errors, strict=True)),
+        mean_mm=float(errors.mean()), p95_mm=float(np.quantile(errors, 0.95)), max_mm=float(errors.max()),
+        volume_ratio=None if mesh_volume is None else union / mesh_volume,
+        mass_volume_ratio=None if mesh_volume is None else total / mesh_volume,
+        seconds=time.perf_counter() - start)
+    return obj, report
+
+
+def mesh_files(root: str | pathlib.Path) -> list[pathlib.Path]:
+    """The mesh files under `root` (or `root` itself, if it is one), sorted."""
+    root = pathlib.Path(root)
+    candidates = [root] if root.is_file() else root.rglob("*")
+    return sorted(p for p in candidates if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
+
+
+def import_folder(path: str | pathlib.Path,
+                  category_from: Literal["subfolder"] | Mapping[str, str] | Callable[[pathlib.Path], str] = "subfolder",
+                  scale: float = 1.0, config: DecompositionConfig = DecompositionConfig(), seed: int = 0,
+                  on_error: Literal["raise", "skip"] = "raise") -> tuple[list, list]:
+    """Every mesh file under `path` as an object, with its fit report.
+
+    The category is the name of the file's folder ("subfolder"; a file directly in `path` takes the name
+    of `path`), or `category_from[file stem]`, or `category_from(file)`. Names are the file stems, prefixed
+    with the category where two files share a stem. With on_error="skip", a file that cannot be imported
+    is left out with a warning instead of stopping the import.
+    """
+    root = pathlib.Path(path)
+    files = mesh_files(root)
+    if not files:
+        raise MeshImportError(f"{root}: no {'/'.join(MESH_SUFFIXES)} files under it")
+    stems = [f.stem for f in files]
+    objs, reports = [], []
+    for file in files:
+        if category_from == "subfolder":
+            category = file.parent.name
+        elif isinstance(category_from, Mapping):
+            if file.stem not in category_from:
+                raise MeshImportError(f"{file}: its stem {file.stem!r} is not in the category mapping")
+            category = category_from[file.stem]
+        else:
+            category = category_from(file)
+        name = file.stem if stems.count(file.stem) == 1 else f"{category}_{file.stem}"
+        try:
+            obj, report = import_mesh(file, category, name=name, scale=scale, config=config, seed=seed)
+        except MeshImportError as e:
+            if on_error == "raise":
+                raise
+            warnings.warn(f"skipped: {e}", stacklevel=2)
+            continue
+        objs.append(obj)
+        reports.append(report)
+    return objs, reports
+
+
+def format_table(reports: list[FitReport]) -> str:
+    """One line per object (error figures) and one per primitive (kind, size)."""
+    def ratio(r):
+        return "-" if r is None else f"{r:.2f}"
+
+    lines = [f"{'object':<24} {'category':<16} {'hulls':>5} {'mean mm':>8} {'p95 mm':>7} {'max mm':>7} "
+             f"{'vol':>5} {'mass vol':>8} {'s':>6}"]
+    for r in reports:
+        lines.append(f"{r.name:<24} {r.category:<16} {r.num_hulls:>5} {r.mean_mm:>8.2f} {r.p95_mm:>7.2f} "
+                     f"{r.max_mm:>7.2f} {ratio(r.volume_ratio):>5} {ratio(r.mass_volume_ratio):>8} {r.seconds:>6.1f}")
+        for part in r.parts:
+            size = " x ".join(f"{s:g}" for s in part["size_mm"])
+            lines.append(f"    {part['kind']:<8} size {size} mm at {part['pos_mm']} mm, fit {part['fit_mm']:.2f} mm")
+    return "\n".join(lines)
+
+
+@dataclasses.dataclass
+class Args:
+    directory: tyro.conf.Positional[pathlib.Path]
+    """Folder of .obj/.stl/.ply files; the category is each file's subfolder."""
+    scale: float = 1.0
+    """The files' unit in metres (0.001 for millimetres)."""
+    threshold: float = DecompositionConfig.threshold
+    """CoACD's concavity threshold."""
+    max_hulls: int = DecompositionConfig.max_hulls
+    """At most this many convex hulls from CoACD."""
+    fast: bool = False
+    """CoACD's coarser search (FAST_DECOMPOSITION)."""
+
+
+def main(args: Args) -> None:
+    base = FAST_DECOMPOSITION if args.fast else DecompositionConfig()
+    config = dataclasses.replace(base, threshold=args.threshold, max_hulls=args.max_hulls)
+    _, reports = import_folder(args.directory, scale=args.scale, config=config, on_error="skip")
+    print(format_table(reports))
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

@@ -1,0 +1,188 @@
+"""Mesh import (assets/mesh_import.py) on meshes written here with trimesh: a box, a pen (a long thin
+cylinder), a mug (a cylinder body and a torus handle, overlapping as in many real files), one box in
+millimetres and a few broken files.
+
+The single-hull path (what runs without coacd) is tested always; CoACD's only where it is installed.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+import env as E
+from assets import mesh_import as mi
+from assets import objects, scene
+
+BOX_EXTENTS = (0.08, 0.05, 0.03)  # m
+PEN_RADIUS, PEN_LENGTH = 0.005, 0.14
+MUG_RADIUS, MUG_HEIGHT = 0.04, 0.10
+HANDLE_RADIUS, HANDLE_THICKNESS = 0.028, 0.007  # torus major and minor radius
+MM = 1e-3  # m
+
+# Fit tolerances: a box is fitted exactly; a capsule's round ends miss a cylinder's flat ones by a fraction
+# of the radius (measured: max 2.5 mm at r = 5 mm, where the capsule overshoots the end a little)
+BOX_MAX_MM = 1.0
+PEN_P95_MM, PEN_MAX_MM = 1.0, 3.0
+
+
+def _mug() -> trimesh.Trimesh:
+    body = trimesh.creation.cylinder(radius=MUG_RADIUS, height=MUG_HEIGHT, sections=48)
+    handle = trimesh.creation.torus(major_radius=HANDLE_RADIUS, minor_radius=HANDLE_THICKNESS,
+                                    major_sections=32, minor_sections=12)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))  # ring in the xz plane
+    handle.apply_translation([MUG_RADIUS + HANDLE_THICKNESS - 0.002, 0, 0])  # overlapping the body's wall
+    return trimesh.util.concatenate([body, handle])
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """DIR/mug/mug.obj, DIR/block/box.ply, DIR/pen/pen.stl, all in metres."""
+    root = tmp_path_factory.mktemp("meshes")
+    for category, name, mesh in [
+        ("mug", "mug.obj", _mug()),
+        ("block", "box.ply", trimesh.creation.box(extents=BOX_EXTENTS)),
+        ("pen", "pen.stl", trimesh.creation.cylinder(radius=PEN_RADIUS, height=PEN_LENGTH, sections=24)),
+    ]:
+        (root / category).mkdir()
+        mesh.export(root / category / name)
+    return root
+
+
+@pytest.fixture(scope="module")
+def hull_import(folder):
+    """The folder imported without coacd: every mesh as its single convex hull."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(mi, "coacd", None)
+        with pytest.warns(UserWarning, match="coacd is not installed"):
+            objs, reports = mi.import_folder(folder)
+    return {o.name: o for o in objs}, {r.name: r for r in reports}
+
+
+def _within_slots(obj: objects.ObjectGeometry) -> bool:
+    return len(obj.boxes) <= scene.NUM_BOX_SLOTS and len(obj.capsules) <= scene.NUM_CAPSULE_SLOTS
+
+
+def test_single_hull_fits(hull_import):
+    objs, reports = hull_import
+    assert sorted(objs) == ["box", "mug", "pen"]
+    assert all(_within_slots(o) for o in objs.values())
+    assert {r.decomposition for r in reports.values()} == {"convex hull"}
+
+    box = reports["box"]
+    assert [p["kind"] for p in box.parts] == ["box"]
+    assert box.max_mm < BOX_MAX_MM
+    np.testing.assert_allclose(sorted(box.parts[0]["size_mm"]), sorted(np.array(BOX_EXTENTS) / 2 / MM), atol=0.1)
+    assert box.volume_ratio == pytest.approx(1.0, abs=0.02)
+
+    pen = reports["pen"]
+    assert [p["kind"] for p in pen.parts] == ["capsule"]
+    assert pen.p95_mm < PEN_P95_MM and pen.max_mm < PEN_MAX_MM
+    radius, half = pen.parts[0]["size_mm"]
+    assert radius == pytest.approx(PEN_RADIUS / MM, abs=0.2)
+    assert radius + half == pytest.approx(PEN_LENGTH / 2 / MM, abs=PEN_RADIUS / MM)  # rounded ends, about as long
+
+    assert len(reports["mug"].parts) == 1  # one hull, one primitive: the handle is lost
+
+
+def test_objects_keep_make_objects_contract(hull_import):
+    objs, _ = hull_import
+    for obj in objs.values():
+        assert obj.points.shape == (objects.NUM_POINTS, 3)
+        # the frame is the primitives' centre of mass: building the object again moves nothing
+        again = objects.make_object(obj.name, obj.category, list(obj.parts))
+        for part, same in zip(obj.parts, again.parts, strict=True):
+            np.testing.assert_allclose(part.pos, same.pos, atol=1e-9)
+        assert again.mass == pytest.approx(obj.mass)
+    box = objs["box"]
+    assert box.mass == pytest.approx(objects.DENSITY * np.prod(BOX_EXTENTS), rel=1e-6)
+    # the cloud is sampled from the original mesh, in the same frame: every point on a face of the box
+    part = box.parts[0]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(part.quat, float))
+    local = (box.points - np.asarray(part.pos)) @ rot.reshape(3, 3)
+    assert np.isclose(np.abs(local), part.size, atol=1e-5).any(axis=1).all()
+
+
+def test_categories_from_subfolders_or_a_mapping(hull_import, folder):
+    objs, _ = hull_import
+    assert {n: o.category for n, o in objs.items()} == {"box": "block", "mug": "mug", "pen": "pen"}
+    with pytest.MonkeyPatch.context() as patch, pytest.warns(UserWarning):
+        patch.setattr(mi, "coacd", None)
+        mapped, _ = mi.import_folder(folder / "pen", category_from={"pen": "writing"})
+        with pytest.raises(mi.MeshImportError, match="not in the category mapping"):
+            mi.import_folder(folder / "pen", category_from={"box": "block"})
+    assert [(o.name, o.category) for o in mapped] == [("pen", "writing")]
+
+
+def test_wrong_scale_names_the_file_and_the_scale(tmp_path):
+    path = tmp_path / "box_mm.stl"
+    trimesh.creation.box(extents=np.array(BOX_EXTENTS) / MM).export(path)
+    with pytest.raises(mi.MeshImportError, match=r"box_mm\.stl.*80000\.0 mm.*in millimetres, pass scale=0\.001$"):
+        mi.load_mesh(path)
+    np.testing.assert_allclose(sorted(mi.load_mesh(path, scale=MM).extents), sorted(BOX_EXTENTS), atol=1e-9)
+
+
+def test_unreadable_files_are_named(tmp_path):
+    (tmp_path / "text.obj").write_text("this is not a mesh\n")
+    (tmp_path / "noise.ply").write_bytes(np.random.default_rng(0).bytes(300))
+    trimesh.PointCloud(np.random.default_rng(0).random((50, 3)) * 0.1).export(tmp_path / "cloud.ply")
+    for name in ("text.obj", "noise.ply", "cloud.ply", "missing.stl"):
+        with pytest.raises(mi.MeshImportError, match=name.replace(".", r"\.")):
+            mi.load_mesh(tmp_path / name)
+    with pytest.raises(mi.MeshImportError, match=r"cloud\.ply"):  # the first file, in sorted order
+        mi.import_folder(tmp_path)
+    with pytest.warns(UserWarning, match="skipped"):
+        objs, reports = mi.import_folder(tmp_path, on_error="skip")
+    assert objs == [] and reports == []
+
+
+def test_budget_takes_the_cheapest_kinds():
+    fit = {"box": mi._Fit(0.0, None), "capsule": mi._Fit(1.0, None), "sphere": mi._Fit(2.0, None)}
+    # three box-like parts, two box slots: the part of least weight (area) becomes a capsule
+    kinds = mi.assign_kinds([fit] * (scene.NUM_BOX_SLOTS + 1), weights=np.arange(scene.NUM_BOX_SLOTS + 1) + 1.0)
+    assert kinds == ("capsule",) + ("box",) * scene.NUM_BOX_SLOTS
+    assert mi.assign_kinds([fit] * (mi.MAX_PARTS + 1), weights=np.ones(mi.MAX_PARTS + 1)) is None
+
+
+def test_more_hulls_than_slots_are_merged():
+    """A bar of seven touching cubes, split into seven hulls: merged into at most two boxes, exactly."""
+    side, count = 0.02, 7
+    cubes = [trimesh.creation.box(extents=[side] * 3).apply_translation([i * side, 0, 0]) for i in range(count)]
+    mesh = trimesh.util.concatenate(cubes)
+    prims, errors = mi.fit_compound(mesh, [c.convex_hull for c in cubes])
+    kinds = [p.kind for p in prims]
+    assert kinds.count("box") <= scene.NUM_BOX_SLOTS and len(kinds) - kinds.count("box") <= scene.NUM_CAPSULE_SLOTS
+    assert set(kinds) == {"box"} and max(errors) < 1e-4
+
+
+def test_coacd_keeps_the_mug_handle(folder, hull_import):
+    pytest.importorskip("coacd")
+    obj, report = mi.import_mesh(folder / "mug" / "mug.obj", "mug", config=mi.FAST_DECOMPOSITION)
+    assert report.decomposition.startswith("coacd ")
+    assert report.num_hulls >= 2 and len(obj.parts) >= 2 and _within_slots(obj)
+    # the handle's primitives are out beside the body (+x), and the fit beats the single hull's
+    assert max(p.pos[0] for p in obj.parts) > MUG_RADIUS
+    assert report.mean_mm < hull_import[1]["mug"].mean_mm
+    assert obj.points.shape == (objects.NUM_POINTS, 3)
+
+    _, box = mi.import_mesh(folder / "block" / "box.ply", "block", config=mi.FAST_DECOMPOSITION)
+    assert [p["kind"] for p in box.parts] == ["box"] and box.max_mm < BOX_MAX_MM
+
+
+def test_cli_prints_the_table(folder, capsys, monkeypatch):
+    monkeypatch.setattr(mi, "coacd", None)
+    with pytest.warns(UserWarning):
+        mi.main(mi.Args(directory=folder / "pen"))
+    out = capsys.readouterr().out
+    assert "pen" in out and "capsule" in out and "mean mm" in out
+
+
+def test_imported_objects_pack_into_the_batched_env(hull_import):
+    objs = list(hull_import[0].values())
+    g = len(objs)
+    tasks = E.make_task_set(objs, np.arange(g), np.zeros((g, 3)), np.tile([1.0, 0, 0, 0], (g, 1)),
+                            np.zeros((g, len(scene.FINGER_JOINTS))))
+    assert tasks.box_size.shape == (g, scene.NUM_BOX_SLOTS, 3)
