@@ -8,7 +8,8 @@ Layout of a data set directory (schema version `SCHEMA_VERSION`):
     DIR/objects.npz    per-object arrays, in objects.json's order: points (O, 512, 3) in the object frame,
                        mass (O,) at 1000 kg/m^3, inertia (O, 3), iquat (O, 4), bbox (O, 2, 3)
     DIR/goals.npz      per-goal arrays, GOAL_FIELDS below
-    DIR/clusters.npz   (added by cluster_ae.py) per-goal cluster labels
+    DIR/clusters.npz   (added by cluster_ae.py, or imported with the authors' data) `cluster` (G,) int32 per
+                       goal and `source`; see save_clusters / load_clusters
 
 Conventions: quaternions are (w, x, y, z); the goal's object pose is the object frame (centre of mass)
 expressed in the palm frame (assets/scene.py: the ShadowHand palm body; z along the fingers, -y the palm
@@ -145,8 +146,9 @@ def save(root, objs: list[objects_lib.ObjectGeometry], instances, splits, goals:
     root = pathlib.Path(root)
     root.mkdir(parents=True, exist_ok=True)
     check_goals(goals)
-    with contextlib.suppress(FileNotFoundError):
-        (root / "meta.json").unlink()  # an overwrite in progress is not a data set
+    for stale in ("meta.json", "clusters.npz"):  # an overwrite in progress is not a data set; old clusters
+        with contextlib.suppress(FileNotFoundError):  # belong to old goals
+            (root / stale).unlink()
     write_json(root / "objects.json", [_object_record(o, i, s) for o, i, s in zip(objs, instances, splits,
                                                                                    strict=True)])
     write_npz(root / "objects.npz", {
@@ -213,6 +215,29 @@ def load(root) -> Dataset:
                                            iquat=arrays["iquat"][i], bbox=arrays["bbox"][i]))
     return Dataset(root=root, meta=meta, objects=objs, object_split=np.array([r["split"] for r in records]),
                    object_instance=np.array([r["instance"] for r in records]), goals=goals)
+
+
+def save_clusters(root, cluster: np.ndarray, source: str, **extra) -> pathlib.Path:
+    """Writes DIR/clusters.npz atomically: `cluster` (G,) int32, one id per goal (train and test), and
+    `source` (who made them: "cluster_ae" or "authors"); `extra` arrays (centroids, ...) go alongside."""
+    root = pathlib.Path(root)
+    data = load(root)
+    cluster = np.asarray(cluster)
+    if cluster.shape != (data.num_goals,):
+        raise DatasetError(f"{root}: {cluster.shape[0] if cluster.ndim else 0} cluster ids for {data.num_goals} "
+                           "goals; give one id per goal")
+    path = root / "clusters.npz"
+    write_npz(path, {"cluster": cluster.astype(np.int32), "source": np.array(source), **extra})
+    return path
+
+
+def load_clusters(root) -> np.ndarray | None:
+    """The per-goal cluster ids of DIR/clusters.npz, or None if the data set has none yet."""
+    path = pathlib.Path(root) / "clusters.npz"
+    if not path.exists():
+        return None
+    arrays = _read_npz(path, {"cluster": (None, ())}, None)
+    return arrays["cluster"].astype(np.int32)
 
 
 def split_objects(categories: list[str], seed: int, min_instances: int = 10) -> np.ndarray:
