@@ -93,9 +93,10 @@ FRICTION = (1.0, 0.005, 0.0001)
 # the fingers at this step (the velocity update disagrees with the solved acceleration; Euler, implicit
 # and MJX's implicitfast agree with it), and Euler is the cheaper step in MJX.
 INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER
-# Elliptic friction cones: with pyramidal ones, grasps creep (a held knife turns 0.1-0.3 rad in 1 s) and about
-# half as many synthesised grasps pass the validity test of assets/grasps.py.
-CONE = mujoco.mjtCone.mjCONE_ELLIPTIC
+# Pyramidal friction cones. Elliptic ones hold grasps better (with pyramidal, a held knife creeps 0.1-0.3 rad
+# in 1 s, and about half as many synthesised grasps pass assets/grasps.py's test), but MJX-JAX runs this scene
+# 24x slower with them on an H100 (results/env_speed.jsonl: 2.8K against 68K control steps/s at 1024 envs).
+CONE = mujoco.mjtCone.mjCONE_PYRAMIDAL
 # Contact impedance of hand and object geoms. MuJoCo's default (dmax 0.95) lets a finger sink 5-10 mm into a
 # held object at this time step (a finger link is light, and the contact time constant is clamped to two
 # steps, 1/30 s); dmax 0.99 keeps grasp penetration near 1 mm (assets/grasps.py validates at 3 mm).

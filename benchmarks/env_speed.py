@@ -39,8 +39,8 @@ class Args:
     """Physics steps per control step."""
     out: str = "results/env_speed.jsonl"
     """Where rows are appended ('' to skip)."""
-    cone: str = "elliptic"
-    """Friction cone: elliptic (the scene's) or pyramidal (cheaper, grasps creep; for comparison)."""
+    cone: str = "pyramidal"
+    """Friction cone: pyramidal (the scene's) or elliptic (grasps hold better; 24x slower in MJX-JAX)."""
     data: str = "primitives"
     """Objects and goals: 'primitives' (six plain shapes, nothing to build), a preset (tiny, default, paper:
     built if missing) or a data set directory."""
