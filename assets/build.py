@@ -27,6 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from assets import dataset, grasps, object_set
+from assets import objects as objects_lib
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA_ROOT = pathlib.Path(os.environ.get("DEXFUN_DATA", REPO_ROOT / "data"))
@@ -64,6 +65,9 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
     rng = np.random.default_rng([seed, 1, index])
+    # synthesise on the object as the data set will store it (float32 arrays), so a re-check sees the same model
+    obj = objects_lib.from_parts(obj.name, obj.category, obj.parts, points=obj.points,
+                                 **{k: np.float32(getattr(obj, k)) for k in ("mass", "inertia", "iquat", "bbox")})
     synth = grasps.GraspSynthesizer(obj)
     rows, attempts = [], 0
     for intent, labels in object_set.CATEGORIES[category].intents.items():

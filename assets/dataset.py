@@ -97,6 +97,9 @@ def _atomic_path(path: pathlib.Path):
     """Yields a temporary path beside `path`; renames it onto `path` only if the block succeeds."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a data set file is an ordinary file
     try:
         yield pathlib.Path(tmp)
         os.replace(tmp, path)

@@ -45,6 +45,9 @@ MAX_PENETRATION = 0.003  # m
 MAX_DRIFT_POS = 0.01  # m, over HOLD_SECONDS
 MAX_DRIFT_ROT = 0.1  # rad
 HOLD_SECONDS = 1.0
+# Synthesis keeps a goal only if it passes with the thresholds scaled by this: the hold test is chaotic near its
+# thresholds, and a goal re-checked from the stored (float32) data must still pass the unscaled test.
+ACCEPT_MARGIN = 0.8
 GRAVITY_DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 THUMB_BASE_HEIGHT = 0.05  # m along palm z: just above the thumb's proximal link at rest
@@ -211,6 +214,12 @@ class GraspSynthesizer:
         self.data.qpos[self.obj_qpos + 3:self.obj_qpos + 7] = quat
         self.data.qvel[self.obj_qvel:self.obj_qvel + 6] = 0
 
+    def _start(self, qpos, ctrl) -> None:
+        """A fresh state at (qpos, ctrl): also the solver's warm start is cleared, so that a test run depends
+        on the goal alone, not on what was simulated before."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:], self.data.ctrl[:] = qpos, ctrl
+
     def _drag(self, on: bool) -> None:
         """A drag on the object's six velocities with time constant SETTLE_TIME_CONSTANT, or none."""
         m = self.model
@@ -339,21 +348,22 @@ class GraspSynthesizer:
         mujoco.mj_forward(m, d)
         return hold
 
-    def validate(self, qpos, hold) -> dict:
+    def validate(self, qpos, hold, margin: float = 1.0) -> dict:
         """Step 4: contacts at the goal state, then one second under gravity along each of six directions."""
         m, d = self.model, self.data
-        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, 0, hold
+        self._start(qpos, hold)
         m.opt.gravity[:] = 0
         mujoco.mj_forward(m, d)
         pen, tips = self._contacts()
         report = {"penetration": pen, "tips": sorted(tips), "drift_pos": 0.0, "drift_rot": 0.0}
-        report["contact_ok"] = bool(pen <= MAX_PENETRATION and len(tips) >= MIN_FINGERTIPS and "C_thdistal" in tips)
+        report["contact_ok"] = bool(pen <= margin * MAX_PENETRATION and len(tips) >= MIN_FINGERTIPS
+                                    and "C_thdistal" in tips)
         if not report["contact_ok"]:
             report["valid"] = False
             return report
         pos0, quat0 = self._object_pose()
         for g in GRAVITY_DIRECTIONS:
-            d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, 0, hold
+            self._start(qpos, hold)
             m.opt.gravity[:] = 9.81 * g
             for _ in range(int(HOLD_SECONDS * self.steps_per_second)):
                 mujoco.mj_step(m, d)
@@ -362,10 +372,11 @@ class GraspSynthesizer:
             report["drift_rot"] = max(report["drift_rot"], _angle(quat, quat0))
             if not np.isfinite(d.qpos).all():
                 report["drift_pos"] = np.inf
-            if report["drift_pos"] > MAX_DRIFT_POS or report["drift_rot"] > MAX_DRIFT_ROT:
+            if report["drift_pos"] > margin * MAX_DRIFT_POS or report["drift_rot"] > margin * MAX_DRIFT_ROT:
                 break
         m.opt.gravity[:] = 0
-        report["valid"] = bool(report["drift_pos"] < MAX_DRIFT_POS and report["drift_rot"] < MAX_DRIFT_ROT)
+        report["valid"] = bool(report["drift_pos"] < margin * MAX_DRIFT_POS
+                               and report["drift_rot"] < margin * MAX_DRIFT_ROT)
         return report
 
     def attempt(self, rng, part: str) -> Goal | None:
@@ -384,20 +395,21 @@ class GraspSynthesizer:
             joints = np.clip(self.data.qpos[self.hand_qpos], self.jnt_lo, self.jnt_hi)
             goal = dict(obj_pos=obj_pos.astype(np.float32), obj_quat=(obj_quat / np.linalg.norm(obj_quat)).astype(
                 np.float32), hand_joints=joints.astype(np.float32), hold_ctrl=hold.astype(np.float32))
-            report = self.recheck(**goal)
+            report = self.recheck(**goal, margin=ACCEPT_MARGIN)
             if not report["valid"]:
                 return None
             return Goal(part=part, **goal, hand_points=self.hand_points(seed=int(rng.integers(1 << 31))),
                         report=report)
 
-    def recheck(self, obj_pos, obj_quat, hand_joints, hold_ctrl) -> dict:
-        """The validity test of a goal (as stored: palm-frame object pose, 24 hand joints, 20 hold targets)."""
+    def recheck(self, obj_pos, obj_quat, hand_joints, hold_ctrl, margin: float = 1.0) -> dict:
+        """The validity test of a goal (as stored: palm-frame object pose, 24 hand joints, 20 hold targets),
+        with the thresholds scaled by `margin`."""
         qpos = np.zeros(self.model.nq)
         qpos[self.hand_qpos] = hand_joints
         qpos[self.obj_qpos:self.obj_qpos + 3] = obj_pos
         qpos[self.obj_qpos + 3:self.obj_qpos + 7] = obj_quat
         with self._quiet():
-            report = self.validate(qpos, np.asarray(hold_ctrl, float))
+            report = self.validate(qpos, np.asarray(hold_ctrl, float), margin)
         report["valid"] = report["valid"] and not self.unstable
         return report
 
