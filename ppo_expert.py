@@ -1,0 +1,957 @@
+"""PPO experts: one teacher policy per cluster of grasp goals (Wu et al., RA-L 2024, Sec. III-C, IV-B).
+
+    python ppo_expert.py --cluster 3                  # the expert of cluster 3 of the default data set
+    python ppo_expert.py --cluster 1,4,7              # one expert on the union of clusters 1, 4 and 7
+    python ppo_expert.py --cluster all                # the single expert (SE) over every training goal
+    python ppo_expert.py --cluster all --obs student --objects 9   # PPO-OS (Table II) on 9 objects
+    python ppo_expert.py --cluster 3 --init-from runs/experts/default-call-mutual-teacher-s0  # MoEF
+    python ppo_expert.py --cluster 3 --reward sum     # PPO-Sum (Table I)
+
+Hyperparameters are the Args defaults below, each with its source (../shared/PAPER_NOTES.md, "Teacher: PPO
+experts"). Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory
+(assets/dataset.py save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
+
+Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, e.g.
+`runs/experts/default-c3-mutual-teacher-s0`; a cluster list is written `c1-4-7`, `--objects N` appends
+`-o{N}` and `--init-from` appends `-ft`; later stages find experts by this name):
+
+    config.json     every argument, the goals and objects trained on, the devices
+    checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
+                    RNG; env steps in the JSON part), every --checkpoint-every updates and at the end
+    metrics.jsonl   one JSON line per PPO update; TensorBoard events beside it
+    eval.json       success of the deterministic policy per goal and per category, train and test goals
+
+Running again with the same --out-dir resumes from its last checkpoint (envs are reset afresh).
+
+Structure. `make_train(args, env)` builds the pure functions; the jitted unit is `update_chunk`, a `lax.scan`
+over K = --updates-per-call PPO updates (rollout scan, GAE, epochs x minibatches scans), so MJX runs for K
+updates without a host round trip; `main` loops over chunks for logging and checkpoints. `train(key)` is the
+same update scanned over the whole run, one program (PureJaxRL's form; the tests use it).
+
+Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
+steps its own envs and draws its own minibatches; gradients, the KL that drives the learning rate, the
+advantage and observation statistics are averaged with `lax.pmean`, so the parameters stay identical on
+every device. Several hosts: start the same command on every host with `--distributed` (it calls
+`jax.distributed.initialize()`, which reads the coordinator from the cluster environment, e.g. SLURM, or
+from JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID); the mesh then spans every host's
+devices, --num-envs is the total, and only process 0 writes logs (checkpoints are written collectively).
+Multi-host runs are untested here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+from collections.abc import Callable, Sequence
+from typing import Literal, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+import tyro
+from flax import struct
+from jax.experimental import multihost_utils
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
+from tensorboardX import SummaryWriter
+from tqdm import tqdm
+
+import env as E
+from assets import build, dataset
+
+try:  # jax.shard_map (jax 0.6.2, the CPU pin, and later)
+    from jax import shard_map as _shard_map
+
+    _UNCHECKED = {"check_vma": False}
+except ImportError:  # older jax
+    from jax.experimental.shard_map import shard_map as _shard_map
+
+    _UNCHECKED = {"check_rep": False}
+
+
+@dataclasses.dataclass
+class Args:
+    # WHAT TO TRAIN
+    data: str = "default"
+    """Data set: a preset name (tiny, default, paper; built if missing) or a data-set directory."""
+    cluster: str = "all"
+    """Goal cluster(s) to train on: an id (3), a comma-separated list (1,4,7: one expert on their union) or
+    'all' (the single expert, SE). Ids refer to clusters.npz in the data set (python cluster_ae.py)."""
+    objects: int = 0
+    """Train on a random subset of this many training objects, each with all its training goals in the
+    cluster(s) (PPO-OS, Table II: 1, 9, 100 objects); 0: every object."""
+    objects_seed: int = 0
+    """Seed of the --objects subset (separate from --seed, so that seeds share one subset)."""
+    reward: Literal["mutual", "sum", "authors"] = "mutual"
+    """Reward: mutual (ours, Sec. III-B), sum (PPO-Sum) or authors (the early code's variant)."""
+    obs: Literal["teacher", "student"] = "teacher"
+    """What policy and critic see: the 208-D privileged teacher vector, or the 69-D student vector (PPO-OS)."""
+    init_from: str | None = None
+    """Fine-tune from another expert: its run directory or checkpoints directory (params and observation
+    normaliser are taken, optimizer and step count start afresh; MoEF fine-tunes from the single expert)."""
+
+    # RUN
+    seed: int = 0
+    """Seed of parameters, envs and minibatches."""
+    out_dir: str | None = None
+    """Output directory (default: runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}); rerunning with
+    the same directory resumes from its last checkpoint."""
+    total_timesteps: int = 5_760_000_000
+    """Env steps to train for (the paper trains until convergence and caps PPO-OS at 5.76e9 steps, Table II).
+    Whole chunks of --updates-per-call updates are run, so a run may overshoot by less than one chunk."""
+    num_envs: int = 12000
+    """Parallel envs in total, split evenly over the devices (paper: 12000 per expert)."""
+    updates_per_call: int = 10
+    """PPO updates per jitted call (one lax.scan); logging and checkpoints happen between calls."""
+    checkpoint_every: int = 100
+    """Save a checkpoint every this many updates (checked after each call) and at the end."""
+    max_to_keep: int = 3
+    """Checkpoints kept on disk."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
+    episode_length: int = 300
+    """Maximum control steps per episode (Sec. V-A: 300)."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    distributed: bool = False
+    """Call jax.distributed.initialize() first: one process per host, all hosts' devices in one mesh."""
+
+    # PPO (PAPER_NOTES.md "Teacher: PPO experts": the authors' code)
+    num_steps: int = 8
+    """Env steps per env per update."""
+    num_epochs: int = 5
+    """Passes over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per epoch."""
+    learning_rate: float = 3e-4
+    """Initial Adam learning rate; the adaptive-KL schedule moves it."""
+    target_kl: float = 0.016
+    """Target KL of the adaptive schedule (lr / 1.5 above twice this, x 1.5 below half of it)."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_eps: float = 0.2
+    """PPO ratio clip (and value clip, with --clip-value-loss)."""
+    vf_coef: float = 2.0
+    """Value-loss coefficient."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient (the notes name none; the state-independent std is learnt freely)."""
+    max_grad_norm: float = 1.0
+    """Gradients are clipped to this global norm."""
+    clip_value_loss: bool = True
+    """Clip the value update to +-clip_eps around the rollout's value (rsl_rl's default)."""
+    hidden_sizes: tuple[int, ...] = (512, 256, 256)
+    """Hidden layers of the actor and of the critic (separate networks, ELU)."""
+    init_std: float = 0.8
+    """Initial std of the state-independent Gaussian policy."""
+
+    # EVALUATION
+    eval_episodes: int = 10
+    """Episodes of the deterministic policy per goal after training (0: no evaluation)."""
+    eval_envs: int = 0
+    """Parallel envs for evaluation (0: --num-envs)."""
+
+
+# The adaptive-KL learning-rate schedule of rl_games and legged_gym (rsl_rl), as the authors' code uses it.
+LR_FACTOR = 1.5
+LR_MIN, LR_MAX = 1e-5, 1e-2
+NORM_CLIP = 5.0  # normalised observations are clipped to +-5 (rl_games)
+AXIS = "data"  # the mesh axis the envs are split along
+CLUSTERS_FILE = "clusters.npz"
+
+
+class UsageError(ValueError):
+    """A flag or input file the user can fix; main reports it as one sentence."""
+
+
+# ----------------------------------------------------------------------------------------------------------
+# NETWORKS
+
+
+class MLP(nn.Module):
+    hidden_sizes: Sequence[int]
+    out_dim: int
+    out_scale: float
+
+    @nn.compact
+    def __call__(self, x):
+        for h in self.hidden_sizes:
+            x = nn.elu(nn.Dense(h, kernel_init=nn.initializers.orthogonal(math.sqrt(2)))(x))
+        return nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+
+
+class Actor(nn.Module):
+    """Gaussian policy: an MLP for the mean, a learnt state-independent log-std."""
+
+    action_dim: int
+    hidden_sizes: Sequence[int]
+    init_std: float
+
+    @nn.compact
+    def __call__(self, obs):
+        # a small last layer: the first actions are exploration noise around zero, not a random direction
+        mean = MLP(self.hidden_sizes, self.action_dim, out_scale=0.01)(obs)
+        log_std = self.param("log_std", nn.initializers.constant(math.log(self.init_std)), (self.action_dim,))
+        return mean, log_std
+
+
+class Critic(nn.Module):
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs):
+        return MLP(self.hidden_sizes, 1, out_scale=1.0)(obs)[..., 0]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# STATE CONTAINERS
+
+
+@struct.dataclass
+class RunningMeanStd:
+    """Running mean and variance of the observations (Welford / Chan et al.'s parallel update)."""
+
+    mean: jax.Array  # (D,)
+    var: jax.Array  # (D,)
+    count: jax.Array  # ()
+
+    @classmethod
+    def create(cls, dim: int) -> RunningMeanStd:
+        # a tiny prior count, as rl_games: the first batch replaces the prior almost entirely. Explicitly
+        # float32, not weakly typed: a chunk's outputs must have its inputs' types, or a later call with them
+        # (or with a restored state) would need another compiled program
+        return cls(jnp.zeros(dim), jnp.ones(dim), jnp.asarray(1e-4, jnp.float32))
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a checkpoint holds (env steps go in its JSON part, as a Python int: int32 would overflow)."""
+
+    params: dict  # {"actor": ..., "critic": ...}
+    opt_state: optax.OptState
+    obs_norm: RunningMeanStd
+    lr: jax.Array  # () the adaptive learning rate
+    update: jax.Array  # () int32 PPO updates done
+    key: jax.Array  # PRNG key, the same on every device
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Return and length of each env's running episode, for logging."""
+
+    ret: jax.Array  # (N,)
+    length: jax.Array  # (N,)
+
+
+@struct.dataclass
+class Runner:
+    """The state a chunk of updates carries: the train state (replicated) and the envs (split over devices)."""
+
+    train: TrainState
+    env_state: E.State
+    episode: EpisodeStats
+
+
+class Transition(NamedTuple):
+    """One env step of a rollout; (T, N, ...) once scanned."""
+
+    obs: jax.Array  # (N, D) raw: normalised with the rollout's statistics when the update reads it
+    action: jax.Array  # (N, A) the unclipped Gaussian sample (the env clips)
+    log_prob: jax.Array  # (N,)
+    value: jax.Array  # (N,)
+    reward: jax.Array  # (N,)
+    done: jax.Array  # (N,) 1 where the episode ended (success, fall, time-out); the env has reset
+    truncation: jax.Array  # (N,) 1 where it ended by time-out only (implies done)
+    bootstrap_value: jax.Array  # (N,) V(final_obs): what a time-out bootstraps from
+    mean: jax.Array  # (N, A) the policy's mean, for the KL of the learning-rate schedule
+
+
+class Minibatch(NamedTuple):
+    obs: jax.Array  # (B, D) normalised
+    action: jax.Array  # (B, A)
+    log_prob: jax.Array  # (B,)
+    value: jax.Array  # (B,)
+    mean: jax.Array  # (B, A)
+    advantage: jax.Array  # (B,) normalised over the whole rollout
+    target: jax.Array  # (B,) the critic's regression target (advantage + value, unnormalised)
+
+
+class LossTerms(NamedTuple):
+    policy: jax.Array
+    value: jax.Array
+    clip_frac: jax.Array
+
+
+class LossInfo(NamedTuple):
+    total: jax.Array
+    policy: jax.Array
+    value: jax.Array
+    entropy: jax.Array
+    clip_frac: jax.Array
+    kl: jax.Array
+
+
+class Trainer(NamedTuple):
+    """What make_train returns."""
+
+    init: Callable[[jax.Array], Runner]  # key -> Runner; jitted
+    update_chunk: Callable[[Runner], tuple[Runner, dict]]  # K updates; metrics stacked (K,); jitted
+    train: Callable[[jax.Array], tuple[Runner, dict]]  # init and every update, one program; jitted
+    num_updates: int  # updates the whole run takes (ceil(total_timesteps / steps_per_update))
+    steps_per_update: int  # env steps per update, all devices (num_envs * num_steps)
+    obs_dim: int
+    action_dim: int
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PURE FUNCTIONS
+
+
+def gaussian_log_prob(x, mean, log_std):
+    """log N(x; mean, diag(exp(log_std)^2)), summed over the last axis."""
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
+
+
+def gaussian_entropy(log_std):
+    return jnp.sum(log_std + 0.5 * math.log(2 * math.pi * math.e), axis=-1)
+
+
+def gaussian_kl(mean_p, log_std_p, mean_q, log_std_q):
+    """KL(p || q) of diagonal Gaussians, summed over the last axis (p: the rollout policy, q: the current)."""
+    var_p, var_q = jnp.exp(2 * log_std_p), jnp.exp(2 * log_std_q)
+    return jnp.sum(log_std_q - log_std_p + (var_p + (mean_p - mean_q) ** 2) / (2 * var_q) - 0.5, axis=-1)
+
+
+def compute_gae(reward, value, done, truncation, bootstrap_value, last_value, gamma: float, gae_lambda: float):
+    """Generalised advantage estimation with time-out bootstrapping.
+
+    After a done step the next observation belongs to a new episode, so nothing is bootstrapped from it.
+    An episode cut by the time limit still had a future, worth V(final_obs) (`bootstrap_value`); one that
+    ended by success or a fall had none.
+
+    Args:
+      reward, value, done, truncation, bootstrap_value: (T, N); done and truncation 0/1, truncation implies
+        done.
+      last_value: (N,) the value of the observation after the last step.
+    Returns:
+      advantage (T, N) and the critic's target advantage + value (T, N).
+    """
+    next_value = jnp.concatenate([value[1:], last_value[None]], axis=0)
+    delta = reward + gamma * ((1.0 - done) * next_value + truncation * bootstrap_value) - value
+
+    def backward(adv_next, step):
+        delta_t, done_t = step
+        adv = delta_t + gamma * gae_lambda * (1.0 - done_t) * adv_next
+        return adv, adv
+
+    _, advantage = jax.lax.scan(backward, jnp.zeros_like(last_value), (delta, done), reverse=True)
+    return advantage, advantage + value
+
+
+def ppo_loss_terms(log_prob, old_log_prob, advantage, value, old_value, target, clip_eps: float,
+                   clip_value: bool = True) -> LossTerms:
+    """The clipped surrogate and the (clipped) squared value error, as in rsl_rl.
+
+    policy = -mean(min(r A, clip(r, 1 - eps, 1 + eps) A)), r = exp(log_prob - old_log_prob);
+    value = mean(max((v - R)^2, (v_clip - R)^2)), v_clip = old_v + clip(v - old_v, -eps, eps).
+    """
+    ratio = jnp.exp(log_prob - old_log_prob)
+    surrogate = jnp.minimum(ratio * advantage, jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps) * advantage)
+    value_err = (value - target) ** 2
+    if clip_value:
+        clipped = old_value + jnp.clip(value - old_value, -clip_eps, clip_eps)
+        value_err = jnp.maximum(value_err, (clipped - target) ** 2)
+    clip_frac = jnp.mean((jnp.abs(ratio - 1) > clip_eps).astype(jnp.float32))
+    return LossTerms(policy=-jnp.mean(surrogate), value=jnp.mean(value_err), clip_frac=clip_frac)
+
+
+def adapt_learning_rate(lr, kl, target_kl: float):
+    """rl_games / legged_gym's adaptive schedule: lr / 1.5 if kl > 2 target, lr * 1.5 if kl < target / 2,
+    kept within [1e-5, 1e-2]."""
+    lr = jnp.where(kl > 2 * target_kl, lr / LR_FACTOR, jnp.where(kl < target_kl / 2, lr * LR_FACTOR, lr))
+    return jnp.clip(lr, LR_MIN, LR_MAX)
+
+
+def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> RunningMeanStd:
+    """`norm` with the rows of x (B, D) added; with `axis_name`, the rows of every device (equal B each)."""
+    batch_mean, batch_var = jnp.mean(x, axis=0), jnp.var(x, axis=0)
+    batch_count = jnp.asarray(x.shape[0], jnp.float32)
+    if axis_name is not None:
+        mean = jax.lax.pmean(batch_mean, axis_name)
+        batch_var = jax.lax.pmean(batch_var + (batch_mean - mean) ** 2, axis_name)
+        batch_mean, batch_count = mean, batch_count * jax.lax.psum(1, axis_name)
+    total = norm.count + batch_count
+    delta = batch_mean - norm.mean
+    m2 = norm.var * norm.count + batch_var * batch_count + delta**2 * norm.count * batch_count / total
+    return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
+
+
+def normalize(norm: RunningMeanStd, x):
+    return jnp.clip((x - norm.mean) / jnp.sqrt(norm.var + 1e-8), -NORM_CLIP, NORM_CLIP)
+
+
+def shard_map(f, mesh: Mesh, in_specs, out_specs):
+    """jax's shard_map without its replication check. The train state stays identical on every device
+    because the update averages every gradient and statistic with pmean; the check would in addition have
+    every zero-initialised scan carry (episode counters, GAE's start) marked device-varying by hand."""
+    return _shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, **_UNCHECKED)
+
+
+def data_mesh(devices=None) -> Mesh:
+    """A 1-D mesh over all devices (of all hosts, after jax.distributed.initialize())."""
+    return Mesh(np.array(jax.devices() if devices is None else devices), (AXIS,))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TRAINING
+
+
+def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
+    """The PPO training functions for `env`, data parallel over `mesh` (default: every device).
+
+    Args:
+      args: the run's settings (Args).
+      env: an env with `reset(key, goal=None) -> State` and `step(state, action) -> State` for one env,
+        auto-resetting, with `metrics["success"]`, `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv,
+        or ToyEnv below); `env.action_dim` if it has one, else env.ACTION_DIM.
+      mesh: a 1-D mesh with axis "data".
+    """
+    mesh = data_mesh() if mesh is None else mesh
+    num_devices = mesh.size
+    if args.num_envs % num_devices:
+        lower = max(num_devices, args.num_envs // num_devices * num_devices)
+        raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {num_devices} devices; "
+                         f"use a multiple of {num_devices} (e.g. {lower})")
+    envs_per_device = args.num_envs // num_devices
+    batch_per_device = envs_per_device * args.num_steps
+    if batch_per_device % args.num_minibatches:
+        raise UsageError(f"each device's rollout of {batch_per_device} steps ({envs_per_device} envs x "
+                         f"{args.num_steps} steps) does not split into {args.num_minibatches} minibatches")
+    steps_per_update = args.num_envs * args.num_steps
+    num_updates = max(1, -(-args.total_timesteps // steps_per_update))
+    action_dim = getattr(env, "action_dim", E.ACTION_DIM)
+    obs_dim = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[args.obs].shape[-1]
+    actor = Actor(action_dim, tuple(args.hidden_sizes), args.init_std)
+    critic = Critic(tuple(args.hidden_sizes))
+    # Adam's step direction; the adaptive learning rate, kept in the train state, scales it
+    tx = optax.chain(optax.clip_by_global_norm(args.max_grad_norm), optax.scale_by_adam())
+
+    def init_local(key) -> Runner:
+        k_actor, k_critic, k_env, k_train = jax.random.split(key, 4)
+        dummy = jnp.zeros(obs_dim)
+        params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
+        train = TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
+                           lr=jnp.asarray(args.learning_rate, jnp.float32), update=jnp.zeros((), jnp.int32),
+                           key=k_train)
+        env_keys = jax.random.split(jax.random.fold_in(k_env, jax.lax.axis_index(AXIS)), envs_per_device)
+        env_state = jax.vmap(env.reset)(env_keys)
+        zeros = jnp.zeros(envs_per_device)
+        return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros))
+
+    def loss_fn(params, mb: Minibatch, old_log_std):
+        mean, log_std = actor.apply(params["actor"], mb.obs)
+        value = critic.apply(params["critic"], mb.obs)
+        terms = ppo_loss_terms(gaussian_log_prob(mb.action, mean, log_std), mb.log_prob, mb.advantage, value,
+                               mb.value, mb.target, args.clip_eps, args.clip_value_loss)
+        entropy = gaussian_entropy(log_std)
+        total = terms.policy + args.vf_coef * terms.value - args.ent_coef * entropy
+        kl = jnp.mean(gaussian_kl(mb.mean, old_log_std, mean, log_std))
+        return total, LossInfo(total, terms.policy, terms.value, entropy, terms.clip_frac, kl)
+
+    def update_local(runner: Runner, _) -> tuple[Runner, dict]:
+        """One PPO update on this device's envs; collectives over AXIS keep the train state replicated."""
+        train = runner.train
+        key, k_rollout, k_epochs = jax.random.split(train.key, 3)
+        # each device draws its own action noise and minibatches; the carried key stays the same everywhere
+        device = jax.lax.axis_index(AXIS)
+        k_rollout, k_epochs = jax.random.fold_in(k_rollout, device), jax.random.fold_in(k_epochs, device)
+
+        # COLLECT TRAJECTORIES
+        def env_step(carry, k):
+            env_state, episode = carry
+            obs_raw = env_state.obs[args.obs]
+            obs = normalize(train.obs_norm, obs_raw)
+            mean, log_std = actor.apply(train.params["actor"], obs)
+            action = mean + jnp.exp(log_std) * jax.random.normal(k, mean.shape)
+            value = critic.apply(train.params["critic"], obs)
+            env_state = jax.vmap(env.step)(env_state, action)
+            final_obs = normalize(train.obs_norm, env_state.info["final_obs"][args.obs])
+            bootstrap_value = critic.apply(train.params["critic"], final_obs)
+            done = env_state.done
+            ret, length = episode.ret + env_state.reward, episode.length + 1
+            log = {"done": done, "return": done * ret, "length": done * length,
+                   "success": done * env_state.metrics["success"],
+                   **{f"env/{name}": x for name, x in env_state.metrics.items()}}
+            transition = Transition(obs=obs_raw, action=action, log_prob=gaussian_log_prob(action, mean, log_std),
+                                    value=value, reward=env_state.reward, done=done,
+                                    truncation=env_state.info["truncation"], bootstrap_value=bootstrap_value,
+                                    mean=mean)
+            episode = EpisodeStats(ret=ret * (1 - done), length=length * (1 - done))
+            return (env_state, episode), (transition, log)
+
+        (env_state, episode), (traj, log) = jax.lax.scan(
+            env_step, (runner.env_state, runner.episode), jax.random.split(k_rollout, args.num_steps))
+
+        # CALCULATE ADVANTAGE
+        last_value = critic.apply(train.params["critic"], normalize(train.obs_norm, env_state.obs[args.obs]))
+        advantage, target = compute_gae(traj.reward, traj.value, traj.done, traj.truncation, traj.bootstrap_value,
+                                        last_value, args.gamma, args.gae_lambda)
+        adv_mean = jax.lax.pmean(jnp.mean(advantage), AXIS)
+        adv_std = jnp.sqrt(jax.lax.pmean(jnp.mean((advantage - adv_mean) ** 2), AXIS))
+        advantage = (advantage - adv_mean) / (adv_std + 1e-8)
+        # the update sees the observations as the rollout's policy did (same statistics), so the ratios
+        # start at exactly 1 and the first minibatch's KL measures the policy change alone
+        batch = Minibatch(obs=normalize(train.obs_norm, traj.obs), action=traj.action, log_prob=traj.log_prob,
+                          value=traj.value, mean=traj.mean, advantage=advantage, target=target)
+        batch = jax.tree.map(lambda x: x.reshape(batch_per_device, *x.shape[2:]), batch)  # (T, N, ..) -> (T N, ..)
+
+        # UPDATE NETWORK
+        old_log_std = train.params["actor"]["params"]["log_std"]
+
+        def minibatch_step(train: TrainState, mb: Minibatch):
+            grads, info = jax.grad(loss_fn, has_aux=True)(train.params, mb, old_log_std)
+            grads, info = jax.lax.pmean((grads, info), AXIS)
+            lr = adapt_learning_rate(train.lr, info.kl, args.target_kl)
+            updates, opt_state = tx.update(grads, train.opt_state)
+            params = optax.apply_updates(train.params, jax.tree.map(lambda u: -lr * u, updates))
+            return train.replace(params=params, opt_state=opt_state, lr=lr), info
+
+        def epoch(train: TrainState, k):
+            perm = jax.random.permutation(k, batch_per_device)
+            minibatches = jax.tree.map(lambda x: x[perm].reshape(args.num_minibatches, -1, *x.shape[1:]), batch)
+            return jax.lax.scan(minibatch_step, train, minibatches)
+
+        train, info = jax.lax.scan(epoch, train, jax.random.split(k_epochs, args.num_epochs))  # info: (E, M)
+
+        # UPDATE OBSERVATION NORMALISER (for the next rollout)
+        obs_norm = update_normalizer(train.obs_norm, traj.obs.reshape(batch_per_device, -1), AXIS)
+        train = train.replace(obs_norm=obs_norm, update=train.update + 1, key=key)
+
+        # METRICS (replicated: summed or averaged over devices). Episode statistics are over the episodes that
+        # ended in this rollout; until the first time-outs (episode_length steps in) those are only the
+        # short ones, successes and falls, so the early success rate reads high
+        episodes = jax.lax.psum(jnp.sum(log["done"]), AXIS)
+
+        def finite_mean(x):  # envs whose physics went non-finite (counted in env/nan_reset) are left out
+            finite = jnp.isfinite(x)
+            total = jax.lax.psum(jnp.sum(jnp.where(finite, x, 0.0)), AXIS)
+            return total / jnp.maximum(jax.lax.psum(jnp.sum(finite), AXIS), 1)
+
+        def per_episode(x):  # NaN if no episode ended
+            return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), AXIS) / jnp.maximum(episodes, 1), jnp.nan)
+
+        metrics = {"update": train.update, "episodes": episodes, "success_rate": per_episode(log["success"]),
+                   "episode_return": per_episode(log["return"]), "episode_length": per_episode(log["length"]),
+                   **{name: finite_mean(x) for name, x in log.items() if name.startswith("env/")},
+                   "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
+                   "loss/policy": jnp.mean(info.policy), "loss/value": jnp.mean(info.value),
+                   "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
+                   "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"]))}
+        return Runner(train=train, env_state=env_state, episode=episode), metrics
+
+    # the train state is replicated; envs and episode statistics are split along their leading axis
+    spec = Runner(train=P(), env_state=P(AXIS), episode=P(AXIS))
+
+    def chunk_local(runner):
+        return jax.lax.scan(update_local, runner, None, length=args.updates_per_call)
+
+    def train_local(key):
+        return jax.lax.scan(update_local, init_local(key), None, length=num_updates)
+
+    return Trainer(
+        init=jax.jit(shard_map(init_local, mesh, P(), spec)),
+        update_chunk=jax.jit(shard_map(chunk_local, mesh, (spec,), (spec, P())), donate_argnums=0),
+        train=jax.jit(shard_map(train_local, mesh, P(), (spec, P()))),
+        num_updates=num_updates, steps_per_update=steps_per_update, obs_dim=obs_dim, action_dim=action_dim)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# EVALUATION
+
+
+class EvalCarry(NamedTuple):
+    state: E.State
+    finished: jax.Array  # (B,) bool: the slot's first episode has ended
+    success: jax.Array  # (B,) bool: ... and succeeded
+
+
+def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None) -> np.ndarray:
+    """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
+
+    Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
+    goal and stepped env.config.episode_length times, which ends its first episode for certain; only that
+    episode counts. `env` should keep its goal at auto-reset (EnvConfig(resample_goal=False)).
+
+    The steps are dispatched from Python, one compiled step for any episode length: XLA:CPU compiled this
+    loop of MJX steps as one program about 3x slower than one step (226 s vs 63-78 s, 300 steps, on this
+    scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator.
+
+    Returns:
+      (len(goal_ids),) success rates, in goal_ids' order.
+    """
+    mesh = data_mesh() if mesh is None else mesh
+    goal_ids = np.asarray(goal_ids, np.int32)
+    slots = np.repeat(goal_ids, args.eval_episodes)  # (G E,)
+    devices = mesh.size
+    batch = min(args.eval_envs or args.num_envs, -(-len(slots) // devices) * devices)
+    batch = -(-batch // devices) * devices
+    padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
+    actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std)
+
+    def reset_local(keys, goals) -> EvalCarry:
+        no = jnp.zeros(goals.shape, bool)
+        return EvalCarry(state=jax.vmap(env.reset)(keys, goals), finished=no, success=no)
+
+    def step_local(actor_params, obs_norm, carry: EvalCarry) -> EvalCarry:
+        mean, _ = actor.apply(actor_params, normalize(obs_norm, carry.state.obs[args.obs]))
+        state = jax.vmap(env.step)(carry.state, mean)
+        ended = state.done > 0
+        first = ended & ~carry.finished  # only each slot's first episode counts
+        return EvalCarry(state=state, finished=carry.finished | ended,
+                         success=jnp.where(first, state.metrics["success"] > 0, carry.success))
+
+    reset = jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)))
+    step = jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2)
+    keys = jax.random.split(key, len(padded))
+    success = []
+    for i in range(0, len(padded), batch):
+        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]))
+        for _ in range(env.config.episode_length):
+            carry = step(train.params["actor"], train.obs_norm, carry)
+        success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
+    return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
+
+
+def eval_report(data: dataset.Dataset, goal_ids, success) -> dict:
+    """Overall, per-category (goal-weighted) and per-goal success for eval.json."""
+    goal_ids = np.asarray(goal_ids)
+    objs = data.goals["object_id"][goal_ids]
+    categories = np.array([data.objects[o].category for o in objs])
+    per_goal = [{"goal": int(g), "object": data.objects[o].name, "category": str(c),
+                 "intent": dataset.INTENTS[int(data.goals["intent"][g])], "success": float(s)}
+                for g, o, c, s in zip(goal_ids, objs, categories, success, strict=True)]
+    return {"success": float(np.mean(success)), "num_goals": len(goal_ids),
+            "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
+            "per_goal": per_goal}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# GOALS, CHECKPOINTS, LOGS
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalSelection:
+    train: np.ndarray  # goal ids the expert trains on
+    test: np.ndarray  # the same clusters' test goals (whatever --objects), for evaluation
+    objects: np.ndarray  # ids of the objects trained on
+
+
+def load_data(spec: str) -> tuple[dataset.Dataset, str]:
+    """The data set named by --data, and the name runs are filed under (the preset, or the directory's)."""
+    if spec in build.PRESETS:
+        return build.ensure(spec), spec
+    path = pathlib.Path(spec)
+    if not path.is_dir():
+        raise UsageError(f"--data {spec!r} is neither a preset ({', '.join(build.PRESETS)}) nor a directory")
+    return dataset.load(path), path.resolve().name
+
+
+def read_clusters(data: dataset.Dataset) -> np.ndarray | None:
+    """The per-goal cluster ids (G,) of the data set's clusters.npz (dataset.load_clusters), or None."""
+    labels = dataset.load_clusters(data.root)
+    if labels is not None and (labels.shape != (data.num_goals,) or labels.min() < 0):
+        raise UsageError(f"{data.root / CLUSTERS_FILE} does not hold one cluster id >= 0 per goal "
+                         f"({data.num_goals}); rerun python cluster_ae.py")
+    return labels
+
+
+def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, objects_seed: int = 0) -> GoalSelection:
+    """The training and test goals of --cluster, restricted to --objects random training objects."""
+    split = data.goal_split()
+    if cluster == "all":
+        in_clusters = np.ones(data.num_goals, bool)
+    else:
+        try:
+            ids = [int(c) for c in cluster.split(",")]
+        except ValueError:
+            raise UsageError(f"--cluster {cluster!r} is not a cluster id, a comma-separated list of ids "
+                             "or 'all'") from None
+        labels = read_clusters(data)
+        if labels is None:
+            raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first "
+                             "(or use --cluster all)")
+        num_clusters = int(labels.max()) + 1
+        for c in ids:
+            if not 0 <= c < num_clusters:
+                raise UsageError(f"cluster {c} does not exist: {data.root / CLUSTERS_FILE} has clusters "
+                                 f"0 to {num_clusters - 1}")
+            if not np.any((labels == c) & (split == "train")):
+                raise UsageError(f"cluster {c} has no training goals ({np.sum(labels == c)} test goals); "
+                                 "choose another cluster")
+        in_clusters = np.isin(labels, ids)
+    train = in_clusters & (split == "train")
+    if not train.any():
+        raise UsageError(f"{data.root} has no training goals; rebuild the data set")
+    candidates = np.unique(data.goals["object_id"][train])
+    if num_objects:
+        if not 0 < num_objects <= len(candidates):
+            raise UsageError(f"--objects {num_objects}: the cluster(s) have {len(candidates)} training objects; "
+                             f"choose 1 to {len(candidates)} (or 0 for all)")
+        candidates = np.sort(np.random.default_rng(objects_seed).choice(candidates, num_objects, replace=False))
+        train &= np.isin(data.goals["object_id"], candidates)
+    return GoalSelection(train=np.flatnonzero(train), test=np.flatnonzero(in_clusters & (split == "test")),
+                         objects=candidates)
+
+
+def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
+    name = f"{data_name}-c{args.cluster.replace(',', '-')}-{args.reward}-{args.obs}-s{args.seed}"
+    name += f"-o{args.objects}" if args.objects else ""
+    name += "-ft" if args.init_from else ""
+    return pathlib.Path("runs") / "experts" / name
+
+
+def latest_checkpoint(path: pathlib.Path) -> tuple[int, dict] | None:
+    """The last step of an orbax checkpoint directory and its JSON part, or None if it holds none."""
+    if not path.is_dir():
+        return None
+    with ocp.CheckpointManager(path.resolve()) as mgr:
+        step = mgr.latest_step()
+        if step is None:
+            return None
+        return step, dict(mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
+
+
+def save_checkpoint(mgr: ocp.CheckpointManager, train: TrainState, meta: dict) -> None:
+    """The train state, and a JSON part with the counts and what a restore checks, as step meta["update"]."""
+    items = ocp.args.Composite(state=ocp.args.StandardSave(train), meta=ocp.args.JsonSave(meta))
+    mgr.save(meta["update"], args=items)
+
+
+def restore_checkpoint(path: pathlib.Path, step: int, like: TrainState) -> TrainState:
+    """The train state of checkpoint `step`, with `like`'s structure, shapes and shardings."""
+    target = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), like)
+    with ocp.CheckpointManager(path.resolve()) as mgr:
+        return mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))).state
+
+
+def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
+    if meta["obs_dim"] != trainer.obs_dim:
+        raise UsageError(f"{where} was trained on {meta['obs_dim']}-D observations ({meta['obs']}) but this "
+                         f"run's policy sees {trainer.obs_dim}-D ({args.obs}); use an expert trained with "
+                         f"--obs {args.obs}")
+    if list(meta["hidden_sizes"]) != list(args.hidden_sizes) or meta["action_dim"] != trainer.action_dim:
+        raise UsageError(f"{where} has hidden sizes {meta['hidden_sizes']} and {meta['action_dim']} actions, this "
+                         f"run {list(args.hidden_sizes)} and {trainer.action_dim}; pass matching --hidden-sizes")
+
+
+def scalars(metrics: dict, i: int) -> dict:
+    """Update i's metrics as JSON numbers (NaN, e.g. a success rate with no finished episode, as null)."""
+    out = {}
+    for name, x in metrics.items():
+        v = np.asarray(x[i]).item()
+        out[name] = None if isinstance(v, float) and not math.isfinite(v) else v
+    return out
+
+
+def _trim_metrics(path: pathlib.Path, last_update: int) -> None:
+    """Drops the lines of updates after the checkpoint a run resumes from (written before a crash)."""
+    if path.exists():
+        lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["update"] <= last_update]
+        path.write_text("".join(ln + "\n" for ln in lines))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TOY ENV (tests and smoke runs)
+
+
+class ToyEnv:
+    """Reach a target point in the plane: the PregraspEnv interface on a task PPO solves in seconds.
+
+    A point starts uniformly in [-1, 1]^2; goal k is the target 0.6 (cos 2 pi k / K, sin 2 pi k / K); an
+    action in [-1, 1]^2 moves the point by 0.2 a. Reward: progress towards the target in units of one full
+    step, plus 5 on success (within 0.1). Done on success or after config.episode_length steps (a
+    truncation); done envs reset, the goal resampled if config.resample_goal. Observations: "teacher"
+    (position, target, offset; 6-D) and "student" (position, target; 4-D).
+    """
+
+    action_dim = 2
+    step_size = 0.2
+    radius = 0.1
+    default_config = E.EnvConfig(episode_length=25)
+
+    def __init__(self, num_goals: int = 4, config: E.EnvConfig = default_config):
+        self.config = config
+        angle = 2 * np.pi * np.arange(num_goals) / num_goals
+        self.targets = jnp.asarray(0.6 * np.stack([np.cos(angle), np.sin(angle)], -1), jnp.float32)
+        self.num_goals = num_goals
+
+    def _obs(self, pos, goal):
+        target = self.targets[goal]
+        return {"teacher": jnp.concatenate([pos, target, target - pos]), "student": jnp.concatenate([pos, target])}
+
+    def reset(self, key, goal=None) -> E.State:
+        k_goal, k_pos, k_next = jax.random.split(key, 3)
+        goal = jax.random.randint(k_goal, (), 0, self.num_goals) if goal is None else goal
+        pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
+        obs = self._obs(pos, goal)
+        info = {"goal": goal, "step": jnp.zeros((), jnp.int32), "rng": k_next, "truncation": jnp.zeros(()),
+                "final_obs": obs}
+        return E.State(data=pos, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
+                       metrics={"success": jnp.zeros(()), "reward/total": jnp.zeros(())}, info=info)
+
+    def step(self, state: E.State, action) -> E.State:
+        info, goal = state.info, state.info["goal"]
+        target = self.targets[goal]
+        pos = jnp.clip(state.data + self.step_size * jnp.clip(action, -1.0, 1.0), -1.5, 1.5)
+        dist_before, dist = jnp.linalg.norm(state.data - target), jnp.linalg.norm(pos - target)
+        success = dist < self.radius
+        reward = (dist_before - dist) / self.step_size + 5.0 * success
+        step = info["step"] + 1
+        timeout = step >= self.config.episode_length
+        done = success | timeout
+        obs = self._obs(pos, goal)
+        k_reset, k_next = jax.random.split(info["rng"])
+        fresh = self.reset(k_reset, None if self.config.resample_goal else goal)
+        stepped = E.State(data=pos, obs=obs, reward=reward, done=done.astype(jnp.float32),
+                          metrics={"success": success.astype(jnp.float32), "reward/total": reward},
+                          info=dict(info, step=step, rng=k_next))
+        out = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
+        info = dict(out.info, truncation=(timeout & ~success).astype(jnp.float32), final_obs=obs)
+        return out.replace(reward=stepped.reward, done=stepped.done, metrics=stepped.metrics, info=info)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# MAIN
+
+
+def main(args: Args) -> dict | None:
+    """Trains (or resumes) one expert and evaluates it; returns the eval report (None without evaluation)."""
+    if args.distributed:
+        jax.distributed.initialize()
+    mesh = data_mesh()
+    if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
+        raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
+                         f"use a multiple of {mesh.size}")
+    data, data_name = load_data(args.data)
+    goals = select_goals(data, args.cluster, args.objects, args.objects_seed)
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
+    ckpt_dir = out_dir / "checkpoints"
+    logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
+    tasks = E.tasks_from_dataset(data)
+    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length)
+    env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
+    trainer = make_train(args, env, mesh)
+
+    # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
+    resume = latest_checkpoint(ckpt_dir)
+    finetune = None
+    if resume is not None:
+        check_compatible(resume[1], ckpt_dir, trainer, args)
+    elif args.init_from:
+        path = pathlib.Path(args.init_from)
+        path = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+        finetune = latest_checkpoint(path)
+        if finetune is None:
+            raise UsageError(f"--init-from {args.init_from}: no checkpoint there; give an expert's run directory")
+        check_compatible(finetune[1], path, trainer, args)
+
+    if logs:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        dataset.write_json(out_dir / "config.json", {
+            "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()),
+            "train_goals": goals.train.tolist(), "test_goals": goals.test.tolist(),
+            "objects": [data.objects[o].name for o in goals.objects], "devices": [str(d) for d in jax.devices()],
+            "steps_per_update": trainer.steps_per_update})
+    print(f"expert on {len(goals.train)} training goals ({len(goals.objects)} objects), {len(goals.test)} test "
+          f"goals; {args.num_envs} envs on {mesh.size} device(s); writing {out_dir}")
+
+    runner = trainer.init(jax.random.PRNGKey(args.seed))
+    update, env_steps = 0, 0
+    if resume is not None:  # the whole train state; the envs start afresh
+        runner = runner.replace(train=restore_checkpoint(ckpt_dir, resume[0], runner.train))
+        update, env_steps = int(resume[1]["update"]), int(resume[1]["env_steps"])
+        print(f"resuming from update {update} ({env_steps} env steps)")
+    elif finetune is not None:  # what the other expert learnt; optimizer, learning rate and counts anew
+        other = restore_checkpoint(path, finetune[0], runner.train)
+        runner = runner.replace(train=runner.train.replace(params=other.params, obs_norm=other.obs_norm))
+        print(f"fine-tuning from {path} (update {finetune[0]})")
+    metrics_path = out_dir / "metrics.jsonl"
+    if logs:
+        _trim_metrics(metrics_path, update)
+
+    # TRAIN: chunks of K updates, each one call of the compiled chunk; logs and checkpoints between calls
+    options = ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep)
+    mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=options)  # writes atomically, asynchronously
+    num_chunks = -(-(trainer.num_updates - update) // args.updates_per_call)
+    if num_chunks > 0:
+        t0 = time.time()
+        chunk = trainer.update_chunk.lower(runner).compile()
+        print(f"compiled the update chunk in {time.time() - t0:.0f} s")
+        writer = SummaryWriter(str(out_dir)) if logs else None
+        bar = tqdm(total=trainer.num_updates * trainer.steps_per_update, initial=env_steps, unit="step",
+                   unit_scale=True, dynamic_ncols=True, disable=not (args.progress and logs))
+        for _ in range(num_chunks):
+            t0 = time.time()
+            runner, metrics = chunk(runner)
+            # the metrics are replicated: this process's copy (waits for the chunk)
+            metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)
+            sps = args.updates_per_call * trainer.steps_per_update / (time.time() - t0)
+            rows = []
+            for i in range(args.updates_per_call):
+                env_steps += trainer.steps_per_update
+                rows.append({"global_step": env_steps, **scalars(metrics, i), "sps": sps})
+            if logs:
+                with open(metrics_path, "a") as f:
+                    f.write("".join(json.dumps(row) + "\n" for row in rows))
+                for row in rows:
+                    for name, v in row.items():
+                        if v is not None and name not in ("global_step", "update"):
+                            writer.add_scalar(name, v, row["global_step"])
+            previous, update = update, int(metrics["update"][-1])
+            episodes = float(np.sum(metrics["episodes"]))
+            success = float(np.nansum(metrics["success_rate"] * metrics["episodes"])) / max(episodes, 1.0)
+            bar.update(args.updates_per_call * trainer.steps_per_update)
+            bar.set_postfix(sps=f"{sps:.3g}", success=f"{success:.3f}" if episodes else "-")
+            if update // args.checkpoint_every > previous // args.checkpoint_every or update >= trainer.num_updates:
+                save_checkpoint(mgr, runner.train, {
+                    "update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
+                    "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes),
+                    "cluster": args.cluster})
+        bar.close()
+        if writer is not None:
+            writer.close()
+    mgr.wait_until_finished()
+    mgr.close()
+
+    # EVALUATE on the cluster's training goals and, if any, its test goals
+    if args.eval_episodes <= 0:
+        return None
+    eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False), mj_model=env.mj_model)
+    t0 = time.time()
+    success = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
+                       jax.random.PRNGKey(args.seed + 1), mesh)
+    n = len(goals.train)
+    report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
+              "train": eval_report(data, goals.train, success[:n]),
+              "test": eval_report(data, goals.test, success[n:]) if len(goals.test) else None}
+    print(f"evaluated in {time.time() - t0:.0f} s: success {report['train']['success']:.3f} on training goals"
+          + (f", {report['test']['success']:.3f} on test goals" if report["test"] else ""))
+    if logs:
+        dataset.write_json(out_dir / "eval.json", report)
+    return report
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        main(cli_args)
+    except (UsageError, dataset.DatasetError) as e:
+        raise SystemExit(f"ppo_expert.py: {e}") from None

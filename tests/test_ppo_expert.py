@@ -1,0 +1,300 @@
+"""ppo_expert.py: GAE, the PPO loss and its pieces against plain references; PPO solving a toy task through
+make_train; data parallel over two forced CPU devices; the script end to end on the tiny data set, resumed;
+bad input. Only the end-to-end test compiles the MJX scene (the update chunk and the evaluation)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import env as E
+import ppo_expert as PE
+from assets import dataset
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# A small PPO for the toy env: the paper's hyperparameters, smaller networks, a handful of envs.
+TOY = PE.Args(num_envs=64, total_timesteps=64 * 8 * 40, hidden_sizes=(64, 64), eval_episodes=8)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# pure functions
+
+
+def test_gae_matches_python_loop():
+    rng = np.random.default_rng(0)
+    T, N, gamma, lam = 16, 8, 0.99, 0.95
+    reward, value, bootstrap = rng.normal(size=(T, N)), rng.normal(size=(T, N)), rng.normal(size=(T, N))
+    last_value = rng.normal(size=N)
+    done = (rng.uniform(size=(T, N)) < 0.3).astype(np.float32)
+    truncation = done * (rng.uniform(size=(T, N)) < 0.5)  # a truncation is a done
+    assert truncation.sum() >= 3 and (done - truncation).sum() >= 3
+
+    expected = np.zeros((T, N))
+    for n in range(N):
+        adv = 0.0
+        for t in reversed(range(T)):
+            if truncation[t, n]:  # cut by the time limit: the episode's future is worth V(final_obs)
+                future, adv = bootstrap[t, n], 0.0
+            elif done[t, n]:  # success or fall: no future
+                future, adv = 0.0, 0.0
+            else:
+                future = last_value[n] if t == T - 1 else value[t + 1, n]
+            adv = reward[t, n] + gamma * future - value[t, n] + gamma * lam * adv
+            expected[t, n] = adv
+
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    advantage, target = PE.compute_gae(f32(reward), f32(value), f32(done), f32(truncation), f32(bootstrap),
+                                       f32(last_value), gamma, lam)
+    np.testing.assert_allclose(np.asarray(advantage), expected, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(target), expected + value, rtol=1e-5, atol=1e-5)
+
+
+def test_ppo_loss_terms_by_hand():
+    # ratios 1.5, 0.5, 1.1, 0.5 with advantages 1, 1, -2, -1 and clip 0.2:
+    #   min(1.5, 1.2) = 1.2; min(0.5, 0.8) = 0.5; min(-2.2, -2.2) = -2.2; min(-0.5, -0.8) = -0.8
+    #   policy loss = -(1.2 + 0.5 - 2.2 - 0.8) / 4 = 0.325; clipped ratios (|r - 1| > 0.2): 3 of 4
+    old_log_prob = jnp.array([-1.0, -2.0, 0.5, 0.0])
+    log_prob = old_log_prob + jnp.log(jnp.array([1.5, 0.5, 1.1, 0.5]))
+    advantage = jnp.array([1.0, 1.0, -2.0, -1.0])
+    # values: moved by +0.1 (inside the clip), +0.5 and -0.5 (outside), 0 from the rollout's
+    #   unclipped errors (v - R)^2: (1 - 2)^2 = 1, (2 - 3)^2 = 1, (-0.5 - 0)^2 = 0.25, (0 - 1)^2 = 1
+    #   clipped v: 1.0, 1.7, -0.2, 0.0 -> errors 1, 1.69, 0.04, 1; elementwise max: 1, 1.69, 0.25, 1
+    old_value = jnp.array([0.9, 1.5, 0.0, 0.0])
+    value = jnp.array([1.0, 2.0, -0.5, 0.0])
+    target = jnp.array([2.0, 3.0, 0.0, 1.0])
+    terms = PE.ppo_loss_terms(log_prob, old_log_prob, advantage, value, old_value, target, clip_eps=0.2)
+    np.testing.assert_allclose(float(terms.policy), 0.325, rtol=1e-6)
+    np.testing.assert_allclose(float(terms.value), (1 + 1.69 + 0.25 + 1) / 4, rtol=1e-6)
+    np.testing.assert_allclose(float(terms.clip_frac), 0.75)
+    plain = PE.ppo_loss_terms(log_prob, old_log_prob, advantage, value, old_value, target, 0.2, clip_value=False)
+    np.testing.assert_allclose(float(plain.value), (1 + 1 + 0.25 + 1) / 4, rtol=1e-6)
+
+
+def test_gaussian_log_prob_entropy_and_kl_match_closed_forms():
+    rng = np.random.default_rng(1)
+    x, mu, mu2 = rng.normal(size=(3, 5, 4))
+    log_std, log_std2 = rng.normal(size=(2, 4)) * 0.3
+    std, std2 = np.exp(log_std), np.exp(log_std2)
+    ref = np.sum(-0.5 * ((x - mu) / std) ** 2 - np.log(std * np.sqrt(2 * np.pi)), -1)
+    np.testing.assert_allclose(np.asarray(PE.gaussian_log_prob(x, mu, log_std)), ref, rtol=1e-5)
+    np.testing.assert_allclose(float(PE.gaussian_entropy(jnp.asarray(log_std))),
+                               np.sum(0.5 * np.log(2 * np.pi * np.e * std**2)), rtol=1e-5)
+    kl = np.sum(np.log(std2 / std) + (std**2 + (mu - mu2) ** 2) / (2 * std2**2) - 0.5, -1)
+    np.testing.assert_allclose(np.asarray(PE.gaussian_kl(mu, log_std, mu2, log_std2)), kl, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(PE.gaussian_kl(mu, log_std, mu, log_std)), 0.0, atol=1e-6)
+
+
+def test_adaptive_learning_rate():
+    lr = lambda lr, kl: float(PE.adapt_learning_rate(jnp.float32(lr), jnp.float32(kl), 0.016))  # noqa: E731
+    assert math.isclose(lr(3e-4, 0.05), 2e-4, rel_tol=1e-5)  # kl > 2 target: / 1.5
+    assert math.isclose(lr(3e-4, 0.001), 4.5e-4, rel_tol=1e-5)  # kl < target / 2: * 1.5
+    assert math.isclose(lr(3e-4, 0.016), 3e-4, rel_tol=1e-5)  # in between: kept
+    assert math.isclose(lr(1.2e-5, 1.0), 1e-5, rel_tol=1e-5)  # clamped below
+    assert math.isclose(lr(9e-3, 0.0), 1e-2, rel_tol=1e-5)  # and above
+
+
+def test_normalizer_matches_numpy_over_batches():
+    rng = np.random.default_rng(2)
+    chunks = [rng.normal(3.0, 2.0, size=(n, 5)) * np.arange(1, 6) for n in (7, 64, 33)]
+    norm = PE.RunningMeanStd.create(5)
+    for c in chunks:
+        norm = PE.update_normalizer(norm, jnp.asarray(c, jnp.float32))
+    every = np.concatenate(chunks)
+    np.testing.assert_allclose(np.asarray(norm.mean), every.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(norm.var), every.var(0), rtol=1e-3)
+    z = np.asarray(PE.normalize(norm, jnp.asarray(every, jnp.float32)))
+    np.testing.assert_allclose(z.mean(0), 0.0, atol=1e-3)
+    np.testing.assert_allclose(z.std(0), 1.0, atol=1e-3)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PPO on the toy env, one and two devices
+
+
+def test_ppo_learns_toy_task():
+    """make_train's code path, on the 2-D reaching env: the deterministic policy reaches its target in at
+    least 80% of episodes after 40 updates; untrained (mean action about zero) in almost none."""
+    trainer = PE.make_train(TOY, PE.ToyEnv())
+    runner, metrics = trainer.train(jax.random.PRNGKey(0))
+    assert metrics["update"].shape == (trainer.num_updates,) == (40,)
+    assert int(metrics["update"][-1]) == 40 and int(runner.train.update) == 40
+    assert np.all(np.isfinite(np.asarray(metrics["loss/total"])))
+    lr = np.asarray(metrics["lr"])
+    assert np.all((lr >= PE.LR_MIN * 0.999) & (lr <= PE.LR_MAX * 1.001)) and len(np.unique(lr)) > 1  # adapted
+    eval_env = PE.ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
+    goals = np.arange(4)
+    untrained = PE.evaluate(TOY, eval_env, trainer.init(jax.random.PRNGKey(0)).train, goals, jax.random.PRNGKey(1))
+    trained = PE.evaluate(TOY, eval_env, runner.train, goals, jax.random.PRNGKey(1))
+    print("toy success per goal, untrained:", untrained, "trained:", trained)
+    assert untrained.mean() < 0.2
+    assert trained.mean() >= 0.8 and trained.shape == (4,)
+
+
+_TWO_DEVICES = """
+import json, os
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+import jax, numpy as np
+jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_CACHE_DIR", ".jax_cache"))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+import ppo_expert as PE
+from test_ppo_expert import TOY
+assert jax.device_count() == 2, jax.devices()
+args = PE.dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
+runner, metrics = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+obs = runner.env_state.obs["teacher"]
+kernel = runner.train.params["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"]
+try:
+    PE.make_train(PE.dataclasses.replace(TOY, num_envs=5), PE.ToyEnv())
+    error = None
+except PE.UsageError as e:
+    error = str(e)
+print(json.dumps({
+    "shapes": {k: list(np.shape(v)) for k, v in metrics.items()},
+    "finite": bool(np.all(np.isfinite(np.asarray(metrics["loss/total"])))),
+    "env_shards": [list(s.data.shape) for s in obs.addressable_shards],
+    "param_copies_equal": bool(np.array_equal(*[np.asarray(s.data) for s in kernel.addressable_shards])),
+    "error": error}))
+"""
+
+
+def test_data_parallel_on_two_cpu_devices():
+    """The same toy run on two forced host devices (a subprocess: the device count is fixed when jax starts):
+    envs split 32 + 32, parameters identical on both, metrics shaped as on one device; --num-envs 5 is
+    refused with one sentence."""
+    run = subprocess.run([sys.executable, "-c", _TWO_DEVICES], cwd=ROOT, capture_output=True, text=True,
+                         env=dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{ROOT / 'tests'}"), timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    assert out["env_shards"] == [[32, 6], [32, 6]]
+    assert out["param_copies_equal"] and out["finite"]
+    args = dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
+    _, metrics = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    assert out["shapes"] == {k: list(np.shape(v)) for k, v in metrics.items()}
+    assert out["shapes"]["success_rate"] == [5]
+    assert out["error"].startswith("--num-envs 5 does not split evenly over 2 devices")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the script on the tiny data set
+
+
+@pytest.fixture(scope="module")
+def clustered_data(tiny_data, tmp_path_factory) -> pathlib.Path:
+    """A copy of the tiny data set with a clusters.npz: cluster 0 holds the goals on objects 0 and 1,
+    cluster 2 the rest; cluster 1 is empty."""
+    root = tmp_path_factory.mktemp("data") / "tiny"
+    shutil.copytree(tiny_data.root, root)
+    labels = np.where(tiny_data.goals["object_id"] < 2, 0, 2)
+    assert (labels == 0).sum() >= 2 and (labels == 2).sum() >= 1
+    dataset.save_clusters(root, labels, source="test")
+    return root
+
+
+def _tiny_args(data, out_dir, **kw) -> PE.Args:
+    """4 envs, 8-step rollouts (the paper's), 8-step episodes, small networks: one update is 32 env steps,
+    and every env times out at the last step of every rollout (so the truncation bootstrap is on the path)."""
+    return PE.Args(data=str(data), cluster="0", num_envs=4, updates_per_call=1, episode_length=8,
+                   hidden_sizes=(32, 32), out_dir=str(out_dir), progress=False, checkpoint_every=1, **kw)
+
+
+def _raw_checkpoint(run_dir: pathlib.Path, step: int) -> dict:
+    """A checkpoint's train state as nested dicts of arrays (no target tree needed)."""
+    import orbax.checkpoint as ocp
+
+    with ocp.CheckpointManager((run_dir / "checkpoints").resolve()) as mgr:
+        return mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore())).state
+
+
+def test_main_end_to_end_and_resume(clustered_data, tmp_path):
+    """Two updates (two calls of the compiled chunk) on cluster 0 of the tiny data set write config,
+    checkpoints, metrics, TensorBoard events and eval.json; rerun with a larger budget, the script resumes
+    from the last checkpoint and continues the step count; a new run fine-tunes from it; a student-observation
+    run refuses to. Two MJX programs are compiled (the update chunk and the evaluation step); the resume and the
+    fine-tuning find the chunk in the persistent compilation cache."""
+    data = dataset.load(clustered_data)
+    cluster0 = np.flatnonzero(data.goals["object_id"] < 2)
+    out = tmp_path / "run"
+    report = PE.main(_tiny_args(clustered_data, out, total_timesteps=64, eval_episodes=2))
+
+    config = json.loads((out / "config.json").read_text())
+    assert config["args"]["cluster"] == "0" and config["args"]["num_envs"] == 4
+    assert config["train_goals"] == cluster0.tolist() and config["test_goals"] == []
+    assert sorted(p.name for p in (out / "checkpoints").iterdir() if p.name.isdigit()) == ["1", "2"]
+    assert list(out.glob("events.out.tfevents.*"))
+    rows = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64)]
+    for key in ("success_rate", "episode_return", "episode_length", "env/reward/total", "env/reward/action",
+                "env/dist/pos", "sps", "lr", "kl", "loss/policy", "loss/value", "policy_std"):
+        assert key in rows[0], key
+    assert all(r["episodes"] == 4 and r["episode_length"] == 8.0 for r in rows)  # every env timed out once
+    assert rows[-1]["sps"] > 0 and all(math.isfinite(r["loss/value"]) for r in rows)
+
+    ev = json.loads((out / "eval.json").read_text())
+    assert ev == json.loads(json.dumps(report))
+    assert ev["test"] is None and ev["episodes_per_goal"] == 2 and ev["update"] == 2
+    assert [g["goal"] for g in ev["train"]["per_goal"]] == cluster0.tolist()
+    categories = {data.objects[o].category for o in data.goals["object_id"][cluster0]}
+    assert set(ev["train"]["per_category"]) == categories
+    assert 0.0 <= ev["train"]["success"] <= 1.0
+
+    # RESUME: same directory, budget for three updates: the third continues from checkpoint 2
+    PE.main(_tiny_args(clustered_data, out, total_timesteps=96, eval_episodes=0))
+    rows = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64), (3, 96)]
+    assert (out / "checkpoints" / "3").is_dir()
+
+    # FINE-TUNE from it (MoEF): the counts start afresh, the parameters are the expert's
+    ft = tmp_path / "ft"
+    PE.main(_tiny_args(clustered_data, ft, total_timesteps=32, eval_episodes=0, init_from=str(out)))
+    rows = [json.loads(ln) for ln in (ft / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32)]
+    source, tuned = _raw_checkpoint(out, 3), _raw_checkpoint(ft, 1)
+    assert float(tuned["obs_norm"]["count"]) == pytest.approx(float(source["obs_norm"]["count"]) + 32)
+    kernel = lambda state: np.asarray(state["params"]["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"])  # noqa: E731
+    # one update away from the expert's weights; a fresh initialisation would be about sqrt(2) of their norm away
+    assert np.linalg.norm(kernel(tuned) - kernel(source)) < 0.5 * np.linalg.norm(kernel(source))
+    # a student-observation run cannot fine-tune from this expert (checked before anything compiles)
+    with pytest.raises(PE.UsageError, match="208-D observations .* 69-D"):
+        PE.main(_tiny_args(clustered_data, tmp_path / "st", total_timesteps=32, obs="student", init_from=str(out)))
+
+
+def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
+    data = dataset.load(clustered_data)
+    with pytest.raises(PE.UsageError, match="cluster 7 does not exist: .* has clusters 0 to 2"):
+        PE.select_goals(data, "0,7")
+    with pytest.raises(PE.UsageError, match="cluster 1 has no training goals"):
+        PE.select_goals(data, "1")
+    with pytest.raises(PE.UsageError, match="not a cluster id"):
+        PE.select_goals(data, "three")
+    with pytest.raises(PE.UsageError, match="run `python cluster_ae.py` first"):
+        PE.select_goals(tiny_data, "3")  # the original tiny set has no clusters.npz
+    with pytest.raises(PE.UsageError, match="--objects 9: the cluster"):
+        PE.select_goals(data, "all", num_objects=9)
+    # the selections themselves
+    assert PE.select_goals(data, "0,2").train.tolist() == PE.select_goals(data, "all").train.tolist()
+    one = PE.select_goals(data, "all", num_objects=1, objects_seed=3)
+    assert len(one.objects) == 1
+    assert one.train.tolist() == np.flatnonzero(data.goals["object_id"] == one.objects[0]).tolist()
+    assert PE.default_out_dir(PE.Args(cluster="1,4,7"), "default") == \
+        pathlib.Path("runs/experts/default-c1-4-7-mutual-teacher-s0")
+    assert PE.default_out_dir(PE.Args(cluster="3"), "default") == \
+        pathlib.Path("runs/experts/default-c3-mutual-teacher-s0")
+
+    # from the command line: one line on stderr, no traceback
+    run = subprocess.run([sys.executable, "ppo_expert.py", "--data", str(clustered_data), "--cluster", "5",
+                          "--out-dir", str(tmp_path / "x")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1
+    assert "Traceback" not in run.stderr
+    assert run.stderr.strip().splitlines()[-1].startswith("ppo_expert.py: cluster 5 does not exist")
