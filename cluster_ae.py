@@ -641,7 +641,7 @@ def _trim_metrics(path: pathlib.Path, last_epoch: int) -> None:
     """Drops the lines of epochs after the checkpoint a run resumes from (written before a crash)."""
     if path.exists():
         lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["epoch"] <= last_epoch]
-        path.write_text("".join(ln + "\n" for ln in lines))
+        dataset.write_text(path, "".join(ln + "\n" for ln in lines))
 
 
 def _existing_source(root: pathlib.Path) -> str | None:

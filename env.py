@@ -82,6 +82,10 @@ class EnvConfig:
     """Half-widths (m) of the uniform x/y placement around the table centre."""
     fall_depth: float = 0.1
     """Done when the object is this far below the table top (authors' code: 0.1 m)."""
+    escape_margin: float = 0.5
+    """Also done (counted as a fall) when the object's centre is this far outside the table's footprint or
+    this far above its top. Not in the paper: a hard impact can launch the object, which the depth test
+    alone would let fly for many steps (up to tens of metres) before it ends the episode."""
     resample_goal: bool = True
     """At auto-reset, draw a new goal from the env's goal set (else keep the env's goal: evaluation)."""
     point_cloud: bool = False
@@ -322,6 +326,8 @@ class PregraspEnv:
         self._tmpl_body_invweight = jnp.asarray(m.body_invweight0[self._obj_body])
         self._tmpl_dof_invweight = jnp.asarray(m.dof_invweight0[self._obj_dof:self._obj_dof + 6])
         self.table_top = scene.TABLE_TOP_Z
+        self._table_xy = jnp.asarray(scene.TABLE_CENTER[:2])
+        self._table_half_xy = jnp.asarray(scene.TABLE_SIZE[:2]) / 2
 
     # ------------------------------------------------------------------------------------------------------
     # per-env physics model
@@ -435,7 +441,10 @@ class PregraspEnv:
         dist = distances(*pose, *self._goal(info["goal"]))
         thresholds = (cfg.pos_threshold, cfg.ori_threshold, cfg.joint_threshold)
         success = is_success(*dist, thresholds)
-        fell = data.qpos[self._obj_qpos + 2] < self.table_top - cfg.fall_depth
+        obj_pos = data.qpos[self._obj_qpos:self._obj_qpos + 3]
+        outside = jnp.abs(obj_pos[:2] - self._table_xy) - self._table_half_xy
+        fell = ((obj_pos[2] < self.table_top - cfg.fall_depth) | (obj_pos[2] > self.table_top + cfg.escape_margin)
+                | jnp.any(outside > cfg.escape_margin))
         reward = mutual_reward.total_reward(*dist, action[:6], success, kind=cfg.reward)
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         timeout = info["step"] >= cfg.episode_length

@@ -83,6 +83,9 @@ class Args:
     cluster: str = "all"
     """Goal cluster(s) to train on: an id (3), a comma-separated list (1,4,7: one expert on their union) or
     'all' (the single expert, SE). Ids refer to clusters.npz in the data set (python cluster_ae.py)."""
+    goals: str = ""
+    """Train on these goal ids only (comma-separated, e.g. 12 or 12,13), instead of --cluster: single-goal and
+    single-object runs (results/RESULTS.md, finding 1). Their own test goals are none."""
     objects: int = 0
     """Train on a random subset of this many training objects, each with all its training goals in the
     cluster(s) (PPO-OS, Table II: 1, 9, 100 objects); 0: every object."""
@@ -117,6 +120,9 @@ class Args:
     """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
     episode_length: int = 300
     """Maximum control steps per episode (Sec. V-A: 300)."""
+    time_limit: float = 0.0
+    """Stop after this many seconds of training, with a checkpoint, and skip evaluation; run the same command
+    again to continue (for time-limited jobs). 0: no limit."""
     progress: bool = True
     """Show a tqdm progress bar."""
     distributed: bool = False
@@ -673,9 +679,21 @@ def read_clusters(data: dataset.Dataset) -> np.ndarray | None:
     return labels
 
 
-def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, objects_seed: int = 0) -> GoalSelection:
-    """The training and test goals of --cluster, restricted to --objects random training objects."""
+def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, objects_seed: int = 0,
+                 goals: str = "") -> GoalSelection:
+    """The training and test goals of --cluster, restricted to --objects random training objects; or the
+    goals listed in --goals."""
     split = data.goal_split()
+    if goals:
+        if cluster != "all" or num_objects:
+            raise UsageError("--goals names the goals itself: leave out --cluster and --objects")
+        try:
+            ids = np.unique([int(g) for g in goals.split(",")])
+        except ValueError:
+            raise UsageError(f"--goals {goals!r} is not a comma-separated list of goal ids") from None
+        if ids.min() < 0 or ids.max() >= data.num_goals:
+            raise UsageError(f"--goals {goals}: the data set has goals 0 to {data.num_goals - 1}")
+        return GoalSelection(train=ids, test=np.zeros(0, np.int64), objects=np.unique(data.goals["object_id"][ids]))
     if cluster == "all":
         in_clusters = np.ones(data.num_goals, bool)
     else:
@@ -712,7 +730,8 @@ def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, obje
 
 
 def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
-    name = f"{data_name}-c{args.cluster.replace(',', '-')}-{args.reward}-{args.obs}-s{args.seed}"
+    which = f"g{args.goals.replace(',', '-')}" if args.goals else f"c{args.cluster.replace(',', '-')}"
+    name = f"{data_name}-{which}-{args.reward}-{args.obs}-s{args.seed}"
     name += f"-o{args.objects}" if args.objects else ""
     name += "-ft" if args.init_from else ""
     return pathlib.Path("runs") / "experts" / name
@@ -765,7 +784,68 @@ def _trim_metrics(path: pathlib.Path, last_update: int) -> None:
     """Drops the lines of updates after the checkpoint a run resumes from (written before a crash)."""
     if path.exists():
         lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["update"] <= last_update]
-        path.write_text("".join(ln + "\n" for ln in lines))
+        dataset.write_text(path, "".join(ln + "\n" for ln in lines))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A TRAINED EXPERT AS A POLICY (demos.py, DAgger, videos): the actor and its normaliser, no env, no Trainer
+
+
+class Expert(NamedTuple):
+    """What acting with a trained expert needs."""
+
+    actor_params: dict  # the Actor's variables
+    obs_norm: RunningMeanStd  # the observation statistics it was trained with
+    args: dict  # the run's config.json "args" (hidden_sizes, init_std, cluster, obs, ...)
+    obs: str  # the observation key the policy reads: "teacher" or "student"
+    step: int  # the checkpoint's update count
+
+
+def expert_state_like(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int], init_std: float = 0.8,
+                      key: jax.Array | None = None) -> TrainState:
+    """A TrainState with make_train's structure and shapes, built without an env: the target a checkpoint is
+    restored into (orbax's StandardRestore needs the saved tree's structure), or an untrained expert."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    k_actor, k_critic, k_train = jax.random.split(key, 3)
+    dummy = jnp.zeros(obs_dim)
+    params = {"actor": Actor(action_dim, tuple(hidden_sizes), init_std).init(k_actor, dummy),
+              "critic": Critic(tuple(hidden_sizes)).init(k_critic, dummy)}
+    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam())  # make_train's optimizer structure
+    return TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
+                      lr=jnp.asarray(3e-4, jnp.float32), update=jnp.zeros((), jnp.int32), key=k_train)
+
+
+def load_expert(run_dir) -> Expert:
+    """The policy of an expert run directory (ppo_expert.py's --out-dir), from its latest checkpoint."""
+    run_dir = pathlib.Path(run_dir)
+    config_path, ckpt_dir = run_dir / "config.json", run_dir / "checkpoints"
+    if not config_path.exists():
+        raise UsageError(f"{run_dir} is not an expert run (no config.json); train one with python ppo_expert.py")
+    found = latest_checkpoint(ckpt_dir)
+    if found is None:
+        raise UsageError(f"{run_dir} holds no checkpoint yet; train it with python ppo_expert.py --out-dir {run_dir}")
+    step, meta = found
+    args = json.loads(config_path.read_text())["args"]
+    like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
+    state = restore_checkpoint(ckpt_dir, step, like)
+    return Expert(actor_params=state.params["actor"], obs_norm=state.obs_norm, args=args, obs=meta["obs"],
+                  step=int(step))
+
+
+def expert_action(expert: Expert, obs) -> jax.Array:
+    """The expert's deterministic action (the Gaussian's mean, as `evaluate` runs it; the env clips it).
+
+    Args:
+      expert: from load_expert (its arrays may be tracers: replace them inside a jitted function).
+      obs: the env's observation dict, or the array the expert reads; (..., D).
+    Returns:
+      (..., A) actions.
+    """
+    x = obs[expert.obs] if isinstance(obs, dict) else obs
+    action_dim = expert.actor_params["params"]["log_std"].shape[-1]
+    actor = Actor(action_dim, tuple(expert.args["hidden_sizes"]), expert.args["init_std"])
+    mean, _ = actor.apply(expert.actor_params, normalize(expert.obs_norm, x))
+    return mean
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -841,7 +921,7 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
                          f"use a multiple of {mesh.size}")
     data, data_name = load_data(args.data)
-    goals = select_goals(data, args.cluster, args.objects, args.objects_seed)
+    goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
     ckpt_dir = out_dir / "checkpoints"
     logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
@@ -891,6 +971,7 @@ def main(args: Args) -> dict | None:
     options = ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep)
     mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=options)  # writes atomically, asynchronously
     num_chunks = -(-(trainer.num_updates - update) // args.updates_per_call)
+    t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
         chunk = trainer.update_chunk.lower(runner).compile()
@@ -920,11 +1001,15 @@ def main(args: Args) -> dict | None:
             success = float(np.nansum(metrics["success_rate"] * metrics["episodes"])) / max(episodes, 1.0)
             bar.update(args.updates_per_call * trainer.steps_per_update)
             bar.set_postfix(sps=f"{sps:.3g}", success=f"{success:.3f}" if episodes else "-")
-            if update // args.checkpoint_every > previous // args.checkpoint_every or update >= trainer.num_updates:
+            out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
+            if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= trainer.num_updates
+                    or out_of_time):
                 save_checkpoint(mgr, runner.train, {
                     "update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
                     "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes),
                     "cluster": args.cluster})
+            if out_of_time:
+                break
         bar.close()
         if writer is not None:
             writer.close()
@@ -932,6 +1017,9 @@ def main(args: Args) -> dict | None:
     mgr.close()
 
     # EVALUATE on the cluster's training goals and, if any, its test goals
+    if update < trainer.num_updates:
+        print(f"stopped at update {update} of {trainer.num_updates} (--time-limit); run again to continue")
+        return None
     if args.eval_episodes <= 0:
         return None
     eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False), mj_model=env.mj_model)

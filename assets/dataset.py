@@ -109,9 +109,17 @@ def _atomic_path(path: pathlib.Path):
         raise
 
 
+def write_text(path: pathlib.Path, text: str) -> None:
+    """Writes `text` to `path` atomically: a crash leaves the old file or the new one, never half of it."""
+    with _atomic_path(pathlib.Path(path)) as tmp:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+
+
 def write_json(path: pathlib.Path, obj) -> None:
-    with _atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=1))
+    write_text(path, json.dumps(obj, indent=1))
 
 
 def write_npz(path: pathlib.Path, arrays: dict[str, np.ndarray]) -> None:

@@ -138,6 +138,19 @@ def test_nan_state_is_reset_and_counted(fns):
     assert bool(jnp.all(jnp.isfinite(state.data.qpos)))
 
 
+def test_object_off_the_table_ends_the_episode_as_a_fall(env, fns):
+    state = fns["reset"](_keys(4))
+    a = env._obj_qpos
+    qpos = state.data.qpos
+    qpos = qpos.at[1, a:a + 3].set(jnp.array([0.0, 0.0, env.table_top - 0.2]))  # below the table top
+    qpos = qpos.at[2, a:a + 3].set(jnp.array([2.0, 0.0, env.table_top + 0.1]))  # beside the table, launched
+    qpos = qpos.at[3, a:a + 3].set(jnp.array([0.0, 0.0, env.table_top + 3.0]))  # high above it
+    state = fns["step"](state.replace(data=state.data.replace(qpos=qpos)), _zeros())
+    assert np.asarray(state.metrics["fell"]).tolist() == [0, 1, 1, 1]
+    assert np.asarray(state.done).tolist() == [0, 1, 1, 1]
+    assert np.asarray(state.info["truncation"]).tolist() == [0, 0, 0, 0]  # a fall has no future to bootstrap
+
+
 def test_bad_arguments_get_one_clear_error(env, tasks):
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match="shape"):

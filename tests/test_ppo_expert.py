@@ -249,8 +249,9 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path):
     assert set(ev["train"]["per_category"]) == categories
     assert 0.0 <= ev["train"]["success"] <= 1.0
 
-    # RESUME: same directory, budget for three updates: the third continues from checkpoint 2
-    PE.main(_tiny_args(clustered_data, out, total_timesteps=96, eval_episodes=0))
+    # RESUME: same directory, budget for four updates but a time limit that one chunk exceeds: the third
+    # continues from checkpoint 2, is checkpointed, and the run stops there without evaluating
+    assert PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=2, time_limit=1e-6)) is None
     rows = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
     assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64), (3, 96)]
     assert (out / "checkpoints" / "3").is_dir()
@@ -291,6 +292,15 @@ def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
         pathlib.Path("runs/experts/default-c1-4-7-mutual-teacher-s0")
     assert PE.default_out_dir(PE.Args(cluster="3"), "default") == \
         pathlib.Path("runs/experts/default-c3-mutual-teacher-s0")
+    # explicit goals
+    assert PE.select_goals(data, "all", goals="2,1,2").train.tolist() == [1, 2]
+    assert PE.select_goals(data, "all", goals="1").objects.tolist() == [data.goals["object_id"][1]]
+    assert PE.default_out_dir(PE.Args(goals="1,2"), "default") == \
+        pathlib.Path("runs/experts/default-g1-2-mutual-teacher-s0")
+    with pytest.raises(PE.UsageError, match="leave out --cluster"):
+        PE.select_goals(data, "0", goals="1")
+    with pytest.raises(PE.UsageError, match="has goals 0 to"):
+        PE.select_goals(data, "all", goals="99999")
 
     # from the command line: one line on stderr, no traceback
     run = subprocess.run([sys.executable, "ppo_expert.py", "--data", str(clustered_data), "--cluster", "5",
