@@ -85,7 +85,13 @@ ARM_BITS = (2, 0)  # arm links: the table plane only
 # Physics. Control at 30 Hz with 2 substeps, as the authors' code (PAPER_NOTES.md "Task").
 CTRL_DT = 1.0 / 30.0
 N_SUBSTEPS = 2
-SOLVER_ITERATIONS = 4
+# Constraint solver (Newton) iterations. At 4, MJX's solver sometimes stops unconverged when a light, slender
+# object rests on the table with several overlapping contacts, and the unconverged forces launch it (a 13 g
+# hammer: 4.5 m/s up and 160 rad/s in one substep); the spin then grows without bound under the explicit
+# gyroscopic term until the state is non-finite. Random actions on the default data set, 64 envs x 600 steps
+# on the CPU: 4 iterations gave 31 env steps with the object spinning over 100 rad/s and 3 non-finite
+# states; 6 and 8 iterations gave none of either.
+SOLVER_ITERATIONS = 6
 SOLVER_LS_ITERATIONS = 8
 FRICTION = (1.0, 0.005, 0.0001)
 # Semi-implicit Euler (joint damping integrated implicitly; the servos have no velocity gain, so nothing
