@@ -122,6 +122,14 @@ def write_json(path: pathlib.Path, obj) -> None:
     write_text(path, json.dumps(obj, indent=1))
 
 
+def write_npy(path: pathlib.Path, array: np.ndarray) -> None:
+    with _atomic_path(pathlib.Path(path)) as tmp:
+        with open(tmp, "wb") as f:
+            np.save(f, array)
+            f.flush()
+            os.fsync(f.fileno())
+
+
 def write_npz(path: pathlib.Path, arrays: dict[str, np.ndarray]) -> None:
     with _atomic_path(path) as tmp:
         with open(tmp, "wb") as f:

@@ -1,0 +1,865 @@
+"""The diffusion-policy student (Wu et al., RA-L 2024, Sec. IV-C), after Chi et al.'s diffusion policy (RSS 2023):
+a transformer predicts the noise in a sequence of T_p actions from the last T_o student observations; sampling
+runs the reverse diffusion from Gaussian noise. Facts and numbers: ../shared/PAPER_NOTES.md "Student: diffusion
+policy" (Chi et al.'s lowdim transformer defaults).
+
+    python demos.py --per-goal 20                          # first: the experts' demonstrations (runs/demos/...)
+    python diffusion_student.py --demos 20                 # train on up to 20 per goal; evaluate train and test goals
+    python diffusion_student.py --demos 5 --geometry pose+bbox                  # Table IV (pose+pointcloud needs
+                                                                                #  demos.py --point-cloud)
+    python diffusion_student.py --demos 20 --obs-noise-pos-cm 2 --obs-noise-rot-deg 2 --success-scale 2 \\
+        --eval-file eval_noise2_x2.json                    # Table V: reruns only the evaluation of a trained student
+    python diffusion_student.py --demos 20 --sampler ddim --inference-steps 10   # DDIM, 10 steps
+
+Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (69, +6 with the
+bounding box), D_a action size (26), P points, K diffusion steps (100). The action executed now is index T_o - 1
+of the predicted sequence (T_a = 1: one action executed per prediction).
+
+Pieces, in file order: the noise predictor (Chi et al.'s TransformerForDiffusion with obs as condition: a causal
+self-attention decoder over the T_p noisy action tokens, cross-attending to condition tokens = one diffusion-
+timestep token + T_o observation tokens, the conditions passed through an MLP memory encoder, Chi's
+n_cond_layers = 0); the DDPM / DDIM scheduler as pure functions over precomputed arrays (diffusers' formulas:
+squaredcos_cap_v2 betas, epsilon prediction, clipped x_0); sampling as one lax.scan; the min-max normaliser;
+AdamW with a cosine schedule and warm-up; Chi's EMA of the weights, which is what is evaluated.
+
+Output, in --out-dir (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}):
+
+    config.json     every argument, the demo set and how much of it was used
+    checkpoints/    orbax: parameters, EMA parameters, optimizer state, normaliser, step, RNG (resumed on rerun)
+    metrics.jsonl   one line per --steps-per-call training steps; TensorBoard events beside it
+    eval.json       success of the EMA policy per goal and per category, training and test goals (--eval-file)
+
+Training windows (demos.windows): every length-T_p slice of every demonstration, padded at the start as Chi et
+al.'s SequenceSampler does (pad_before = T_o - 1 repeats the first step, so the first action is learnt from the
+history the policy sees at an episode's start: the first observation repeated; pad_after = T_a - 1 = 0):
+L - T_p + T_o windows per trajectory of length L; --no-pad gives the paper's unpadded L - T_p + 1.
+
+`make_policy(args, action_dim)` gives the pure `policy(params, norm, obs_history, key) -> action` for the
+baselines and the video renderer; `load_student(run_dir)` restores one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+from collections.abc import Callable
+from typing import Any, Literal, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+import tyro
+from flax import struct
+from tensorboardX import SummaryWriter
+from tqdm import tqdm
+
+import demos as D
+import env as E
+import ppo_expert as PE
+from assets import dataset
+from ppo_expert import UsageError
+
+
+@dataclasses.dataclass
+class Args:
+    # DATA
+    data: str = "default"
+    """Data set the students are evaluated on: a preset name or a data-set directory (that of the demos)."""
+    experts: Literal["moe", "single"] = "moe"
+    """Whose demonstrations (demos.py --experts): picks the default --demos-dir."""
+    demos_dir: str | None = None
+    """The demonstration set (default runs/demos/{dataset}-{experts}, as demos.py writes it)."""
+    demos: int = 20
+    """Demonstrations per goal to train on, the first ones of each goal (Table III: 5, 10, 20)."""
+    geometry: Literal["pose", "pose+bbox", "pose+pointcloud"] = "pose"
+    """Student observation (Table IV): the 69-D student vector; with the object's bounding box (6); or with its
+    observed point cloud through a PointNet (needs demos.py --point-cloud)."""
+    pad: bool = True
+    """Pad the training windows at the trajectory start as Chi et al. (pad_before = T_o - 1); off: the paper's
+    L - T_p + 1 unpadded windows per trajectory."""
+
+    # MODEL (Chi et al.'s lowdim transformer: PAPER_NOTES.md "Student: diffusion policy")
+    obs_steps: int = 2
+    """T_o: observation steps the noise predictor is conditioned on (paper: 2)."""
+    horizon: int = 4
+    """T_p: actions predicted per sample (paper: 4)."""
+    n_layer: int = 8
+    """Transformer decoder layers (Chi: 8)."""
+    n_head: int = 4
+    """Attention heads (Chi: 4)."""
+    n_emb: int = 256
+    """Token width (Chi: 256)."""
+    p_drop_emb: float = 0.0
+    """Dropout on the input and condition embeddings (Chi's lowdim config: 0.0)."""
+    p_drop_attn: float = 0.3
+    """Dropout inside the decoder layers: attention weights, residual branches, feed-forward (Chi: 0.3)."""
+    causal_attn: bool = True
+    """Causal self-attention over the action tokens, and action t sees observations up to t (Chi: True)."""
+    point_features: int = 64
+    """pose+pointcloud: size of the PointNet feature appended to each observation (ours; the paper gives none)."""
+
+    # DIFFUSION
+    num_train_timesteps: int = 100
+    """K: DDPM diffusion steps (Chi: 100; the authors' code: 10)."""
+    sampler: Literal["ddpm", "ddim"] = "ddpm"
+    """Reverse process at inference: DDPM (Chi's) or deterministic DDIM (eta = 0) with fewer steps."""
+    inference_steps: int = 0
+    """Denoising steps at inference, evenly spaced over the K training steps (0: K, Chi's 100)."""
+    clip_sample: bool = True
+    """Clip the predicted x_0 to [-1, 1] at every denoising step (Chi: True)."""
+
+    # OPTIMISATION (Chi et al.'s lowdim transformer workspace)
+    batch_size: int = 256
+    """Windows per gradient step (Chi: 256)."""
+    learning_rate: float = 1e-4
+    """AdamW peak learning rate (Chi: 1e-4)."""
+    weight_decay: float = 1e-3
+    """AdamW weight decay on the weight matrices; none on biases, norms, position embeddings (Chi: 1e-3)."""
+    betas: tuple[float, float] = (0.9, 0.95)
+    """AdamW betas (Chi: 0.9, 0.95)."""
+    warmup_steps: int = 1000
+    """Linear warm-up steps, then cosine decay to 0 at --train-steps (Chi: 1000)."""
+    train_steps: int = 100_000
+    """Gradient steps (ours: Chi et al. count epochs of small data sets; whole --steps-per-call chunks are run)."""
+    ema_power: float = 0.75
+    """EMA warm-up power: decay = 1 - (1 + step)^-power (Chi's EMAModel, inv_gamma 1)."""
+    ema_max: float = 0.9999
+    """EMA decay at most (Chi: 0.9999)."""
+
+    # RUN
+    seed: int = 0
+    """Seed of parameters, batches, noise and evaluation."""
+    out_dir: str | None = None
+    """Output directory (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}); rerunning resumes it."""
+    steps_per_call: int = 100
+    """Training steps per jitted call (one lax.scan, batches drawn on the device); logs between calls."""
+    checkpoint_every: int = 5000
+    """Save a checkpoint every this many steps (checked after each call) and at the end."""
+    max_to_keep: int = 3
+    """Checkpoints kept on disk."""
+    device_data_gb: float = 4.0
+    """Copy the training arrays to the device if they take at most this many GiB; else batches come from the host."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+
+    # EVALUATION
+    eval_episodes: int = 10
+    """Episodes per goal after training (0: none)."""
+    eval_envs: int = 4096
+    """Parallel envs for evaluation."""
+    eval_splits: tuple[str, ...] = ("train", "test")
+    """Goal splits to evaluate on: train (the demos' goals) and test (unseen objects)."""
+    eval_file: str = "eval.json"
+    """Name of the evaluation report in --out-dir (one per evaluation setting, e.g. for Table V)."""
+    episode_length: int = 300
+    """Maximum control steps per evaluation episode (Sec. V-A: 300)."""
+    obs_noise_pos_cm: float = 0.0
+    """Std of Gaussian noise on the observed object position at evaluation, in cm (Table V: 2, 5)."""
+    obs_noise_rot_deg: float = 0.0
+    """Std of Gaussian noise on the observed object orientation at evaluation, in degrees (Table V: 2, 5)."""
+    success_scale: float = 1.0
+    """Multiplies the success thresholds at evaluation (Table V's looser columns; 1: 1 cm, 0.1 rad, 0.2 rad)."""
+    rollout: Literal["auto", "scan", "loop"] = "auto"
+    """Evaluation rollouts: one compiled scan, or policy and env step dispatched per step (demos.py --rollout)."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX backend: jax or warp."""
+
+
+GEOMETRY_KEYS = {"pose": ("student",), "pose+bbox": ("student", "bbox"), "pose+pointcloud": ("student", "points")}
+ACTION_STEPS = 1  # T_a: actions executed per prediction (paper: 1); the executed one is index T_o - 1
+MAX_BETA = 0.999  # diffusers' cap in betas_for_alpha_bar
+RANGE_EPS = 1e-4  # Chi's LinearNormalizer: a dimension with a smaller range is only shifted
+DENSE_INIT = nn.initializers.normal(0.02)  # Chi's _init_weights: Linear and attention weights N(0, 0.02)
+LN_EPS = 1e-5  # PyTorch's LayerNorm
+
+
+# ----------------------------------------------------------------------------------------------------------
+# NETWORKS
+
+
+def sinusoidal_embedding(t: jax.Array, dim: int) -> jax.Array:
+    """Chi's SinusoidalPosEmb: (B,) diffusion steps -> (B, dim) [sin, cos] at geometric frequencies."""
+    half = dim // 2
+    freq = jnp.exp(-math.log(10000) / (half - 1) * jnp.arange(half))
+    arg = t.astype(jnp.float32)[:, None] * freq[None]
+    return jnp.concatenate([jnp.sin(arg), jnp.cos(arg)], axis=-1)
+
+
+def mish(x):
+    return x * jnp.tanh(jax.nn.softplus(x))
+
+
+class DecoderLayer(nn.Module):
+    """PyTorch's TransformerDecoderLayer as Chi uses it: norm first, GELU feed-forward of 4 x width, dropout on
+    the attention weights, on each residual branch and inside the feed-forward."""
+
+    n_emb: int
+    n_head: int
+    dropout: float
+
+    @nn.compact
+    def __call__(self, x, memory, self_mask, cross_mask, deterministic: bool):
+        def attention(q, kv, mask):
+            return nn.MultiHeadDotProductAttention(num_heads=self.n_head, qkv_features=self.n_emb,
+                                                   dropout_rate=self.dropout, kernel_init=DENSE_INIT)(
+                q, kv, mask=mask, deterministic=deterministic)
+
+        drop = lambda y: nn.Dropout(self.dropout)(y, deterministic=deterministic)  # noqa: E731
+        h = nn.LayerNorm(epsilon=LN_EPS)(x)
+        x = x + drop(attention(h, h, self_mask))
+        h = nn.LayerNorm(epsilon=LN_EPS)(x)
+        x = x + drop(attention(h, memory, cross_mask))  # the memory itself is not normalised (PyTorch)
+        h = nn.LayerNorm(epsilon=LN_EPS)(x)
+        h = drop(nn.gelu(nn.Dense(4 * self.n_emb, kernel_init=DENSE_INIT)(h), approximate=False))
+        return x + drop(nn.Dense(self.n_emb, kernel_init=DENSE_INIT)(h))
+
+
+class PointNet(nn.Module):
+    """A shared point MLP and a max-pool: (..., P, 3) -> (..., features) (pose+pointcloud only)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, points):
+        x = nn.relu(nn.Dense(64, kernel_init=DENSE_INIT)(points))
+        x = nn.relu(nn.Dense(128, kernel_init=DENSE_INIT)(x))
+        return nn.Dense(self.features, kernel_init=DENSE_INIT)(jnp.max(x, axis=-2))
+
+
+class NoisePredictor(nn.Module):
+    """Chi et al.'s TransformerForDiffusion (time_as_cond, obs_as_cond, n_cond_layers = 0)."""
+
+    action_dim: int
+    horizon: int  # T_p
+    obs_steps: int  # T_o
+    n_layer: int
+    n_head: int
+    n_emb: int
+    p_drop_emb: float
+    p_drop_attn: float
+    causal_attn: bool
+    point_features: int = 0  # > 0: observations carry a point cloud, encoded by a PointNet
+
+    @nn.compact
+    def __call__(self, sample, timestep, cond, points=None, deterministic: bool = True):
+        """sample (B, T_p, D_a) noisy actions, timestep (B,) int, cond (B, T_o, D_o) normalised observations,
+        points (B, T_o, P, 3) or None -> (B, T_p, D_a) predicted noise."""
+        T, T_cond, E_ = self.horizon, 1 + self.obs_steps, self.n_emb
+        drop = lambda y: nn.Dropout(self.p_drop_emb)(y, deterministic=deterministic)  # noqa: E731
+        if self.point_features:
+            cond = jnp.concatenate([cond, PointNet(self.point_features)(points)], axis=-1)
+        # CONDITION TOKENS: the diffusion step, then the T_o observations; an MLP as the memory encoder
+        time_token = sinusoidal_embedding(timestep, E_)[:, None]  # (B, 1, E)
+        obs_tokens = nn.Dense(E_, kernel_init=DENSE_INIT, name="cond_obs_emb")(cond)  # (B, T_o, E)
+        cond_pos = self.param("cond_pos_emb", DENSE_INIT, (1, T_cond, E_))
+        memory = drop(jnp.concatenate([time_token, obs_tokens], axis=1) + cond_pos)
+        memory = nn.Dense(E_, kernel_init=DENSE_INIT)(mish(nn.Dense(4 * E_, kernel_init=DENSE_INIT)(memory)))
+        # ACTION TOKENS
+        pos = self.param("pos_emb", DENSE_INIT, (1, T, E_))
+        x = drop(nn.Dense(E_, kernel_init=DENSE_INIT, name="input_emb")(sample) + pos)  # (B, T_p, E)
+        # MASKS (True: may attend): action t sees actions <= t, the time token and observations <= t
+        if self.causal_attn:
+            self_mask = jnp.tril(jnp.ones((T, T), bool))[None, None]
+            t, s = jnp.meshgrid(jnp.arange(T), jnp.arange(T_cond), indexing="ij")
+            cross_mask = (t >= s - 1)[None, None]  # (1, 1, T_p, 1 + T_o)
+        else:
+            self_mask = cross_mask = None
+        for _ in range(self.n_layer):
+            x = DecoderLayer(E_, self.n_head, self.p_drop_attn)(x, memory, self_mask, cross_mask, deterministic)
+        x = nn.LayerNorm(epsilon=LN_EPS, name="ln_f")(x)
+        return nn.Dense(self.action_dim, kernel_init=DENSE_INIT, name="head")(x)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# STATE CONTAINERS
+
+
+@struct.dataclass
+class Normalizer:
+    """y = x * scale + offset, per dimension (Chi's LinearNormalizer, mode "limits", output [-1, 1])."""
+
+    scale: jax.Array  # (D,)
+    offset: jax.Array  # (D,)
+
+
+@struct.dataclass
+class Norms:
+    obs: Normalizer  # (D_o,)
+    action: Normalizer  # (D_a,)
+    points: Normalizer  # (3,) the same for every point; identity without a point cloud
+
+
+class Schedule(NamedTuple):
+    """The DDPM noise schedule, (K,) each."""
+
+    betas: jax.Array
+    alphas: jax.Array
+    alphas_cumprod: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a checkpoint holds."""
+
+    params: dict
+    ema_params: dict  # Chi's EMAModel of params: what is evaluated
+    opt_state: optax.OptState
+    norm: Norms
+    step: jax.Array  # () int32 gradient steps done
+    key: jax.Array
+
+
+class Batch(NamedTuple):
+    obs: jax.Array  # (B, T_o, D_o) normalised
+    points: jax.Array | None  # (B, T_o, P, 3) normalised, or None
+    action: jax.Array  # (B, T_p, D_a) normalised
+
+
+class TrainData(NamedTuple):
+    """The demonstrations, normalised, and the windows into them; device or host arrays."""
+
+    obs: Any  # (S, D_o)
+    points: Any  # (S, P, 3) or None
+    actions: Any  # (S, D_a)
+    win_obs: Any  # (W, T_o) int32 step indices
+    win_act: Any  # (W, T_p) int32
+
+
+class Trainer(NamedTuple):
+    """What make_train returns."""
+
+    init: Callable[[jax.Array, Norms], TrainState]
+    update: Callable[[TrainState, Batch], tuple[TrainState, dict]]  # one gradient step; jitted
+    chunk: Callable[[TrainState, TrainData], tuple[TrainState, dict]]  # --steps-per-call steps, on-device batches
+    chunk_batches: Callable[[TrainState, Batch], tuple[TrainState, dict]]  # the same over given (K, B, ..) batches
+    model: NoisePredictor
+    schedule: Schedule
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PURE FUNCTIONS: the noise scheduler (diffusers' DDPMScheduler and DDIMScheduler formulas)
+
+
+def make_schedule(num_steps: int) -> Schedule:
+    """squaredcos_cap_v2 (Nichol & Dhariwal's cosine schedule): alpha_bar(s) = cos^2((s + 0.008) / 1.008 pi / 2),
+    beta_i = min(1 - alpha_bar((i + 1) / K) / alpha_bar(i / K), 0.999)."""
+    alpha_bar = lambda s: np.cos((s + 0.008) / 1.008 * np.pi / 2) ** 2  # noqa: E731
+    i = np.arange(num_steps, dtype=np.float64)
+    betas = np.minimum(1 - alpha_bar((i + 1) / num_steps) / alpha_bar(i / num_steps), MAX_BETA)
+    alphas = 1.0 - betas
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return Schedule(betas=f32(betas), alphas=f32(alphas), alphas_cumprod=f32(np.cumprod(alphas)))
+
+
+def _bcast(a, x):
+    """(B,) or () schedule values against (B, ...) samples."""
+    return jnp.reshape(a, jnp.shape(a) + (1,) * (x.ndim - jnp.ndim(a)))
+
+
+def _alpha_prev(sched: Schedule, prev_t):
+    """alpha_bar at the previous step; 1 before the first (diffusers' set_alpha_to_one)."""
+    return jnp.where(prev_t >= 0, sched.alphas_cumprod[jnp.maximum(prev_t, 0)], 1.0)
+
+
+def add_noise(sched: Schedule, x0, noise, t):
+    """A sample of q(x_t | x_0) = N(sqrt(alpha_bar_t) x_0, (1 - alpha_bar_t) I); t: (B,) int."""
+    a = _bcast(sched.alphas_cumprod[t], x0)
+    return jnp.sqrt(a) * x0 + jnp.sqrt(1.0 - a) * noise
+
+
+def predict_x0(sched: Schedule, eps, x_t, t, clip: bool):
+    a = _bcast(sched.alphas_cumprod[t], x_t)
+    x0 = (x_t - jnp.sqrt(1.0 - a) * eps) / jnp.sqrt(a)
+    return jnp.clip(x0, -1.0, 1.0) if clip else x0
+
+
+def ddpm_step(sched: Schedule, eps, x_t, t, prev_t, noise, clip: bool = True):
+    """x_{prev_t} ~ q(x_prev | x_t, x_0 = the x_0 that eps implies): the DDPM posterior (Ho et al. eq. 7) with
+    variance "fixed_small"; prev_t = t - K / n for n inference steps, -1 after the last; no noise at t = 0."""
+    a_t, a_prev = sched.alphas_cumprod[t], _alpha_prev(sched, prev_t)
+    alpha_t = a_t / a_prev  # the step's alpha (a product of alphas when steps are skipped)
+    beta_t = 1.0 - alpha_t
+    x0 = predict_x0(sched, eps, x_t, t, clip)
+    mean = (_bcast(jnp.sqrt(a_prev) * beta_t / (1.0 - a_t), x_t) * x0
+            + _bcast(jnp.sqrt(alpha_t) * (1.0 - a_prev) / (1.0 - a_t), x_t) * x_t)
+    var = jnp.maximum((1.0 - a_prev) / (1.0 - a_t) * beta_t, 1e-20)
+    return mean + _bcast(jnp.where(t > 0, jnp.sqrt(var), 0.0), x_t) * noise
+
+
+def ddim_step(sched: Schedule, eps, x_t, t, prev_t, noise, eta: float = 0.0, clip: bool = True):
+    """DDIM (Song et al. eq. 12): x_prev = sqrt(a_prev) x_0 + sqrt(1 - a_prev - sigma^2) eps + sigma z, with
+    sigma = eta sqrt((1 - a_prev) / (1 - a_t) (1 - a_t / a_prev)); eta = 0 is deterministic, eta = 1 DDPM's."""
+    a_t, a_prev = sched.alphas_cumprod[t], _alpha_prev(sched, prev_t)
+    x0 = predict_x0(sched, eps, x_t, t, clip)
+    sigma = eta * jnp.sqrt((1.0 - a_prev) / (1.0 - a_t) * (1.0 - a_t / a_prev))
+    direction = _bcast(jnp.sqrt(jnp.maximum(1.0 - a_prev - sigma**2, 0.0)), x_t) * eps
+    return _bcast(jnp.sqrt(a_prev), x_t) * x0 + direction + _bcast(sigma, x_t) * noise
+
+
+def inference_timesteps(num_train: int, num_inference: int) -> tuple[np.ndarray, np.ndarray]:
+    """diffusers' "leading" spacing: t = (n - 1, ..., 0) * (K // n), and each step's previous t (-1 at the end)."""
+    if not 1 <= num_inference <= num_train:
+        raise UsageError(f"--inference-steps {num_inference}: choose 1 to {num_train} (0: {num_train})")
+    ratio = num_train // num_inference
+    t = (np.arange(num_inference) * ratio)[::-1].astype(np.int32)
+    return t, (t - ratio).astype(np.int32)
+
+
+def sample(sched: Schedule, eps_fn: Callable, x_T, key, num_inference: int, method: str = "ddpm",
+           clip: bool = True, eta: float = 0.0):
+    """Reverse diffusion from x_T ~ N(0, I) to x_0, one lax.scan over the inference timesteps.
+
+    Args:
+      eps_fn: (x_t, t) -> predicted noise, t a scalar int.
+    """
+    ts, prevs = inference_timesteps(sched.betas.shape[0], num_inference)
+
+    def denoise(x, step):
+        t, prev_t, k = step
+        # 1. predict the noise in x_t
+        eps = eps_fn(x, t)
+        # 2. compute x_{prev_t}
+        z = jax.random.normal(k, x.shape)
+        if method == "ddpm":
+            x = ddpm_step(sched, eps, x, t, prev_t, z, clip)
+        else:
+            x = ddim_step(sched, eps, x, t, prev_t, z, eta, clip)
+        return x, None
+
+    x0, _ = jax.lax.scan(denoise, x_T, (jnp.asarray(ts), jnp.asarray(prevs), jax.random.split(key, len(ts))))
+    return x0
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PURE FUNCTIONS: normaliser, EMA, learning rate, observations
+
+
+def fit_normalizer(x: np.ndarray) -> Normalizer:
+    """Min-max to [-1, 1] over the rows of x (N, D); a dimension with a range below 1e-4 is only shifted (to 0)."""
+    x = np.asarray(x, np.float64).reshape(-1, np.shape(x)[-1])
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    span = hi - lo
+    flat = span < RANGE_EPS
+    scale = 2.0 / np.where(flat, 2.0, span)
+    offset = np.where(flat, -lo, -1.0 - scale * lo)
+    return Normalizer(scale=jnp.asarray(scale, jnp.float32), offset=jnp.asarray(offset, jnp.float32))
+
+
+def identity_normalizer(dim: int) -> Normalizer:
+    return Normalizer(scale=jnp.ones(dim), offset=jnp.zeros(dim))
+
+
+def normalize(norm: Normalizer, x):
+    return x * norm.scale + norm.offset
+
+
+def unnormalize(norm: Normalizer, y):
+    return (y - norm.offset) / norm.scale
+
+
+def ema_decay(step, power: float, max_value: float):
+    """Chi's EMAModel.get_decay (inv_gamma 1, min 0, update_after_step 0) at the update after `step` steps."""
+    s = jnp.maximum(step - 1, 0).astype(jnp.float32)
+    return jnp.where(s <= 0, 0.0, jnp.clip(1.0 - (1.0 + s) ** -power, 0.0, max_value))
+
+
+def lr_schedule(peak: float, warmup: int, total: int) -> Callable:
+    """diffusers' "cosine" with warm-up: linear 0 -> peak over `warmup` steps, then half a cosine to 0 at `total`."""
+
+    def schedule(step):
+        step = jnp.asarray(step, jnp.float32)
+        progress = jnp.clip((step - warmup) / max(1, total - warmup), 0.0, 1.0)
+        return peak * jnp.where(step < warmup, step / max(1, warmup), 0.5 * (1.0 + jnp.cos(jnp.pi * progress)))
+
+    return schedule
+
+
+def observe(obs: dict, geometry: str) -> dict:
+    """The student's input at one step from an env observation (or demo step) dict: {"obs": (..., D_o)} and, with
+    a point cloud, {"points": (..., P, 3)}."""
+    concatenate = np.concatenate if isinstance(obs["student"], np.ndarray) else jnp.concatenate
+    vec = obs["student"] if geometry != "pose+bbox" else concatenate([obs["student"], obs["bbox"]], axis=-1)
+    return {"obs": vec, "points": obs["points"]} if geometry == "pose+pointcloud" else {"obs": vec}
+
+
+def push_history(history: dict, new: dict, first) -> dict:
+    """The last T_o steps' inputs (B, T_o, ...) with `new` (B, ...) appended; where `first` (B,) (an episode
+    starts), the history is `new` repeated, as Chi's MultiStepWrapper pads at reset."""
+
+    def push(h, x):
+        fresh = jnp.repeat(x[:, None], h.shape[1], axis=1)
+        shifted = jnp.concatenate([h[:, 1:], x[:, None]], axis=1)
+        return jnp.where(_bcast(first, h), fresh, shifted)
+
+    return jax.tree.map(push, history, new)
+
+
+def make_model(args: Args, action_dim: int) -> NoisePredictor:
+    return NoisePredictor(action_dim=action_dim, horizon=args.horizon, obs_steps=args.obs_steps, n_layer=args.n_layer,
+                          n_head=args.n_head, n_emb=args.n_emb, p_drop_emb=args.p_drop_emb,
+                          p_drop_attn=args.p_drop_attn, causal_attn=args.causal_attn,
+                          point_features=args.point_features if args.geometry == "pose+pointcloud" else 0)
+
+
+def make_sampler(args: Args, action_dim: int) -> Callable:
+    """sample_actions(params, norm, obs_history, key) -> (B, T_p, D_a) actions, unnormalised.
+
+    obs_history: {"obs": (B, T_o, D_o) raw observations, oldest first[, "points": (B, T_o, P, 3)]}.
+    """
+    model, sched = make_model(args, action_dim), make_schedule(args.num_train_timesteps)
+    steps = args.inference_steps or args.num_train_timesteps
+    inference_timesteps(args.num_train_timesteps, steps)  # checks the flag
+
+    def sample_actions(params, norm: Norms, obs_history: dict, key):
+        cond = normalize(norm.obs, obs_history["obs"])
+        points = normalize(norm.points, obs_history["points"]) if "points" in obs_history else None
+        B = cond.shape[0]
+        k_init, k_steps = jax.random.split(key)
+
+        def eps_fn(x, t):
+            return model.apply(params, x, jnp.full((B,), t), cond, points, deterministic=True)
+
+        x0 = sample(sched, eps_fn, jax.random.normal(k_init, (B, args.horizon, action_dim)), k_steps, steps,
+                    args.sampler, args.clip_sample)
+        return unnormalize(norm.action, x0)
+
+    return sample_actions
+
+
+def make_policy(args: Args, action_dim: int) -> Callable:
+    """policy(params, norm, obs_history, key) -> (B, D_a): the action to execute now, index T_o - 1 of a sampled
+    sequence (params: the EMA parameters; obs_history as make_sampler's)."""
+    sample_actions = make_sampler(args, action_dim)
+    return lambda params, norm, obs_history, key: sample_actions(params, norm, obs_history, key)[:, args.obs_steps - 1]
+
+
+def history_act(policy: Callable, geometry: str) -> Callable:
+    """demos.make_rollout's act(params, obs, history, first, key) for a student: params = (ema_params, norm)."""
+
+    def act(params, obs, history, first, key):
+        history = push_history(history, observe(obs, geometry), first)
+        return policy(params[0], params[1], history, key), history
+
+    return act
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TRAINING
+
+
+def decay_mask(params):
+    """Weight decay on weight matrices only (Chi's get_optim_groups: not biases, norms, position embeddings)."""
+    return jax.tree_util.tree_map_with_path(lambda path, _: path[-1].key == "kernel", params)
+
+
+def draw(data: TrainData, idx) -> Batch:
+    """The windows `idx` (B,) as a batch (works on device and on host arrays)."""
+    wo, wa = data.win_obs[idx], data.win_act[idx]
+    return Batch(obs=data.obs[wo], points=None if data.points is None else data.points[wo], action=data.actions[wa])
+
+
+def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -> Trainer:
+    """The jitted training functions of the student."""
+    model, sched = make_model(args, action_dim), make_schedule(args.num_train_timesteps)
+    K = args.num_train_timesteps
+    schedule = lr_schedule(args.learning_rate, args.warmup_steps, args.train_steps)
+    tx = optax.adamw(schedule, b1=args.betas[0], b2=args.betas[1], eps=1e-8, weight_decay=args.weight_decay,
+                     mask=decay_mask)
+
+    def init(key, norm: Norms) -> TrainState:
+        k_params, k_state = jax.random.split(key)
+        points = jnp.zeros((1, args.obs_steps, num_points, 3)) if args.geometry == "pose+pointcloud" else None
+        params = model.init(k_params, jnp.zeros((1, args.horizon, action_dim)), jnp.zeros((1,), jnp.int32),
+                            jnp.zeros((1, args.obs_steps, obs_dim)), points)
+        ema = jax.tree.map(jnp.copy, params)  # its own buffers: a chunk donates the state
+        return TrainState(params=params, ema_params=ema, opt_state=tx.init(params), norm=norm,
+                          step=jnp.zeros((), jnp.int32), key=k_state)
+
+    def loss_fn(params, batch: Batch, key):
+        """Chi's DDPM loss: MSE between the noise added to the action sequence at a random step and its prediction."""
+        k_noise, k_t, k_drop = jax.random.split(key, 3)
+        noise = jax.random.normal(k_noise, batch.action.shape)
+        t = jax.random.randint(k_t, (batch.action.shape[0],), 0, K)
+        noisy = add_noise(sched, batch.action, noise, t)
+        pred = model.apply(params, noisy, t, batch.obs, batch.points, deterministic=False, rngs={"dropout": k_drop})
+        return jnp.mean((pred - noise) ** 2)
+
+    def update(state: TrainState, batch: Batch) -> tuple[TrainState, dict]:
+        key, k_loss = jax.random.split(state.key)
+        loss, grads = jax.value_and_grad(loss_fn)(state.params, batch, k_loss)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        # EMA of the weights after the step (Chi: ema = decay ema + (1 - decay) params)
+        decay = ema_decay(state.step, args.ema_power, args.ema_max)
+        ema = jax.tree.map(lambda e, p: decay * e + (1.0 - decay) * p, state.ema_params, params)
+        metrics = {"loss": loss, "lr": schedule(state.step), "ema_decay": decay}
+        return state.replace(params=params, ema_params=ema, opt_state=opt_state, step=state.step + 1, key=key), metrics
+
+    def chunk(state: TrainState, data: TrainData):
+        def body(state, _):
+            key, k_batch = jax.random.split(state.key)
+            idx = jax.random.randint(k_batch, (args.batch_size,), 0, data.win_obs.shape[0])
+            return update(state.replace(key=key), draw(data, idx))
+
+        return jax.lax.scan(body, state, None, length=args.steps_per_call)
+
+    return Trainer(init=init, update=jax.jit(update), chunk=jax.jit(chunk, donate_argnums=0),
+                   chunk_batches=jax.jit(lambda s, b: jax.lax.scan(update, s, b), donate_argnums=0),
+                   model=model, schedule=sched)
+
+
+def demo_arrays(demos: D.Demos, geometry: str) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    """The selected trajectories' steps, contiguous: ({"obs": (S, D_o)[, "points"]}, actions (S, D_a)) and the
+    new trajectory table (start, length)."""
+    if geometry == "pose+bbox" and "bbox" not in demos.obs:
+        raise UsageError(f"{demos.root} has no bounding boxes; collect it with python demos.py")
+    if geometry == "pose+pointcloud" and "points" not in demos.obs:
+        raise UsageError(f"{demos.root} has no point clouds; collect it with python demos.py --point-cloud")
+    steps = np.concatenate([np.arange(s, s + n) for s, n in zip(demos.traj_start, demos.traj_len, strict=True)]) \
+        if demos.num_trajectories else np.zeros(0, np.int64)
+    raw = {k: np.asarray(demos.obs[k][steps], np.float32) for k in GEOMETRY_KEYS[geometry]}
+    feats = observe(raw, geometry)
+    start = np.cumsum(demos.traj_len) - demos.traj_len
+    return feats, np.asarray(demos.actions[steps], np.float32), start, np.asarray(demos.traj_len)
+
+
+def _trim_metrics(path: pathlib.Path, last_step: int) -> None:
+    if path.exists():
+        lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["step"] <= last_step]
+        dataset.write_text(path, "".join(ln + "\n" for ln in lines))
+
+
+def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
+    """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
+    Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
+    out_dir = pathlib.Path(out_dir)
+    feats, actions, start, length = demo_arrays(demos, args.geometry)
+    win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
+                    pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=ACTION_STEPS - 1 if args.pad else 0)
+    num_windows = len(win.traj)
+    if num_windows == 0:
+        raise UsageError(f"the {demos.num_trajectories} demonstrations give no training window of {args.horizon} "
+                         f"steps (they are at most {int(length.max(initial=0))} steps long); collect longer ones or "
+                         "lower --horizon")
+    obs_dim, action_dim = feats["obs"].shape[-1], actions.shape[-1]
+    num_points = feats["points"].shape[-2] if "points" in feats else 0
+    trainer = make_train(args, obs_dim, action_dim, num_points)
+
+    # NORMALISER fitted on the demos (a resumed run restores its own)
+    norm = Norms(obs=fit_normalizer(feats["obs"]), action=fit_normalizer(actions),
+                 points=fit_normalizer(feats["points"].reshape(-1, 3)) if num_points else identity_normalizer(3))
+    ckpt_dir = out_dir / "checkpoints"
+    check = {"demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
+             "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
+             **{k: getattr(args, k) for k in ("obs_steps", "horizon", "n_layer", "n_head", "n_emb",
+                                              "num_train_timesteps", "point_features", "pad")}}
+    state = trainer.init(jax.random.PRNGKey(args.seed), norm)
+    resume = PE.latest_checkpoint(ckpt_dir)
+    if resume is not None:
+        for k, v in check.items():
+            if resume[1].get(k) != v:
+                raise UsageError(f"{ckpt_dir} was trained with {k} = {resume[1].get(k)!r}, this run has {v!r}; "
+                                 "pass the same options or another --out-dir")
+        state = PE.restore_checkpoint(ckpt_dir, resume[0], state)
+        print(f"resuming from step {int(state.step)}")
+    step = int(state.step)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dataset.write_json(out_dir / "config.json", {"args": dataclasses.asdict(args), **check, "num_steps": len(actions),
+                                                 "devices": [str(d) for d in jax.devices()]})
+    metrics_path = out_dir / "metrics.jsonl"
+    _trim_metrics(metrics_path, step)
+
+    # DATA on the device if it fits, else batches from the host
+    normed = TrainData(obs=np.asarray(normalize(_host(state.norm.obs), feats["obs"]), np.float32),
+                       points=np.asarray(normalize(_host(state.norm.points), feats["points"]), np.float32)
+                       if num_points else None,
+                       actions=np.asarray(normalize(_host(state.norm.action), actions), np.float32),
+                       win_obs=win.obs.astype(np.int32), win_act=win.action.astype(np.int32))
+    nbytes = sum(x.nbytes for x in jax.tree.leaves(normed))
+    on_device = nbytes <= args.device_data_gb * 2**30
+    data = jax.device_put(normed) if on_device else normed
+    rng = np.random.default_rng(args.seed + step)
+
+    # TRAIN: chunks of --steps-per-call steps; logs and checkpoints between them
+    num_chunks = -(-(args.train_steps - step) // args.steps_per_call)
+    mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
+    if num_chunks > 0:
+        print(f"training on {demos.num_trajectories} demonstrations, {len(actions)} steps, {num_windows} windows "
+              f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}")
+        writer = SummaryWriter(str(out_dir))
+        bar = tqdm(total=num_chunks * args.steps_per_call + step, initial=step, unit="step", dynamic_ncols=True,
+                   disable=not args.progress)
+        for _ in range(num_chunks):
+            t0 = time.time()
+            if on_device:
+                state, metrics = trainer.chunk(state, data)
+            else:
+                batch = draw(normed, rng.integers(0, num_windows, (args.steps_per_call, args.batch_size)))
+                state, metrics = trainer.chunk_batches(state, jax.device_put(batch))
+            metrics = jax.device_get(metrics)
+            previous, step = step, int(state.step)
+            row = {"step": step, "loss": float(np.mean(metrics["loss"])), "lr": float(metrics["lr"][-1]),
+                   "ema_decay": float(metrics["ema_decay"][-1]),
+                   "steps_per_s": args.steps_per_call / (time.time() - t0)}
+            with open(metrics_path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            for name, v in row.items():
+                if name != "step":
+                    writer.add_scalar(name, v, step)
+            bar.update(step - previous)
+            bar.set_postfix(loss=f"{row['loss']:.4f}")
+            if step // args.checkpoint_every > previous // args.checkpoint_every or step >= args.train_steps:
+                mgr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                                       meta=ocp.args.JsonSave({"update": step, **check})))
+        bar.close()
+        writer.close()
+    mgr.wait_until_finished()
+    mgr.close()
+    return state
+
+
+def _host(norm: Normalizer) -> Normalizer:
+    """The normaliser as numpy arrays (the demos are normalised on the host, once)."""
+    return Normalizer(scale=np.asarray(norm.scale), offset=np.asarray(norm.offset))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# EVALUATION
+
+
+def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int | None = None) -> np.ndarray:
+    """Success rate of the student (EMA parameters) on each goal, closed loop.
+
+    Every goal is run for args.eval_episodes episodes, each in its own env slot, reset onto its goal and stepped
+    env.config.episode_length times; only each slot's first episode counts. The slot keeps its last T_o
+    observations (the first one repeated at the episode start) and executes index T_o - 1 of each sampled
+    sequence. `env` should keep its goal at auto-reset (demos.make_env).
+
+    Returns:
+      (len(goal_ids),) success rates, in goal_ids' order.
+    """
+    goal_ids = np.asarray(goal_ids, np.int32)
+    action_dim = getattr(env, "action_dim", E.ACTION_DIM) if action_dim is None else action_dim
+    slots = np.repeat(goal_ids, args.eval_episodes)
+    batch = min(args.eval_envs, len(slots))
+    padded = np.resize(slots, -(-len(slots) // batch) * batch)
+    act = history_act(make_policy(args, action_dim), args.geometry)
+    rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
+    shapes = jax.eval_shape(lambda k: observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
+    history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
+    success = []
+    for i in tqdm(range(0, len(padded), batch), desc="evaluating", disable=not args.progress or len(padded) == batch):
+        goals = jnp.asarray(padded[i:i + batch])
+        recs = rollout((state.ema_params, state.norm), history, goals, jax.random.fold_in(key, i))
+        success.append(D.first_episode_success(np.asarray(recs.done), np.asarray(recs.success)))
+    return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
+
+
+class Student(NamedTuple):
+    """A trained student, restored (load_student)."""
+
+    policy: Callable  # policy(params, norm, obs_history, key) -> action
+    params: dict  # EMA parameters
+    norm: Norms
+    args: Args
+
+
+def load_student(run_dir) -> Student:
+    """The EMA policy of a student run directory, from its latest checkpoint."""
+    run_dir = pathlib.Path(run_dir)
+    config_path = run_dir / "config.json"
+    found = PE.latest_checkpoint(run_dir / "checkpoints")
+    if not config_path.exists() or found is None:
+        raise UsageError(f"{run_dir} holds no trained student; train one with python diffusion_student.py")
+    config = json.loads(config_path.read_text())
+    raw = config["args"]
+    args = Args(**{f.name: tuple(raw[f.name]) if isinstance(raw[f.name], list) else raw[f.name]
+                   for f in dataclasses.fields(Args) if f.name in raw})
+    num_points = 0
+    if args.geometry == "pose+pointcloud":
+        num_points = D.load(config["demos_dir"]).obs["points"].shape[1]
+    trainer = make_train(args, config["obs_dim"], config["action_dim"], num_points)
+    norm = Norms(obs=identity_normalizer(config["obs_dim"]), action=identity_normalizer(config["action_dim"]),
+                 points=identity_normalizer(3))
+    state = PE.restore_checkpoint(run_dir / "checkpoints", found[0], trainer.init(jax.random.PRNGKey(0), norm))
+    return Student(policy=make_policy(args, config["action_dim"]), params=state.ema_params, norm=state.norm, args=args)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# MAIN
+
+
+def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
+    return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}-s{args.seed}"
+
+
+def main(args: Args) -> dict | None:
+    """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
+    data, data_name = PE.load_data(args.data)
+    demos_dir = pathlib.Path(args.demos_dir) if args.demos_dir else D.default_out_dir(data_name, args.experts)
+    if not (demos_dir / "meta.json").exists() and not demos_dir.exists():
+        raise UsageError(f"no demonstrations at {demos_dir}; collect them with python demos.py --data {args.data} "
+                         f"--experts {args.experts} (or pass --demos-dir)")
+    demo_set = D.load(demos_dir)
+    if demo_set.meta.get("data_root") != str(data.root.resolve()):
+        raise UsageError(f"{demos_dir} holds demonstrations of the data set {demo_set.meta.get('data_root')}, not "
+                         f"{data.root.resolve()}; pass that data set with --data or other demos with --demos-dir")
+    if not 1 <= args.demos <= demo_set.meta["per_goal"]:
+        raise UsageError(f"--demos {args.demos}: {demos_dir} holds at most {demo_set.meta['per_goal']} per goal; "
+                         f"choose 1 to {demo_set.meta['per_goal']} or collect more with python demos.py --per-goal "
+                         f"{args.demos}")
+    if args.obs_steps > args.horizon:
+        raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
+                         "index T_o - 1 of the predicted sequence")
+    split = data.goal_split()
+    eval_goals = {}
+    for name in args.eval_splits:
+        if name not in ("train", "test"):
+            raise UsageError(f"--eval-splits {name!r}: use train and/or test")
+        eval_goals[name] = np.flatnonzero(split == name)
+        if args.eval_episodes > 0 and not len(eval_goals[name]):
+            raise UsageError(f"{data.root} has no {name} goals to evaluate on; pass --eval-splits without {name}")
+    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale,
+                     args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl)
+    env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    for key in ("student", "bbox") if args.geometry == "pose+bbox" else ("student",):
+        if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
+            raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
+                             f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
+    selected = D.select(demo_set, args.demos)
+    state = fit(args, selected, out_dir)
+
+    # EVALUATE the EMA policy on the training goals and the test goals (unseen objects)
+    if args.eval_episodes <= 0:
+        return None
+    t0 = time.time()
+    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "sampler": args.sampler,
+              "inference_steps": args.inference_steps or args.num_train_timesteps,
+              "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
+              "success_scale": args.success_scale, "demos_per_goal": args.demos}
+    key = jax.random.PRNGKey(args.seed + 1)
+    for name in ("train", "test"):
+        if name in eval_goals:
+            success = evaluate(args, env, state, eval_goals[name], jax.random.fold_in(key, int(name == "test")))
+            report[name] = PE.eval_report(data, eval_goals[name], success)
+        else:
+            report[name] = None
+    print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
+        f"{report[n]['success']:.3f} on {n} goals" for n in ("train", "test") if report[n]))
+    dataset.write_json(out_dir / args.eval_file, report)
+    return report
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        main(cli_args)
+    except (UsageError, dataset.DatasetError) as e:
+        raise SystemExit(f"diffusion_student.py: {e}") from None
