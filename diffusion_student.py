@@ -733,13 +733,16 @@ def _host(norm: Normalizer) -> Normalizer:
 # EVALUATION
 
 
-def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int | None = None) -> np.ndarray:
+def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int | None = None,
+             policy: Callable | None = None) -> np.ndarray:
     """Success rate of the student (EMA parameters) on each goal, closed loop.
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot, reset onto its goal and stepped
     env.config.episode_length times; only each slot's first episode counts. The slot keeps its last T_o
     observations (the first one repeated at the episode start) and executes index T_o - 1 of each sampled
-    sequence. `env` should keep its goal at auto-reset (demos.make_env).
+    sequence. `env` should keep its goal at auto-reset (demos.make_env). `policy`: another
+    policy(params, norm, obs_history, key) -> action run on state.ema_params and state.norm (the baselines' BC
+    regressor), evaluated the same way; default: this student's, make_policy(args, action_dim).
 
     Returns:
       (len(goal_ids),) success rates, in goal_ids' order.
@@ -749,7 +752,7 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     slots = np.repeat(goal_ids, args.eval_episodes)
     batch = min(args.eval_envs, len(slots))
     padded = np.resize(slots, -(-len(slots) // batch) * batch)
-    act = history_act(make_policy(args, action_dim), args.geometry)
+    act = history_act(make_policy(args, action_dim) if policy is None else policy, args.geometry)
     rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
     shapes = jax.eval_shape(lambda k: observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
     history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}

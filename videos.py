@@ -4,8 +4,8 @@
     python videos.py runs/students/default-moe-d20-pose-s0 --split test --episodes 8
     python videos.py runs/experts/default-g2-mutual-teacher-s0 --goals 2 --episodes 2 --out-dir videos/
 
-The run directory is an expert's (ppo_expert.py) or a diffusion student's (diffusion_student.py); its
-config.json says which. Each episode runs in the batched env exactly as the policy is evaluated (its goal kept,
+The run directory is an expert's (ppo_expert.py), a diffusion student's (diffusion_student.py) or a BC
+regressor's (baselines/bc.py); its config.json says which. Each episode runs in the batched env exactly as the policy is evaluated (its goal kept,
 a random placement, deterministic expert actions or the student's sampled ones) until its first episode ends,
 then is replayed on the CPU model and written as one MP4 per episode, `{goal}-{object}-{intent}-{n}.mp4`, into
 `<run>/videos/` (or --out-dir), with `videos.json` listing each file's goal, success and length.
@@ -91,10 +91,15 @@ def load_policy(run) -> Policy:
         return Policy(act=D.stateless(D.expert_policy(expert)), params=(expert.actor_params, expert.obs_norm),
                       carry=lambda env, batch: (), data=config["data_root"],
                       goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False)
-    if "num_train_timesteps" in args:  # diffusion_student.py
+    if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
 
-        student = DS.load_student(run)
+        if config.get("model") == "bc":
+            from baselines import bc
+
+            student = bc.load_policy(run)
+        else:
+            student = DS.load_student(run)
         data = dataset.load(json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text())["data_root"])
         split = data.goal_split()
 
@@ -107,8 +112,8 @@ def load_policy(run) -> Policy:
                       carry=carry, data=str(data.root),
                       goals={s: np.flatnonzero(split == s).tolist() for s in ("train", "test")},
                       point_cloud=student.args.geometry == "pose+pointcloud")
-    raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py or "
-                     "diffusion_student.py run directory")
+    raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
+                     "diffusion_student.py or baselines/bc.py run directory")
 
 
 # ----------------------------------------------------------------------------------------------------------

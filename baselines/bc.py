@@ -1,0 +1,429 @@
+"""Behaviour cloning (Table III's BC, Wu et al., RA-L 2024): an MLP regressor trained on exactly the diffusion
+student's demonstration windows, so that model and loss are the only difference to it.
+
+    python demos.py --per-goal 20                    # first: the experts' demonstrations (runs/demos/...)
+    python -m baselines.bc --demos 5                 # Table III: BC with 5 (also 10, 20) demos per goal
+    python -m baselines.bc --demos 20 --geometry pose+bbox
+
+Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (69, +6 with the
+bounding box), D_a action size (26).
+
+What is shared with diffusion_student.py (and why): the windows (demos.windows: every length-T_p slice of every
+trajectory, padded at the start with pad_before = T_o - 1 as Chi et al.'s SequenceSampler), the min-max
+normaliser to [-1, 1] fitted on the selected demos (diffusion_student.fit_normalizer), the optimiser and its
+schedule (AdamW 1e-4, weight decay 1e-3 on weight matrices, betas (0.9, 0.95), 1000 warm-up steps then cosine),
+the EMA of the weights that is evaluated, and the closed-loop evaluation (diffusion_student.evaluate with this
+policy: the last T_o observations, the first repeated at an episode's start, and the executed action is index
+T_o - 1 of the predicted T_p sequence). What differs: the network is an MLP on the flattened observation window
+that outputs the whole normalised action sequence at once (3 x 512, Mish: our choice, the paper gives no BC
+architecture), and the loss is the mean squared error to the demonstrated actions (a regressor averages the modes
+of a multimodal expert; that is the comparison Table III makes).
+
+Output, in --out-dir (default runs/baselines/bc-{demos folder}-d{demos}-s{seed}, -{geometry} appended when not
+pose):
+
+    config.json     every argument, the demo set and how much of it was used
+    checkpoints/    orbax: parameters, EMA parameters, optimizer state, normaliser, step, RNG (resumed on rerun)
+    metrics.jsonl   one line per --steps-per-call training steps; TensorBoard events beside it
+    eval.json       success of the EMA policy per goal and per category, training and test goals (--eval-file)
+
+`make_policy(args, action_dim)` gives `policy(params, norm, obs_history, key) -> action`, the diffusion student's
+signature (baselines/dagger.py and the video renderer use either); `load_policy(run_dir)` restores one as a
+diffusion_student.Student.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from collections.abc import Callable, Sequence
+from typing import Literal, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+import tyro
+from tensorboardX import SummaryWriter
+from tqdm import tqdm
+
+import demos as D
+import diffusion_student as S
+import env as E
+import ppo_expert as PE
+from assets import dataset
+from ppo_expert import UsageError
+
+
+@dataclasses.dataclass
+class Args:
+    # DATA (diffusion_student.py's, so that both learn from the same windows)
+    data: str = "default"
+    """Data set the policy is evaluated on: a preset name or a data-set directory (that of the demos)."""
+    experts: Literal["moe", "single"] = "moe"
+    """Whose demonstrations (demos.py --experts): picks the default --demos-dir."""
+    demos_dir: str | None = None
+    """The demonstration set (default runs/demos/{dataset}-{experts}, as demos.py writes it)."""
+    demos: int = 20
+    """Demonstrations per goal to train on, the first ones of each goal (Table III: 5, 10, 20)."""
+    geometry: Literal["pose", "pose+bbox"] = "pose"
+    """Observation: the 69-D student vector, or with the object's bounding box (6) (Table IV's first two rows)."""
+    pad: bool = True
+    """Pad the training windows at the trajectory start as the diffusion student does (pad_before = T_o - 1);
+    off: the paper's L - T_p + 1 unpadded windows per trajectory."""
+
+    # MODEL (ours: the paper gives no BC architecture)
+    obs_steps: int = 2
+    """T_o: observation steps the regressor sees (the student's: 2)."""
+    horizon: int = 4
+    """T_p: actions predicted at once; index T_o - 1 is executed (the student's: 4)."""
+    hidden_sizes: tuple[int, ...] = (512, 512, 512)
+    """Hidden layers of the MLP (ours: 3 x 512)."""
+    activation: Literal["mish", "relu"] = "mish"
+    """Hidden activation (ours: Mish, as the MLPs inside Chi et al.'s diffusion policy)."""
+
+    # OPTIMISATION (the diffusion student's, Chi et al.'s recipe: only model and loss differ)
+    batch_size: int = 256
+    """Windows per gradient step (the student's: 256)."""
+    learning_rate: float = 1e-4
+    """AdamW peak learning rate (the student's: 1e-4)."""
+    weight_decay: float = 1e-3
+    """AdamW weight decay on the weight matrices, none on biases (the student's: 1e-3)."""
+    betas: tuple[float, float] = (0.9, 0.95)
+    """AdamW betas (the student's: 0.9, 0.95)."""
+    warmup_steps: int = 1000
+    """Linear warm-up steps, then cosine decay to 0 at --train-steps (the student's: 1000)."""
+    train_steps: int = 100_000
+    """Gradient steps (the student's default; whole --steps-per-call chunks are run)."""
+    ema_power: float = 0.75
+    """EMA warm-up power: decay = 1 - (1 + step)^-power (the student's, Chi's EMAModel)."""
+    ema_max: float = 0.9999
+    """EMA decay at most (the student's: 0.9999; 0 evaluates the raw weights)."""
+
+    # RUN
+    seed: int = 0
+    """Seed of parameters, batches and evaluation."""
+    out_dir: str | None = None
+    """Output directory (default runs/baselines/bc-{demos folder}-d{demos}-s{seed}); rerunning resumes it."""
+    steps_per_call: int = 100
+    """Training steps per jitted call (one lax.scan, batches drawn on the device); logs between calls."""
+    checkpoint_every: int = 5000
+    """Save a checkpoint every this many steps (checked after each call) and at the end."""
+    max_to_keep: int = 3
+    """Checkpoints kept on disk."""
+    device_data_gb: float = 4.0
+    """Copy the training arrays to the device if they take at most this many GiB; else batches come from the host."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+
+    # EVALUATION (diffusion_student.py's)
+    eval_episodes: int = 10
+    """Episodes per goal after training (0: none)."""
+    eval_envs: int = 4096
+    """Parallel envs for evaluation."""
+    eval_splits: tuple[str, ...] = ("train", "test")
+    """Goal splits to evaluate on: train (the demos' goals) and test (unseen objects)."""
+    eval_file: str = "eval.json"
+    """Name of the evaluation report in --out-dir (one per evaluation setting)."""
+    episode_length: int = 300
+    """Maximum control steps per evaluation episode (Sec. V-A: 300)."""
+    obs_noise_pos_cm: float = 0.0
+    """Std of Gaussian noise on the observed object position at evaluation, in cm (Table V: 2, 5)."""
+    obs_noise_rot_deg: float = 0.0
+    """Std of Gaussian noise on the observed object orientation at evaluation, in degrees (Table V: 2, 5)."""
+    success_scale: float = 1.0
+    """Multiplies the success thresholds at evaluation (1: 1 cm, 0.1 rad, 0.2 rad)."""
+    rollout: Literal["auto", "scan", "loop"] = "auto"
+    """Evaluation rollouts: one compiled scan, or policy and env step dispatched per step (demos.py --rollout)."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX backend: jax or warp."""
+
+
+ACTIVATIONS = {"mish": S.mish, "relu": nn.relu}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# NETWORKS
+
+
+class Regressor(nn.Module):
+    """An MLP from the flattened observation window to the whole action sequence: (B, T_o, D_o) -> (B, T_p, D_a),
+    both normalised."""
+
+    action_dim: int
+    horizon: int  # T_p
+    hidden_sizes: Sequence[int]
+    activation: str
+
+    @nn.compact
+    def __call__(self, obs):
+        x = obs.reshape(obs.shape[0], -1)  # (B, T_o D_o)
+        for h in self.hidden_sizes:
+            x = ACTIVATIONS[self.activation](nn.Dense(h)(x))
+        return nn.Dense(self.horizon * self.action_dim)(x).reshape(obs.shape[0], self.horizon, self.action_dim)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# STATE CONTAINERS (diffusion_student.TrainState: params, ema_params, opt_state, norm, step, key)
+
+
+class Trainer(NamedTuple):
+    """What make_train returns."""
+
+    init: Callable[[jax.Array, S.Norms], S.TrainState]
+    update: Callable[[S.TrainState, S.Batch], tuple[S.TrainState, dict]]  # one gradient step; jitted
+    chunk: Callable[[S.TrainState, S.TrainData], tuple[S.TrainState, dict]]  # --steps-per-call, on-device batches
+    chunk_batches: Callable[[S.TrainState, S.Batch], tuple[S.TrainState, dict]]  # over given (K, B, ..) batches
+    model: Regressor
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PURE FUNCTIONS
+
+
+def make_model(args: Args, action_dim: int) -> Regressor:
+    return Regressor(action_dim=action_dim, horizon=args.horizon, hidden_sizes=tuple(args.hidden_sizes),
+                     activation=args.activation)
+
+
+def bc_loss(model: Regressor, params, batch: S.Batch):
+    """Mean squared error between the predicted and the demonstrated (normalised) action sequences."""
+    return jnp.mean((model.apply(params, batch.obs) - batch.action) ** 2)
+
+
+def make_policy(args: Args, action_dim: int) -> Callable:
+    """policy(params, norm, obs_history, key) -> (B, D_a): the action to execute now, index T_o - 1 of the
+    predicted sequence. obs_history: {"obs": (B, T_o, D_o) raw observations, oldest first}; key unused."""
+    model = make_model(args, action_dim)
+
+    def policy(params, norm: S.Norms, obs_history: dict, key):
+        del key  # deterministic
+        actions = model.apply(params, S.normalize(norm.obs, obs_history["obs"]))  # (B, T_p, D_a)
+        return S.unnormalize(norm.action, actions[:, args.obs_steps - 1])
+
+    return policy
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TRAINING
+
+
+def make_train(args: Args, obs_dim: int, action_dim: int) -> Trainer:
+    """The jitted training functions of the regressor (diffusion_student.make_train's, with the MSE loss)."""
+    model = make_model(args, action_dim)
+    schedule = S.lr_schedule(args.learning_rate, args.warmup_steps, args.train_steps)
+    tx = optax.adamw(schedule, b1=args.betas[0], b2=args.betas[1], eps=1e-8, weight_decay=args.weight_decay,
+                     mask=S.decay_mask)
+
+    def init(key, norm: S.Norms) -> S.TrainState:
+        k_params, k_state = jax.random.split(key)
+        params = model.init(k_params, jnp.zeros((1, args.obs_steps, obs_dim)))
+        ema = jax.tree.map(jnp.copy, params)  # its own buffers: a chunk donates the state
+        return S.TrainState(params=params, ema_params=ema, opt_state=tx.init(params), norm=norm,
+                            step=jnp.zeros((), jnp.int32), key=k_state)
+
+    def update(state: S.TrainState, batch: S.Batch) -> tuple[S.TrainState, dict]:
+        loss, grads = jax.value_and_grad(lambda p: bc_loss(model, p, batch))(state.params)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        decay = S.ema_decay(state.step, args.ema_power, args.ema_max)
+        ema = jax.tree.map(lambda e, p: decay * e + (1.0 - decay) * p, state.ema_params, params)
+        metrics = {"loss": loss, "lr": schedule(state.step), "ema_decay": decay}
+        return state.replace(params=params, ema_params=ema, opt_state=opt_state, step=state.step + 1), metrics
+
+    def chunk(state: S.TrainState, data: S.TrainData):
+        def body(state, _):
+            key, k_batch = jax.random.split(state.key)
+            idx = jax.random.randint(k_batch, (args.batch_size,), 0, data.win_obs.shape[0])
+            return update(state.replace(key=key), S.draw(data, idx))
+
+        return jax.lax.scan(body, state, None, length=args.steps_per_call)
+
+    return Trainer(init=init, update=jax.jit(update), chunk=jax.jit(chunk, donate_argnums=0),
+                   chunk_batches=jax.jit(lambda s, b: jax.lax.scan(update, s, b), donate_argnums=0), model=model)
+
+
+def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
+    """Trains the regressor on `demos` (already selected), or resumes the run in out_dir; returns the train state.
+    Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
+    out_dir = pathlib.Path(out_dir)
+    feats, actions, start, length = S.demo_arrays(demos, args.geometry)
+    win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
+                    pad_before=args.obs_steps - 1 if args.pad else 0,
+                    pad_after=S.ACTION_STEPS - 1 if args.pad else 0)
+    num_windows = len(win.traj)
+    if num_windows == 0:
+        raise UsageError(f"the {demos.num_trajectories} demonstrations give no training window of {args.horizon} "
+                         f"steps (they are at most {int(length.max(initial=0))} steps long); collect longer ones or "
+                         "lower --horizon")
+    obs_dim, action_dim = feats["obs"].shape[-1], actions.shape[-1]
+    trainer = make_train(args, obs_dim, action_dim)
+
+    # NORMALISER fitted on the demos (a resumed run restores its own)
+    norm = S.Norms(obs=S.fit_normalizer(feats["obs"]), action=S.fit_normalizer(actions),
+                   points=S.identity_normalizer(3))
+    ckpt_dir = out_dir / "checkpoints"
+    check = {"model": "bc", "demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
+             "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
+             "hidden_sizes": list(args.hidden_sizes),
+             **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}}
+    state = trainer.init(jax.random.PRNGKey(args.seed), norm)
+    resume = PE.latest_checkpoint(ckpt_dir)
+    if resume is not None:
+        for k, v in check.items():
+            if resume[1].get(k) != v:
+                raise UsageError(f"{ckpt_dir} was trained with {k} = {resume[1].get(k)!r}, this run has {v!r}; "
+                                 "pass the same options or another --out-dir")
+        state = PE.restore_checkpoint(ckpt_dir, resume[0], state)
+        print(f"resuming from step {int(state.step)}")
+    step = int(state.step)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dataset.write_json(out_dir / "config.json", {"args": dataclasses.asdict(args), **check, "num_steps": len(actions),
+                                                 "devices": [str(d) for d in jax.devices()]})
+    metrics_path = out_dir / "metrics.jsonl"
+    S._trim_metrics(metrics_path, step)
+
+    # DATA on the device if it fits, else batches from the host
+    normed = S.TrainData(obs=np.asarray(S.normalize(S._host(state.norm.obs), feats["obs"]), np.float32),
+                         points=None, actions=np.asarray(S.normalize(S._host(state.norm.action), actions), np.float32),
+                         win_obs=win.obs.astype(np.int32), win_act=win.action.astype(np.int32))
+    nbytes = sum(x.nbytes for x in jax.tree.leaves(normed))
+    on_device = nbytes <= args.device_data_gb * 2**30
+    data = jax.device_put(normed) if on_device else normed
+    rng = np.random.default_rng(args.seed + step)
+
+    # TRAIN: chunks of --steps-per-call steps; logs and checkpoints between them
+    num_chunks = -(-(args.train_steps - step) // args.steps_per_call)
+    mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
+    if num_chunks > 0:
+        print(f"BC on {demos.num_trajectories} demonstrations, {len(actions)} steps, {num_windows} windows "
+              f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}")
+        writer = SummaryWriter(str(out_dir))
+        bar = tqdm(total=num_chunks * args.steps_per_call + step, initial=step, unit="step", dynamic_ncols=True,
+                   disable=not args.progress)
+        for _ in range(num_chunks):
+            t0 = time.time()
+            if on_device:
+                state, metrics = trainer.chunk(state, data)
+            else:
+                batch = S.draw(normed, rng.integers(0, num_windows, (args.steps_per_call, args.batch_size)))
+                state, metrics = trainer.chunk_batches(state, jax.device_put(batch))
+            metrics = jax.device_get(metrics)
+            previous, step = step, int(state.step)
+            row = {"step": step, "loss": float(np.mean(metrics["loss"])), "lr": float(metrics["lr"][-1]),
+                   "ema_decay": float(metrics["ema_decay"][-1]),
+                   "steps_per_s": args.steps_per_call / (time.time() - t0)}
+            with open(metrics_path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            for name, v in row.items():
+                if name != "step":
+                    writer.add_scalar(name, v, step)
+            bar.update(step - previous)
+            bar.set_postfix(loss=f"{row['loss']:.4f}")
+            if step // args.checkpoint_every > previous // args.checkpoint_every or step >= args.train_steps:
+                mgr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                                       meta=ocp.args.JsonSave({"update": step, **check})))
+        bar.close()
+        writer.close()
+    mgr.wait_until_finished()
+    mgr.close()
+    return state
+
+
+def load_policy(run_dir) -> S.Student:
+    """The EMA policy of a BC run directory, from its latest checkpoint (as diffusion_student.load_student)."""
+    run_dir = pathlib.Path(run_dir)
+    config_path = run_dir / "config.json"
+    found = PE.latest_checkpoint(run_dir / "checkpoints")
+    if not config_path.exists() or found is None or found[1].get("model") != "bc":
+        raise UsageError(f"{run_dir} holds no trained BC policy; train one with python -m baselines.bc")
+    config = json.loads(config_path.read_text())
+    raw = config["args"]
+    args = Args(**{f.name: tuple(raw[f.name]) if isinstance(raw[f.name], list) else raw[f.name]
+                   for f in dataclasses.fields(Args) if f.name in raw})
+    obs_dim, action_dim = config["obs_dim"], config["action_dim"]
+    norm = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
+                   points=S.identity_normalizer(3))
+    like = make_train(args, obs_dim, action_dim).init(jax.random.PRNGKey(0), norm)
+    state = PE.restore_checkpoint(run_dir / "checkpoints", found[0], like)
+    return S.Student(policy=make_policy(args, action_dim), params=state.ema_params, norm=state.norm, args=args)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# MAIN
+
+
+def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
+    name = f"bc-{demos_dir.name}-d{args.demos}-s{args.seed}" + ("" if args.geometry == "pose" else f"-{args.geometry}")
+    return pathlib.Path("runs") / "baselines" / name
+
+
+def main(args: Args) -> dict | None:
+    """Trains (or resumes) a BC policy and evaluates it; returns the evaluation report (None without one)."""
+    data, data_name = PE.load_data(args.data)
+    demos_dir = pathlib.Path(args.demos_dir) if args.demos_dir else D.default_out_dir(data_name, args.experts)
+    if not demos_dir.exists():
+        raise UsageError(f"no demonstrations at {demos_dir}; collect them with python demos.py --data {args.data} "
+                         f"--experts {args.experts} (or pass --demos-dir)")
+    demo_set = D.load(demos_dir)
+    if demo_set.meta.get("data_root") != str(data.root.resolve()):
+        raise UsageError(f"{demos_dir} holds demonstrations of the data set {demo_set.meta.get('data_root')}, not "
+                         f"{data.root.resolve()}; pass that data set with --data or other demos with --demos-dir")
+    if not 1 <= args.demos <= demo_set.meta["per_goal"]:
+        raise UsageError(f"--demos {args.demos}: {demos_dir} holds at most {demo_set.meta['per_goal']} per goal; "
+                         f"choose 1 to {demo_set.meta['per_goal']} or collect more with python demos.py --per-goal "
+                         f"{args.demos}")
+    if args.obs_steps > args.horizon:
+        raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
+                         "index T_o - 1 of the predicted sequence")
+    split = data.goal_split()
+    eval_goals = {}
+    for name in args.eval_splits:
+        if name not in ("train", "test"):
+            raise UsageError(f"--eval-splits {name!r}: use train and/or test")
+        eval_goals[name] = np.flatnonzero(split == name)
+        if args.eval_episodes > 0 and not len(eval_goals[name]):
+            raise UsageError(f"{data.root} has no {name} goals to evaluate on; pass --eval-splits without {name}")
+    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, False,
+                     args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl)
+    env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    for key in S.GEOMETRY_KEYS[args.geometry]:
+        if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
+            raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
+                             f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
+    state = fit(args, D.select(demo_set, args.demos), out_dir)
+
+    # EVALUATE the EMA policy on the training goals and the test goals (unseen objects), as the student is
+    if args.eval_episodes <= 0:
+        return None
+    t0 = time.time()
+    action_dim = int(demo_set.actions.shape[-1])
+    policy = make_policy(args, action_dim)
+    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "model": "bc",
+              "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
+              "success_scale": args.success_scale, "demos_per_goal": args.demos}
+    key = jax.random.PRNGKey(args.seed + 1)
+    for name in ("train", "test"):
+        if name in eval_goals:
+            success = S.evaluate(args, env, state, eval_goals[name], jax.random.fold_in(key, int(name == "test")),
+                                 action_dim, policy=policy)
+            report[name] = PE.eval_report(data, eval_goals[name], success)
+        else:
+            report[name] = None
+    print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
+        f"{report[n]['success']:.3f} on {n} goals" for n in ("train", "test") if report[n]))
+    dataset.write_json(out_dir / args.eval_file, report)
+    return report
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        main(cli_args)
+    except (UsageError, dataset.DatasetError) as e:
+        raise SystemExit(f"baselines/bc.py: {e}") from None
