@@ -771,6 +771,24 @@ def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
                          f"run {list(args.hidden_sizes)} and {trainer.action_dim}; pass matching --hidden-sizes")
 
 
+# the arguments that define what a run learns: a rerun into the same directory must repeat them to resume it
+RUN_DEFINING = ("data", "cluster", "goals", "objects", "objects_seed", "reward", "obs", "init_from", "seed",
+                "episode_length", "hidden_sizes")
+
+
+def check_same_run(config_path: pathlib.Path, args: Args) -> None:
+    """Refuses to resume a run directory with arguments that would make it another run."""
+    if not config_path.exists():
+        return
+    before = json.loads(config_path.read_text())["args"]
+    now = dataclasses.asdict(args)
+    changed = [k for k in RUN_DEFINING if k in before and json.loads(json.dumps(now[k])) != before[k]]
+    if changed:
+        k = changed[0]
+        raise UsageError(f"{config_path.parent} is a run with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; "
+                         "pass the same arguments to resume it, or another --out-dir")
+
+
 def scalars(metrics: dict, i: int) -> dict:
     """Update i's metrics as JSON numbers (NaN, e.g. a success rate with no finished episode, as null)."""
     out = {}
@@ -935,6 +953,7 @@ def main(args: Args) -> dict | None:
     finetune = None
     if resume is not None:
         check_compatible(resume[1], ckpt_dir, trainer, args)
+        check_same_run(out_dir / "config.json", args)
     elif args.init_from:
         path = pathlib.Path(args.init_from)
         path = path / "checkpoints" if (path / "checkpoints").is_dir() else path

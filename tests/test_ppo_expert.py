@@ -256,6 +256,10 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path):
     assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64), (3, 96)]
     assert (out / "checkpoints" / "3").is_dir()
 
+    # a rerun into the same directory with arguments that make it another run is refused, before any compile
+    with pytest.raises(PE.UsageError, match="is a run with --reward 'mutual', not 'sum'"):
+        PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=0, reward="sum"))
+
     # FINE-TUNE from it (MoEF): the counts start afresh, the parameters are the expert's
     ft = tmp_path / "ft"
     PE.main(_tiny_args(clustered_data, ft, total_timesteps=32, eval_episodes=0, init_from=str(out)))
