@@ -637,13 +637,6 @@ def load_data(spec: str) -> tuple[dataset.Dataset, str]:
     return dataset.load(path), path.resolve().name
 
 
-def _trim_metrics(path: pathlib.Path, last_epoch: int) -> None:
-    """Drops the lines of epochs after the checkpoint a run resumes from (written before a crash)."""
-    if path.exists():
-        lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["epoch"] <= last_epoch]
-        dataset.write_text(path, "".join(ln + "\n" for ln in lines))
-
-
 def _existing_source(root: pathlib.Path) -> str | None:
     path = root / "clusters.npz"
     if not path.exists():
@@ -711,7 +704,7 @@ def main(args: Args) -> dict:
         print(f"resuming from epoch {int(state.epoch)} ({out_dir / 'checkpoints'})")
     start = int(state.epoch)
     metrics_path = out_dir / "metrics.jsonl"
-    _trim_metrics(metrics_path, start)
+    dataset.trim_jsonl(metrics_path, "epoch", start)
     to_m2 = norm.scale**2  # Chamfer distances are squared lengths: normalised units -> m^2
 
     def chamfer_m2(params, clouds: Clouds) -> float | None:

@@ -629,12 +629,6 @@ def demo_arrays(demos: D.Demos, geometry: str) -> tuple[dict, np.ndarray, np.nda
     return feats, np.asarray(demos.actions[steps], np.float32), start, np.asarray(demos.traj_len)
 
 
-def _trim_metrics(path: pathlib.Path, last_step: int) -> None:
-    if path.exists():
-        lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["step"] <= last_step]
-        dataset.write_text(path, "".join(ln + "\n" for ln in lines))
-
-
 def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
     Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
@@ -673,7 +667,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     dataset.write_json(out_dir / "config.json", {"args": dataclasses.asdict(args), **check, "num_steps": len(actions),
                                                  "devices": [str(d) for d in jax.devices()]})
     metrics_path = out_dir / "metrics.jsonl"
-    _trim_metrics(metrics_path, step)
+    dataset.trim_jsonl(metrics_path, "step", step)
 
     # DATA on the device if it fits, else batches from the host
     normed = TrainData(obs=np.asarray(normalize(_host(state.norm.obs), feats["obs"]), np.float32),

@@ -798,13 +798,6 @@ def scalars(metrics: dict, i: int) -> dict:
     return out
 
 
-def _trim_metrics(path: pathlib.Path, last_update: int) -> None:
-    """Drops the lines of updates after the checkpoint a run resumes from (written before a crash)."""
-    if path.exists():
-        lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)["update"] <= last_update]
-        dataset.write_text(path, "".join(ln + "\n" for ln in lines))
-
-
 # ----------------------------------------------------------------------------------------------------------
 # A TRAINED EXPERT AS A POLICY (demos.py, DAgger, videos): the actor and its normaliser, no env, no Trainer
 
@@ -984,7 +977,7 @@ def main(args: Args) -> dict | None:
         print(f"fine-tuning from {path} (update {finetune[0]})")
     metrics_path = out_dir / "metrics.jsonl"
     if logs:
-        _trim_metrics(metrics_path, update)
+        dataset.trim_jsonl(metrics_path, "update", update)
 
     # TRAIN: chunks of K updates, each one call of the compiled chunk; logs and checkpoints between calls
     options = ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep)

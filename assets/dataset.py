@@ -118,6 +118,15 @@ def write_text(path: pathlib.Path, text: str) -> None:
             os.fsync(f.fileno())
 
 
+def trim_jsonl(path: pathlib.Path, field: str, last: int) -> None:
+    """Drops the lines of a metrics.jsonl whose `field` (update, epoch, step) is past `last`, the checkpoint a
+    run resumes from: lines written after it, before a crash, would otherwise appear twice. Atomic."""
+    path = pathlib.Path(path)
+    if path.exists():
+        lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)[field] <= last]
+        write_text(path, "".join(ln + "\n" for ln in lines))
+
+
 def write_json(path: pathlib.Path, obj) -> None:
     write_text(path, json.dumps(obj, indent=1))
 

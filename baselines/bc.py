@@ -285,7 +285,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
     dataset.write_json(out_dir / "config.json", {"args": dataclasses.asdict(args), **check, "num_steps": len(actions),
                                                  "devices": [str(d) for d in jax.devices()]})
     metrics_path = out_dir / "metrics.jsonl"
-    S._trim_metrics(metrics_path, step)
+    dataset.trim_jsonl(metrics_path, "step", step)
 
     # DATA on the device if it fits, else batches from the host
     normed = S.TrainData(obs=np.asarray(S.normalize(S._host(state.norm.obs), feats["obs"]), np.float32),
