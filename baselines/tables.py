@@ -1,0 +1,579 @@
+"""The paper's comparisons (Wu et al., RA-L 2024, Tables I-V and Fig. 5) from real runs, at a chosen scale: one
+command plans the trainings and evaluations a table needs, runs those not finished yet (each through its own
+script's main: ppo_expert.py, demos.py, diffusion_student.py, baselines/bc.py, baselines/dagger.py), reads every
+cell from the runs' eval.json files and writes the table in markdown with the paper's numbers beside ours.
+
+    python -m baselines.tables --table all --scale default     # every table; trains whatever is missing
+    python -m baselines.tables --table 1 --scale paper         # Table I at the paper's scale
+    python -m baselines.tables --table 3 --dry-run             # list the runs Table III needs, finished or not
+    python -m baselines.tables --table all --report-only       # tables from finished runs only ("-" elsewhere)
+
+Tables (PAPER_NOTES.md "Results to reproduce"):
+    1  teachers on the training goals: PPO-Sum, Ours-SE, Table I's sub experiments (baselines/ppo_variants.py's
+       rule), Ours (MoE, all). A mixture's success is over all its goals, each run by its cluster's expert.
+    2  PPO-OS (student observations, one stage) on 1, 9, 100 and all training objects.
+    3  students, training / test goals: DAgger-SE, DAgger-MoE, BC and Ours with 5 / 10 / 20 demos per goal;
+       also the headline (Ours, 20 demos, training and test goals weighted by goal count: the paper's 72.6).
+    4  geometry in the student's observation (5 demos): pose + point cloud, pose + bounding box, pose.
+    5  Ours (20 demos) on the test goals under Gaussian object-pose noise (0, 2 cm + 2 deg, 5 cm + 5 deg), with the
+       success thresholds x1, x2, x3 (our reading of the columns; PAPER_NOTES.md).
+    fig5  Ours (20 demos) per object category, PNG; learning curves of Table I's experts and Table III's
+       students, PNG.
+
+Scales are the data-set presets' names: `tiny` (4 objects, 14 goals, one CPU: checks the plumbing end to end; its
+thresholds are relaxed and its trainings a few updates long, so its numbers say nothing about the method),
+`default` (the built-in data set, budgets sized for one GPU), `paper` (the paper's budgets: 12000 envs, 5.76e9
+steps per expert, 20 demos per goal, 100k student steps). SCALES holds every setting.
+
+Runs live where their scripts put them by default (runs/experts, runs/demos, runs/students, runs/baselines), so
+the harness shares them with runs started by hand. A run is reused when its eval file exists and its config.json
+holds the same run-defining arguments (everything but FREE_FIELDS); otherwise its script runs again and resumes
+its own checkpoints, so an interrupted reproduction continues where it stopped. Every cell is read from the
+files on disk (editing an eval.json changes its cell), and every table names the run directories its cells came
+from. Output: --out-dir (default runs/tables/{scale}): table1.md ... table5.md, summary.md, fig5_categories.png,
+curves_experts.png, curves_students.png.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+from collections.abc import Callable
+from typing import Any, Literal
+
+import numpy as np
+import tyro
+
+import demos as D
+import diffusion_student as S
+import ppo_expert as PE
+from assets import dataset
+from baselines import bc as BC
+from baselines import dagger as DG
+from baselines import ppo_variants as PV
+from ppo_expert import UsageError
+
+# ----------------------------------------------------------------------------------------------------------
+# THE PAPER'S NUMBERS (PAPER_NOTES.md "Results to reproduce"; success rates in %)
+
+PAPER_T1 = {"PPO-Sum": 0.0, "Ours-SE": 58.0, "Ours-SE (sub)": 55.2, "Ours-MoEF (sub)": 63.9, "Ours (sub)": 67.4,
+            "Ours (MoE, all)": 75.0}
+PAPER_T2 = {1: 98.2, 9: 6.2, 100: 21.2, 0: 6.5}  # objects (0: all 1026) -> train success
+PAPER_T3 = {"DAgger-SE": (52.2, 52.3), "DAgger-MoE": (17.5, 17.3), "BC 5": (57.4, 54.7), "BC 10": (67.7, 65.1),
+            "BC 20": (70.9, 67.7), "Ours 5": (65.7, 63.3), "Ours 10": (71.3, 68.4), "Ours 20": (73.7, 70.1)}
+PAPER_T4 = {"pose+pointcloud": (66.5, 63.3), "pose+bbox": (65.9, 62.8), "pose": (65.7, 63.3)}
+PAPER_T5 = {(0, 0): (70.1, 77.8, 81.2), (2, 2): (38.1, 67.7, 75.2), (5, 5): (0.0, 6.5, 8.7)}  # (cm, deg) -> x1..x3
+PAPER_HEADLINE = 72.6  # (73.7 * 6968 + 70.1 * 3034) / 10002
+NOISE_LEVELS = ((0.0, 0.0), (2.0, 2.0), (5.0, 5.0))  # Table V: (position cm, orientation deg) std
+THRESHOLD_SCALES = (1.0, 2.0, 3.0)  # Table V's columns (our reading)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# SCALES
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """Every setting of one scale: overrides of each script's Args (the rest keep their defaults)."""
+
+    ppo: dict  # ppo_expert.Args of every expert (Table I's, PPO-OS's, the fine-tunes')
+    os_objects: tuple[int, ...]  # Table II's object counts (0: all)
+    demos: dict  # demos.Args of the students' demonstrations
+    student: dict  # diffusion_student.Args (training and evaluation)
+    bc: dict  # baselines/bc.Args
+    dagger: dict  # baselines/dagger.Args
+    demo_counts: tuple[int, ...] = (5, 10, 20)  # Table III's demos per goal
+    table4_demos: int = 5  # Table IV's demos per goal
+
+
+_TINY_EVAL = {"episode_length": 3, "success_scale": 1e4, "eval_episodes": 1, "eval_envs": 16, "progress": False}
+_TINY_FIT = {"train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10, "checkpoint_every": 10}
+SCALES = {
+    # the plumbing on one CPU: a few updates, 3-step student episodes, every first step a success (success_scale)
+    "tiny": Scale(
+        ppo={"num_envs": 4, "updates_per_call": 1, "episode_length": 8, "hidden_sizes": (32, 32),
+             "total_timesteps": 64, "eval_episodes": 1, "checkpoint_every": 1, "progress": False},
+        os_objects=(1, 2, 0),
+        demos={"per_goal": 3, "num_envs": 16, "max_rounds": 2, "episode_length": 3, "success_scale": 1e4,
+               "progress": False},
+        student={**_TINY_EVAL, **_TINY_FIT, "n_layer": 1, "n_emb": 16, "num_train_timesteps": 4,
+                 "point_features": 8},
+        bc={**_TINY_EVAL, **_TINY_FIT, "hidden_sizes": (32, 32)},
+        dagger={"iterations": 2, "episodes_per_goal": 1, "num_envs": 16, "episode_length": 3, "success_scale": 1e4,
+                "hidden_sizes": (32, 32), "train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10,
+                "checkpoint_every": 10, "iteration_eval_episodes": 1, "eval_episodes": 1, "progress": False},
+        demo_counts=(1, 2, 3), table4_demos=1),
+    # the built-in data set on one GPU: 4096 envs, 100 PPO updates per expert (3.3M steps), 2000 student steps
+    "default": Scale(
+        ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 100, "eval_episodes": 4, "checkpoint_every": 20},
+        os_objects=(1, 9, 100, 0),
+        demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
+        student={"train_steps": 2000, "checkpoint_every": 500, "eval_episodes": 4},
+        bc={"train_steps": 2000, "checkpoint_every": 500, "eval_episodes": 4},
+        dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 2000,
+                "checkpoint_every": 500, "eval_episodes": 4}),
+    # the paper's budgets: every script's defaults
+    "paper": Scale(ppo={}, os_objects=(1, 9, 100, 0), demos={}, student={}, bc={}, dagger={}),
+}
+
+# arguments that do not change what a run computes (display, bookkeeping, where its evaluation is written);
+# everything else must match config.json for a run to be reused
+FREE_FIELDS = frozenset({"progress", "time_limit", "out_dir", "max_to_keep", "checkpoint_every", "distributed",
+                         "steps_per_call", "updates_per_call", "eval_file", "eval_envs", "eval_splits",
+                         "eval_episodes", "obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale", "rollout",
+                         "device_data_gb"})
+# ... except for the evaluation, whose settings eval.json records itself and which must match the plan
+EVAL_FIELDS = {"eval_episodes": "episodes_per_goal", "obs_noise_pos_cm": "obs_noise_pos_cm",
+               "obs_noise_rot_deg": "obs_noise_rot_deg", "success_scale": "success_scale"}
+
+
+@dataclasses.dataclass
+class Args:
+    table: Literal["1", "2", "3", "4", "5", "fig5", "all"] = "all"
+    """Which table to reproduce (fig5: the per-category chart and the learning curves)."""
+    scale: Literal["tiny", "default", "paper"] = "default"
+    """Data set preset and budgets (SCALES)."""
+    data: str | None = None
+    """Another data set directory instead of the scale's preset (the budgets stay the scale's)."""
+    seed: int = 0
+    """Seed of every run."""
+    out_dir: str | None = None
+    """Where the tables go (default runs/tables/{scale})."""
+    dry_run: bool = False
+    """List the runs the tables need and whether each is finished; run nothing, write nothing."""
+    report_only: bool = False
+    """Run nothing: write the tables from the finished runs, '-' where a run is missing."""
+
+
+# ----------------------------------------------------------------------------------------------------------
+# RUNS: what a cell needs, whether it is finished, and running it
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One training (and its evaluation) or one further evaluation of a trained policy."""
+
+    kind: Literal["ppo", "demos", "student", "bc", "dagger"]
+    args: Any  # the script's Args
+    out_dir: pathlib.Path
+    eval_file: str = "eval.json"
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind} {self.out_dir}" + ("" if self.eval_file == "eval.json" else f" ({self.eval_file})")
+
+
+MAINS: dict[str, Callable] = {"ppo": PE.main, "demos": D.main, "student": S.main, "bc": BC.main, "dagger": DG.main}
+
+
+def _json(x):
+    return json.loads(json.dumps(x))
+
+
+def is_finished(run: Run) -> bool:
+    """The run's eval file (demos: meta.json) exists, its config holds the planned run-defining arguments and the
+    evaluation the planned settings."""
+    if run.kind == "demos":
+        meta_path = run.out_dir / "meta.json"
+        if not meta_path.exists():
+            return False
+        meta = json.loads(meta_path.read_text())
+        a = run.args
+        return (meta.get("per_goal", 0) >= a.per_goal and meta.get("episode_length") == a.episode_length
+                and meta.get("success_scale") == a.success_scale
+                and ("points" in meta.get("obs_keys", [])) >= a.point_cloud)
+    report_path, config_path = run.out_dir / run.eval_file, run.out_dir / "config.json"
+    if not report_path.exists() or not config_path.exists():
+        return False
+    before = json.loads(config_path.read_text()).get("args", {})
+    now = _json(dataclasses.asdict(run.args))
+    if any(before.get(k) != v for k, v in now.items() if k not in FREE_FIELDS):
+        return False
+    report = json.loads(report_path.read_text())
+    return all(report.get(key, getattr(run.args, field)) == getattr(run.args, field)
+               for field, key in EVAL_FIELDS.items() if hasattr(run.args, field))
+
+
+def ensure(run: Run, execute: bool, log: Callable[[str], None] = print) -> bool:
+    """Runs `run` unless it is finished (or execute is off); returns whether it is finished now."""
+    if is_finished(run):
+        log(f"  reused    {run.label}")
+        return True
+    if not execute:
+        log(f"  missing   {run.label}")
+        return False
+    log(f"  running   {run.label}")
+    MAINS[run.kind](dataclasses.replace(run.args, out_dir=str(run.out_dir)))
+    if not is_finished(run):
+        raise UsageError(f"{run.out_dir} did not finish ({run.eval_file} missing or stale); see its output above")
+    return True
+
+
+def read_report(run: Run) -> dict | None:
+    path = run.out_dir / run.eval_file
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PLANS: the runs behind each table, by the scripts' own argument classes and default out dirs
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    scale: Scale
+    data: str  # --data of every run
+    data_name: str
+    seed: int
+    splits: tuple[str, ...] = ("train", "test")  # the students' evaluation splits (those the data set has)
+
+    def ppo_variant(self, variant: str, clusters: list[int] | None = None, **kw) -> list[Run]:
+        pv = PV.Args(variant=variant, data=self.data, seed=self.seed, ppo=PE.Args(**self.scale.ppo), **kw)
+        return [Run("ppo", a, pathlib.Path(a.out_dir) if a.out_dir else PE.default_out_dir(a, self.data_name))
+                for a in PV.plan(pv, clusters)]
+
+    def demos(self, experts: str = "moe", point_cloud: bool = False, per_goal: int | None = None) -> Run:
+        a = D.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed, point_cloud=point_cloud,
+                   **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
+        out = D.default_out_dir(self.data_name, experts)
+        return Run("demos", a, out.with_name(out.name + "-points") if point_cloud else out)
+
+    def student(self, demos: int, geometry: str = "pose", eval_file: str = "eval.json", **eval_kw) -> Run:
+        demos_dir = self.demos(point_cloud=geometry == "pose+pointcloud").out_dir
+        a = S.Args(data=self.data, demos_dir=str(demos_dir), demos=demos, geometry=geometry, seed=self.seed,
+                   **{**self.scale.student, "eval_splits": self.splits, "eval_file": eval_file, **eval_kw})
+        return Run("student", a, S.default_out_dir(a, demos_dir), eval_file)
+
+    def bc(self, demos: int) -> Run:
+        demos_dir = self.demos().out_dir
+        a = BC.Args(data=self.data, demos_dir=str(demos_dir), demos=demos, seed=self.seed,
+                    eval_splits=self.splits, **self.scale.bc)
+        return Run("bc", a, BC.default_out_dir(a, demos_dir))
+
+    def dagger(self, experts: str) -> Run:
+        a = DG.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed,
+                    eval_splits=self.splits, **self.scale.dagger)
+        return Run("dagger", a, DG.default_out_dir(a, self.data_name))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# CELLS: numbers read from the runs' reports
+
+
+def success(runs: list[Run], split: str = "train") -> float | None:
+    """Success in % over every goal the runs evaluated on `split` (a mixture: each goal by its own run's policy);
+    None when a run's report is missing."""
+    values = []
+    for run in runs:
+        report = read_report(run)
+        if report is None or report.get(split) is None:
+            return None
+        values += [g["success"] for g in report[split]["per_goal"]]
+    return 100.0 * float(np.mean(values)) if values else None
+
+
+def fmt(x: float | None) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
+
+
+def sources(runs: list[Run]) -> str:
+    dirs = sorted({str(r.out_dir) + ("" if r.eval_file == "eval.json" else f"/{r.eval_file}") for r in runs})
+    return "<br>".join(f"`{d}`" for d in dirs)
+
+
+def markdown(title: str, header: list[str], rows: list[list[str]], notes: list[str] = ()) -> str:
+    lines = [f"# {title}", "", "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines + [""] + [f"{n}" for n in notes] + [""])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TABLES: each plans its runs, ensures them in order, and renders its markdown from the reports
+
+
+class Harness:
+    def __init__(self, args: Args):
+        self.args = args
+        self.scale = SCALES[args.scale]
+        self.data_spec = args.data or args.scale
+        self.dataset, data_name = PE.load_data(self.data_spec)
+        self.split = self.dataset.goal_split()
+        self.has_test = bool((self.split == "test").any())
+        self.plan = Plan(self.scale, self.data_spec, data_name, args.seed,
+                         ("train", "test") if self.has_test else ("train",))
+        self.execute = not (args.dry_run or args.report_only)
+        self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
+        self.header = f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"
+
+    def ensure(self, runs: list[Run]) -> bool:
+        """Ensures every run (listing each once per harness, even after a missing one); True if all finished."""
+        for r in runs:
+            key = (str(r.out_dir), r.eval_file)
+            if not self.seen.get(key):
+                self.seen[key] = ensure(r, self.execute)
+        return all(self.seen[(str(r.out_dir), r.eval_file)] for r in runs)
+
+    def labels(self) -> np.ndarray:
+        labels = PE.read_clusters(self.dataset)
+        if labels is None:
+            raise UsageError(f"{self.dataset.root} has no {PE.CLUSTERS_FILE}: run `python cluster_ae.py --data "
+                             f"{self.data_spec}` first")
+        return labels
+
+    def experts(self) -> dict[str, list[Run]]:
+        """Table I's expert runs by row (the sub rows need Ours-SE's evaluation for their clusters)."""
+        labels = self.labels()
+        train_clusters = np.unique(labels[self.split == "train"]).tolist()
+        se = self.plan.ppo_variant("se")
+        rows = {"PPO-Sum": self.plan.ppo_variant("sum"), "Ours-SE": se,
+                "Ours (MoE, all)": self.plan.ppo_variant("moe", train_clusters, cluster="each")}
+        if self.ensure(se):
+            sub, _ = PV.read_sub_clusters(se[0].out_dir, labels)
+            rows["Ours-SE (sub)"] = self.plan.ppo_variant("se-sub", sub)
+            rows["Ours (sub)"] = self.plan.ppo_variant("moe-sub", sub)
+            if self.ensure(rows["Ours-SE (sub)"]) or not self.execute:
+                rows["Ours-MoEF (sub)"] = self.plan.ppo_variant("moef-sub", sub)
+        return rows
+
+    def table1(self) -> str:
+        rows = self.experts()
+        for name in ("PPO-Sum", "Ours (MoE, all)", "Ours (sub)", "Ours-MoEF (sub)"):
+            self.ensure(rows.get(name, []))
+        body = [[name, fmt(success(rows[name])) if name in rows else "-", fmt(PAPER_T1[name]),
+                 sources(rows[name]) if name in rows else "(needs Ours-SE's evaluation)"] for name in PAPER_T1]
+        return markdown(f"Table I: teachers, success on the training goals (%) ({self.header})",
+                        ["Method", "Ours", "Paper", "Runs"], body,
+                        ["Sub clusters: baselines/ppo_variants.py's rule (10/30/50/70/90th percentile of Ours-SE's "
+                         "per-cluster success). A mixture's success is over all its goals, each goal run by the "
+                         "expert of its cluster."])
+
+    def table2(self) -> str:
+        body = []
+        for n in self.scale.os_objects:
+            runs = self.plan.ppo_variant("os", objects=n)
+            self.ensure(runs)
+            body.append([f"{n} object{'s' if n != 1 else ''}" if n else "all objects", fmt(success(runs)),
+                         fmt(PAPER_T2.get(n)), sources(runs)])
+        return markdown(f"Table II: PPO-OS (one stage, student observations), success on the training goals (%) "
+                        f"({self.header})", ["Objects", "Ours", "Paper", "Runs"], body,
+                        ["Paper: 1, 9, 100 and all 1026 training objects; ours: the scale's os_objects."])
+
+    def moe_experts(self) -> bool:
+        return self.ensure(self.experts()["Ours (MoE, all)"])
+
+    def student_rows(self) -> dict[str, list[Run]]:
+        rows = {"DAgger-SE": [self.plan.dagger("single")], "DAgger-MoE": [self.plan.dagger("moe")]}
+        for n, paper_n in zip(self.scale.demo_counts, (5, 10, 20), strict=True):
+            rows[f"BC {paper_n}"] = [self.plan.bc(n)]
+        for n, paper_n in zip(self.scale.demo_counts, (5, 10, 20), strict=True):
+            rows[f"Ours {paper_n}"] = [self.plan.student(n)]
+        return rows
+
+    def table3(self) -> str:
+        experts_ready = self.moe_experts() and self.ensure(self.plan.ppo_variant("se"))
+        rows = self.student_rows()
+        if experts_ready or not self.execute:
+            self.ensure([self.plan.demos(per_goal=max(self.scale.demo_counts))])
+            for runs in rows.values():
+                self.ensure(runs)
+        body = [[name, fmt(success(rows[name], "train")), fmt(PAPER_T3[name][0]), fmt(success(rows[name], "test")),
+                 fmt(PAPER_T3[name][1]), sources(rows[name])] for name in PAPER_T3]
+        ours = rows["Ours 20"]
+        head = headline(ours, self.dataset)
+        notes = [f"Headline (Ours, {self.scale.demo_counts[-1]} demos, training and test goals weighted by goal "
+                 f"count): {fmt(head)} % (paper: {PAPER_HEADLINE})."]
+        if self.scale.demo_counts != (5, 10, 20):
+            notes.append(f"Demos per goal at this scale: {', '.join(map(str, self.scale.demo_counts))} in the rows "
+                         "named 5, 10, 20.")
+        return markdown(f"Table III: students, success (%) on training / test goals ({self.header})",
+                        ["Method", "Train", "Paper train", "Test", "Paper test", "Runs"], body, notes)
+
+    def table4(self) -> str:
+        n = self.scale.table4_demos
+        rows = {g: [self.plan.student(n, g)] for g in PAPER_T4}
+        if self.moe_experts() or not self.execute:
+            self.ensure([self.plan.demos(point_cloud=True, per_goal=n), self.plan.demos(
+                per_goal=max(self.scale.demo_counts))])
+            for runs in rows.values():
+                self.ensure(runs)
+        names = {"pose+pointcloud": "pose + point cloud", "pose+bbox": "pose + bounding box", "pose": "pose"}
+        body = [[names[g], fmt(success(rows[g], "train")), fmt(PAPER_T4[g][0]), fmt(success(rows[g], "test")),
+                 fmt(PAPER_T4[g][1]), sources(rows[g])] for g in PAPER_T4]
+        return markdown(f"Table IV: geometry in the student's observation, {n} demos per goal, success (%) on "
+                        f"training / test goals ({self.header})",
+                        ["Observation", "Train", "Paper train", "Test", "Paper test", "Runs"], body)
+
+    def table5(self) -> str:
+        n = self.scale.demo_counts[-1]
+        split = "test" if self.has_test else "train"
+        base = self.scale.student.get("success_scale", 1.0)
+        cells = {}
+        trained = self.ensure([self.plan.student(n)]) if (self.moe_experts() or
+                                                                           not self.execute) else False
+        for pos, rot in NOISE_LEVELS:
+            for k in THRESHOLD_SCALES:
+                run = self.plan.student(n, eval_file=f"eval_noise{pos:g}cm{rot:g}deg_x{k:g}.json",
+                                        obs_noise_pos_cm=pos, obs_noise_rot_deg=rot, success_scale=base * k,
+                                        eval_splits=(split,))
+                if trained or not self.execute:
+                    self.ensure([run])
+                cells[pos, rot, k] = run
+        body = [[f"{pos:g} cm + {rot:g} deg" if pos or rot else "no noise"]
+                + [f"{fmt(success([cells[pos, rot, k]], split))} ({fmt(PAPER_T5[pos, rot][i])})"
+                   for i, k in enumerate(THRESHOLD_SCALES)] + [sources([cells[pos, rot, 1.0]])]
+                for pos, rot in NOISE_LEVELS]
+        notes = ["Cells: ours (paper). Thresholds x1 = 1 cm, 0.1 rad, 0.2 rad (Sec. V-B); x2 and x3 are our reading "
+                 "of the columns whose headers the source lost. Each column's report is the run's "
+                 "eval_noise{cm}cm{deg}deg_x{k}.json."]
+        if not self.has_test:
+            notes.append("This data set has no test goals: the cells are on the training goals.")
+        return markdown(f"Table V: Ours ({n} demos) on the {split} goals under object-pose noise, success (%) at "
+                        f"three success thresholds ({self.header})",
+                        ["Noise (std)", "x1", "x2", "x3", "Runs"], body, notes)
+
+    def fig5(self, out_dir: pathlib.Path) -> str:
+        """Fig. 5 and the learning curves; returns a markdown paragraph pointing at them."""
+        ours = self.plan.student(self.scale.demo_counts[-1])
+        curves = {name: runs for name, runs in self.experts().items() if name in ("PPO-Sum", "Ours-SE",
+                                                                                "Ours-SE (sub)")}
+        if self.execute and self.moe_experts():
+            self.ensure([ours])
+        written = []
+        per_cat = category_success([ours])
+        if per_cat:
+            plot_categories(per_cat, out_dir / "fig5_categories.png",
+                            f"Ours ({self.scale.demo_counts[-1]} demos) per category, scale {self.args.scale}")
+            written.append("fig5_categories.png")
+        if plot_curves({k: v[0].out_dir for k, v in curves.items()}, "global_step", "success_rate",
+                       out_dir / "curves_experts.png", "env steps", "training success rate"):
+            written.append("curves_experts.png")
+        students = {k: v[0].out_dir for k, v in self.student_rows().items() if k.startswith(("Ours", "BC"))}
+        if plot_curves(students, "step", "loss", out_dir / "curves_students.png", "training step", "loss", log=True):
+            written.append("curves_students.png")
+        return (f"Figures ({self.header}): " + ", ".join(written) + f"; per-category success from `{ours.out_dir}`."
+                if written else "Figures: no finished runs to draw yet.")
+
+
+def headline(runs: list[Run], data: dataset.Dataset) -> float | None:
+    """Training and test success weighted by goal count (the paper's 72.6 %)."""
+    report = read_report(runs[0])
+    if report is None:
+        return None
+    parts = [report[s] for s in ("train", "test") if report.get(s)]
+    return 100.0 * sum(p["success"] * p["num_goals"] for p in parts) / sum(p["num_goals"] for p in parts)
+
+
+def category_success(runs: list[Run]) -> dict[str, float]:
+    """Per-category success in % over the training and test goals of the runs' reports (goal-weighted)."""
+    by_cat: dict[str, list[float]] = {}
+    for run in runs:
+        report = read_report(run) or {}
+        for split in ("train", "test"):
+            for g in (report.get(split) or {}).get("per_goal", []):
+                by_cat.setdefault(g["category"], []).append(g["success"])
+    return {c: 100.0 * float(np.mean(v)) for c, v in sorted(by_cat.items())}
+
+
+def _pyplot():
+    import matplotlib  # noqa: PLC0415 (only the figures need it)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def plot_categories(per_cat: dict[str, float], path: pathlib.Path, title: str) -> None:
+    """Fig. 5: success per object category, ascending (the hardest left)."""
+    plt = _pyplot()
+    names = sorted(per_cat, key=lambda c: (per_cat[c], c))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.35 * len(names)), 3.5))
+    ax.bar(range(len(names)), [per_cat[c] for c in names], color="tab:blue")
+    ax.set_xticks(range(len(names)), names, rotation=70, ha="right", fontsize=8)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+
+
+def plot_curves(runs: dict[str, pathlib.Path], x: str, y: str, path: pathlib.Path, xlabel: str, ylabel: str,
+                log: bool = False) -> bool:
+    """One line per run from its metrics.jsonl; False (nothing written) when no run has any."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    drawn = 0
+    for name, run_dir in runs.items():
+        path_m = run_dir / "metrics.jsonl"
+        if not path_m.exists():
+            continue
+        rows = [json.loads(ln) for ln in path_m.read_text().splitlines() if ln.strip()]
+        pts = [(r[x], r[y]) for r in rows if r.get(x) is not None and r.get(y) is not None]
+        if pts:
+            ax.plot(*zip(*pts, strict=True), label=name)
+            drawn += 1
+    if drawn:
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        if log:
+            ax.set_yscale("log")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        save_figure(fig, path)
+    plt.close(fig)
+    return bool(drawn)
+
+
+def save_figure(fig, path: pathlib.Path) -> None:
+    """Atomically: a killed run leaves the old PNG or the new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, dpi=130, format="png")
+    tmp.replace(path)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# MAIN
+
+
+TABLES = ("1", "2", "3", "4", "5", "fig5")
+
+
+def main(args: Args) -> dict[str, str]:
+    """Reproduces the chosen tables; returns {name: markdown} (also written to --out-dir unless --dry-run)."""
+    if args.dry_run and args.report_only:
+        raise UsageError("--dry-run and --report-only both run nothing; pass one")
+    harness = Harness(args)
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else pathlib.Path("runs") / "tables" / args.scale
+    written = {}
+    for name in TABLES if args.table == "all" else (args.table,):
+        print(f"Table {name}:" if name != "fig5" else "Fig. 5 and learning curves:")
+        if name == "fig5":
+            if args.dry_run:
+                harness.experts()
+                continue
+            text = harness.fig5(out_dir)
+        else:
+            text = getattr(harness, f"table{name}")()
+        if args.dry_run:
+            continue
+        written[name] = text
+        out_dir.mkdir(parents=True, exist_ok=True)
+        if name != "fig5":
+            dataset.write_text(out_dir / f"table{name}.md", text)
+    if written and not args.dry_run:
+        summary = "\n".join(written[k] for k in TABLES if k in written)
+        dataset.write_text(out_dir / ("summary.md" if args.table == "all" else f"summary_{args.table}.md"), summary)
+        print(summary)
+        print(f"wrote {out_dir}")
+    return written
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        main(cli_args)
+    except (UsageError, dataset.DatasetError) as e:
+        raise SystemExit(f"baselines/tables.py: {e}") from None

@@ -1,0 +1,192 @@
+"""baselines/tables.py, the harness behind the paper's tables: on a copy of the tiny data set with five clusters,
+every run the tables plan is given a config.json and an eval report (built with ppo_expert.eval_report, the
+scripts' own report format); the harness then writes every table and figure from them without training anything,
+reads its cells from the reports (editing one changes its cell), plans Table I's sub experiments from Ours-SE's
+report, reruns a run whose config no longer matches and refuses what it cannot do. The trainings themselves are
+the scripts' own and are tested end to end in their test files (test_ppo_expert.py, test_demos.py,
+test_diffusion_student.py, test_baselines.py); `python -m baselines.tables --scale tiny` runs them all for real."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+import ppo_expert as PE
+from assets import dataset
+from baselines import tables as T
+
+
+@pytest.fixture()
+def world(tiny_data, tmp_path, monkeypatch):
+    """A working directory with the tiny data set (5 clusters, a third of the objects in the test split) and
+    the harness's MAINS replaced by a recorder that fails the test if anything would train."""
+    root = tmp_path / "data" / "tiny"
+    shutil.copytree(tiny_data.root, root)
+    objs = json.loads((root / "objects.json").read_text())
+    objs[-1]["split"] = "test"  # the tiny preset has no test objects; Tables III-V read test goals
+    dataset.write_json(root / "objects.json", objs)
+    labels = np.arange(tiny_data.num_goals) % 5
+    dataset.save_clusters(root, labels, source="test")
+    monkeypatch.chdir(tmp_path)
+    calls = []
+    monkeypatch.setattr(T, "MAINS", {k: (lambda a, k=k: calls.append((k, a))) for k in T.MAINS})
+    return root, labels, calls
+
+
+def fake_success(run: T.Run, goal: int) -> float:
+    """A deterministic, run-specific success per goal."""
+    return float((hash((str(run.out_dir), run.eval_file, goal)) % 5) / 4)
+
+
+def write_run(run: T.Run, data: dataset.Dataset, labels, success=fake_success) -> None:
+    """What the run's script would leave behind: config.json (its args) and its report (or meta.json)."""
+    run.out_dir.mkdir(parents=True, exist_ok=True)
+    a = run.args
+    if run.kind == "demos":
+        dataset.write_json(run.out_dir / "meta.json", {
+            "per_goal": a.per_goal, "episode_length": a.episode_length, "success_scale": a.success_scale,
+            "obs_keys": ["student", "bbox"] + (["points"] if a.point_cloud else [])})
+        return
+    dataset.write_json(run.out_dir / "config.json", {"args": dataclasses.asdict(a)})
+    split = data.goal_split()
+    if run.kind == "ppo":
+        sel = PE.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
+        goals = {"train": sel.train, "test": sel.test}
+    else:
+        goals = {s: np.flatnonzero(split == s) for s in a.eval_splits}
+    report = {"episodes_per_goal": a.eval_episodes}
+    for field in ("obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale"):
+        if hasattr(a, field):
+            report[field] = getattr(a, field)
+    for s in ("train", "test"):
+        ids = goals.get(s)
+        report[s] = (PE.eval_report(data, ids, np.array([success(run, int(g)) for g in ids]))
+                     if ids is not None and len(ids) else None)
+    dataset.write_json(run.out_dir / run.eval_file, report)
+
+
+def fill(root, labels, table="all", rounds=6):
+    """Writes every run the harness reports missing (the sub experiments appear once Ours-SE exists)."""
+    data = dataset.load(root)
+    for _ in range(rounds):
+        missing = []
+        T.ensure = _recording(T.ensure, missing)
+        try:
+            T.main(T.Args(table=table, scale="tiny", data=str(root), dry_run=True))
+        finally:
+            T.ensure = T.ensure.__wrapped__
+        if not missing:
+            return
+        for run in missing:
+            write_run(run, data, labels)
+    raise AssertionError("the plan kept growing")
+
+
+def _recording(fn, missing):
+    def wrapper(run, execute, log=print):
+        done = fn(run, execute, log)
+        if not done:
+            missing.append(run)
+        return done
+
+    wrapper.__wrapped__ = fn
+    return wrapper
+
+
+def test_writes_every_table_from_the_reports_and_reuses_finished_runs(world, capsys):
+    root, labels, calls = world
+    fill(root, labels)
+    capsys.readouterr()
+    written = T.main(T.Args(table="all", scale="tiny", data=str(root)))
+    out = capsys.readouterr().out
+    assert calls == [], "a finished run was run again"
+    assert "missing" not in out and "running" not in out and "reused" in out
+    assert set(written) == {"1", "2", "3", "4", "5", "fig5"}
+    tables = root.parents[1] / "runs" / "tables" / "tiny"
+    for name in ("table1.md", "table2.md", "table3.md", "table4.md", "table5.md", "summary.md",
+                 "fig5_categories.png"):
+        assert (tables / name).stat().st_size > 0, name
+    # every row has our numbers (columns 1, and 3 for train / test tables) and names its run directories
+    for name, ours in (("1", (1,)), ("2", (1,)), ("3", (1, 3)), ("4", (1, 3)), ("5", (1, 2, 3))):
+        rows = [[c.strip() for c in ln.strip("|").split("|")] for ln in written[name].splitlines()
+                if ln.startswith("| ") and "`runs/" in ln]
+        assert rows and all(r[i] not in ("-", "- (-)") and not r[i].startswith("- ") for r in rows for i in ours), \
+            written[name]
+    assert "72.6" in written["3"] and "Headline" in written["3"]
+
+
+def test_cells_are_read_from_eval_json(world):
+    root, labels, _ = world
+    fill(root, labels)
+    data = dataset.load(root)
+    harness = T.Harness(T.Args(scale="tiny", data=str(root), report_only=True))
+    se = harness.plan.ppo_variant("se")[0]
+    report = json.loads((se.out_dir / "eval.json").read_text())
+    expected = 100 * np.mean([g["success"] for g in report["train"]["per_goal"]])
+    assert f"| Ours-SE | {expected:.1f} | 58.0 |" in harness.table1()
+    # every SE goal a success: the cell follows (and so does Table I's sub rule, which reads the same report)
+    write_run(se, data, labels, success=lambda run, g: 1.0)
+    assert "| Ours-SE | 100.0 | 58.0 |" in T.Harness(T.Args(scale="tiny", data=str(root), report_only=True)).table1()
+    # a mixture is the mean over its experts' goals
+    moe = harness.experts()["Ours (MoE, all)"]
+    for run in moe:
+        write_run(run, data, labels, success=lambda run, g: float(g < 7))
+    train = np.flatnonzero(data.goal_split() == "train")
+    assert f"| Ours (MoE, all) | {100 * np.mean(train < 7):.1f} | 75.0 |" in harness.table1()
+    # Table III's headline: training and test success weighted by goal count
+    ours = harness.plan.student(harness.scale.demo_counts[-1])
+    write_run(ours, data, labels, success=lambda run, g: float(data.goal_split()[g] == "test"))
+    test_share = 100 * np.mean(data.goal_split() == "test")
+    assert f"{test_share:.1f} % (paper: 72.6)" in harness.table3()
+
+
+def test_sub_clusters_follow_the_se_report(world):
+    root, labels, _ = world
+    fill(root, labels)
+    data = dataset.load(root)
+    harness = T.Harness(T.Args(scale="tiny", data=str(root), report_only=True))
+    se = harness.plan.ppo_variant("se")[0]
+    # cluster c's goals succeed at c / 4: the sub rule ranks 0 (hardest) ... 4
+    write_run(se, data, labels, success=lambda run, g: labels[g] / 4)
+    rows = T.Harness(T.Args(scale="tiny", data=str(root), report_only=True)).experts()
+    assert [r.args.cluster for r in rows["Ours (sub)"]] == ["0", "1", "2", "3", "4"]
+    assert rows["Ours-SE (sub)"][0].args.cluster == "0,1,2,3,4"
+    assert all(r.args.init_from == str(rows["Ours-SE (sub)"][0].out_dir) for r in rows["Ours-MoEF (sub)"])
+
+
+def test_a_changed_run_is_run_again_and_a_missing_one_shows_as_a_dash(world, capsys):
+    root, labels, calls = world
+    fill(root, labels)
+    harness = T.Harness(T.Args(table="2", scale="tiny", data=str(root)))
+    run = harness.plan.ppo_variant("os", objects=1)[0]
+    config = json.loads((run.out_dir / "config.json").read_text())
+    config["args"]["hidden_sizes"] = [64, 64]  # trained with another network: not this plan's run
+    dataset.write_json(run.out_dir / "config.json", config)
+    with pytest.raises(PE.UsageError, match="did not finish"):  # the recorder trains nothing
+        T.main(T.Args(table="2", scale="tiny", data=str(root)))
+    assert [(k, a.objects) for k, a in calls] == [("ppo", 1)]
+    # only the bookkeeping changed (another --checkpoint-every, an eval file of another table): reused
+    config["args"]["hidden_sizes"] = list(run.args.hidden_sizes)
+    config["args"]["checkpoint_every"] = 7
+    dataset.write_json(run.out_dir / "config.json", config)
+    assert T.is_finished(run)
+    # a report from an evaluation with other settings is stale
+    report = json.loads((run.out_dir / "eval.json").read_text())
+    dataset.write_json(run.out_dir / "eval.json", {**report, "episodes_per_goal": 99})
+    assert not T.is_finished(run)
+    (run.out_dir / "eval.json").unlink()
+    written = T.main(T.Args(table="2", scale="tiny", data=str(root), report_only=True))
+    assert "| 1 object | - | 98.2 |" in written["2"]
+
+
+def test_bad_input_gets_one_sentence(world):
+    root, _, _ = world
+    with pytest.raises(PE.UsageError, match="pass one"):
+        T.main(T.Args(scale="tiny", data=str(root), dry_run=True, report_only=True))
+    (root / PE.CLUSTERS_FILE).unlink()
+    with pytest.raises(PE.UsageError, match="cluster_ae.py"):
+        T.main(T.Args(table="1", scale="tiny", data=str(root), report_only=True))
