@@ -1,0 +1,92 @@
+"""Inference latency of the diffusion student (one action from an observation history: the whole reverse
+diffusion) and of the BC baseline, at several batch sizes, with freshly initialised weights of the default sizes.
+
+    python benchmarks/student_latency.py --batch 1 256 4096 --sampler ddpm ddim
+
+Each row (appended to results/student_latency.jsonl with the card, date and command) gives the median
+milliseconds per call after warm-up, and actions per second (batch / latency). The paper runs the student at
+the control rate, 60 Hz: one call per control step must take well under 16.7 ms at batch 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tyro
+
+import diffusion_student as S
+import env as E
+from baselines import bc as BC
+
+
+@dataclasses.dataclass
+class Args:
+    batch: tuple[int, ...] = (1, 256, 4096)
+    """Observation histories per call."""
+    sampler: tuple[str, ...] = ("ddpm", "ddim")
+    """Diffusion samplers to time: ddpm (100 steps, the paper's) and ddim (--ddim-steps)."""
+    ddim_steps: int = 10
+    """Denoising steps of DDIM."""
+    repeats: int = 20
+    """Timed calls per setting (the median is reported)."""
+    bc: bool = True
+    """Also time the BC MLP."""
+    out: str = "results/student_latency.jsonl"
+    """Where rows are appended ('' to skip)."""
+
+
+def time_calls(fn, *inputs, repeats: int) -> float:
+    """Median wall milliseconds of fn(*inputs, key) over `repeats` calls, after two warm-up calls."""
+    for i in range(2):
+        jax.block_until_ready(fn(*inputs, jax.random.PRNGKey(i)))
+    times = []
+    for i in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*inputs, jax.random.PRNGKey(10 + i)))
+        times.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(times))
+
+
+def main(args: Args) -> list[dict]:
+    obs_dim, action_dim = E.STUDENT_OBS_DIM, E.ACTION_DIM
+    identity = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
+                       points=S.identity_normalizer(3))
+    models = []
+    for sampler in args.sampler:
+        sa = S.Args(sampler=sampler, inference_steps=args.ddim_steps if sampler == "ddim" else 0)
+        state = S.make_train(sa, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
+        models.append((f"diffusion-{sampler}-{sa.inference_steps or sa.num_train_timesteps}",
+                       jax.jit(S.make_policy(sa, action_dim)), state, sa.obs_steps))
+    if args.bc:
+        ba = BC.Args()
+        state = BC.make_train(ba, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
+        models.append(("bc-mlp", jax.jit(BC.make_policy(ba, action_dim)), state, ba.obs_steps))
+    device = jax.devices()[0]
+    rows = []
+    for name, policy, state, obs_steps in models:
+        for batch in args.batch:
+            history = {"obs": jnp.zeros((batch, obs_steps, obs_dim))}
+            ms = time_calls(policy, state.ema_params, state.norm, history, repeats=args.repeats)
+            row = dict(benchmark="student_latency", model=name, batch=batch, ms_per_call=round(ms, 3),
+                       actions_per_s=round(batch / ms * 1e3), device=device.device_kind,
+                       date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    if args.out:
+        path = pathlib.Path(args.out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as f:
+            f.write("".join(json.dumps(r) + "\n" for r in rows))
+    return rows
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
