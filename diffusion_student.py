@@ -758,6 +758,20 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
 
 
+def evaluate_splits(args: Args, env, state: TrainState, data: dataset.Dataset, eval_goals: dict, key,
+                    action_dim: int | None = None, policy: Callable | None = None) -> dict:
+    """evaluate() on the goals of every split at once (one compiled rollout for all of them); returns
+    {"train": report, "test": report} (ppo_expert.eval_report; None for a split not in eval_goals)."""
+    names = [n for n in ("train", "test") if n in eval_goals]
+    ids = np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names])
+    success = evaluate(args, env, state, ids, key, action_dim, policy)
+    reports, i = {"train": None, "test": None}, 0
+    for n in names:
+        reports[n] = PE.eval_report(data, eval_goals[n], success[i:i + len(eval_goals[n])])
+        i += len(eval_goals[n])
+    return reports
+
+
 class Student(NamedTuple):
     """A trained student, restored (load_student)."""
 
@@ -841,13 +855,7 @@ def main(args: Args) -> dict | None:
               "inference_steps": args.inference_steps or args.num_train_timesteps,
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos}
-    key = jax.random.PRNGKey(args.seed + 1)
-    for name in ("train", "test"):
-        if name in eval_goals:
-            success = evaluate(args, env, state, eval_goals[name], jax.random.fold_in(key, int(name == "test")))
-            report[name] = PE.eval_report(data, eval_goals[name], success)
-        else:
-            report[name] = None
+    report.update(evaluate_splits(args, env, state, data, eval_goals, jax.random.PRNGKey(args.seed + 1)))
     print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
         f"{report[n]['success']:.3f} on {n} goals" for n in ("train", "test") if report[n]))
     dataset.write_json(out_dir / args.eval_file, report)

@@ -407,14 +407,8 @@ def main(args: Args) -> dict | None:
     report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "model": "bc",
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos}
-    key = jax.random.PRNGKey(args.seed + 1)
-    for name in ("train", "test"):
-        if name in eval_goals:
-            success = S.evaluate(args, env, state, eval_goals[name], jax.random.fold_in(key, int(name == "test")),
-                                 action_dim, policy=policy)
-            report[name] = PE.eval_report(data, eval_goals[name], success)
-        else:
-            report[name] = None
+    report.update(S.evaluate_splits(args, env, state, data, eval_goals, jax.random.PRNGKey(args.seed + 1),
+                                    action_dim, policy=policy))
     print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
         f"{report[n]['success']:.3f} on {n} goals" for n in ("train", "test") if report[n]))
     dataset.write_json(out_dir / args.eval_file, report)

@@ -49,7 +49,7 @@ import tyro
 import demos as D
 import diffusion_student as S
 import ppo_expert as PE
-from assets import dataset
+from assets import build, dataset
 from baselines import bc as BC
 from baselines import dagger as DG
 from baselines import ppo_variants as PV
@@ -183,7 +183,8 @@ def is_finished(run: Run) -> bool:
         a = run.args
         return (meta.get("per_goal", 0) >= a.per_goal and meta.get("episode_length") == a.episode_length
                 and meta.get("success_scale") == a.success_scale
-                and ("points" in meta.get("obs_keys", [])) >= a.point_cloud)
+                and ("points" in meta.get("obs_keys", [])) >= a.point_cloud
+                and all(d.endswith(f"-s{a.expert_seed}") for d in meta.get("expert_dirs", {}).values()))
     report_path, config_path = run.out_dir / run.eval_file, run.out_dir / "config.json"
     if not report_path.exists() or not config_path.exists():
         return False
@@ -192,8 +193,24 @@ def is_finished(run: Run) -> bool:
     if any(before.get(k) != v for k, v in now.items() if k not in FREE_FIELDS):
         return False
     report = json.loads(report_path.read_text())
-    return all(report.get(key, getattr(run.args, field)) == getattr(run.args, field)
-               for field, key in EVAL_FIELDS.items() if hasattr(run.args, field))
+    if any(report.get(key, getattr(run.args, field)) != getattr(run.args, field)
+           for field, key in EVAL_FIELDS.items() if hasattr(run.args, field)):
+        return False
+    if any(not report.get(s) for s in getattr(run.args, "eval_splits", ("train",))):
+        return False
+    return report_progress(run.kind, report) >= planned_progress(run.kind, run.args)
+
+
+def report_progress(kind: str, report: dict) -> int:
+    """How far the evaluated policy was trained: PPO updates, student / BC steps, DAgger iterations."""
+    return int(report.get({"ppo": "update", "dagger": "iterations"}.get(kind, "step"), -1))
+
+
+def planned_progress(kind: str, a) -> int:
+    """report_progress of a run trained to the end of the plan."""
+    if kind == "ppo":
+        return max(1, -(-a.total_timesteps // (a.num_envs * a.num_steps)))
+    return a.iterations if kind == "dagger" else a.train_steps
 
 
 def ensure(run: Run, execute: bool, log: Callable[[str], None] = print) -> bool:
@@ -205,6 +222,8 @@ def ensure(run: Run, execute: bool, log: Callable[[str], None] = print) -> bool:
         log(f"  missing   {run.label}")
         return False
     log(f"  running   {run.label}")
+    # a stale report goes first: a rerun killed before its evaluation must not leave it looking finished
+    (run.out_dir / run.eval_file).unlink(missing_ok=True)
     MAINS[run.kind](dataclasses.replace(run.args, out_dir=str(run.out_dir)))
     if not is_finished(run):
         raise UsageError(f"{run.out_dir} did not finish ({run.eval_file} missing or stale); see its output above")
@@ -237,10 +256,13 @@ class Plan:
         a = D.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed, point_cloud=point_cloud,
                    **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
         out = D.default_out_dir(self.data_name, experts)
-        return Run("demos", a, out.with_name(out.name + "-points") if point_cloud else out)
+        suffix = ("-points" if point_cloud else "") + (f"-s{self.seed}" if self.seed else "")
+        return Run("demos", a, out.with_name(out.name + suffix))
 
-    def student(self, demos: int, geometry: str = "pose", eval_file: str = "eval.json", **eval_kw) -> Run:
-        demos_dir = self.demos(point_cloud=geometry == "pose+pointcloud").out_dir
+    def student(self, demos: int, geometry: str = "pose", eval_file: str = "eval.json", points: bool = False,
+                **eval_kw) -> Run:
+        """points: train on the point-cloud collection (Table IV's three rows share it)."""
+        demos_dir = self.demos(point_cloud=points).out_dir
         a = S.Args(data=self.data, demos_dir=str(demos_dir), demos=demos, geometry=geometry, seed=self.seed,
                    **{**self.scale.student, "eval_splits": self.splits, "eval_file": eval_file, **eval_kw})
         return Run("student", a, S.default_out_dir(a, demos_dir), eval_file)
@@ -297,6 +319,10 @@ class Harness:
         self.args = args
         self.scale = SCALES[args.scale]
         self.data_spec = args.data or args.scale
+        if (args.dry_run or args.report_only) and args.data is None and not (
+                build.default_root(args.scale) / "meta.json").exists():
+            raise UsageError(f"the {args.scale} data set is not built and --dry-run / --report-only build nothing; "
+                             f"build it with python -m assets --preset {args.scale}")
         self.dataset, data_name = PE.load_data(self.data_spec)
         self.split = self.dataset.goal_split()
         self.has_test = bool((self.split == "test").any())
@@ -324,10 +350,8 @@ class Harness:
     def experts(self) -> dict[str, list[Run]]:
         """Table I's expert runs by row (the sub rows need Ours-SE's evaluation for their clusters)."""
         labels = self.labels()
-        train_clusters = np.unique(labels[self.split == "train"]).tolist()
         se = self.plan.ppo_variant("se")
-        rows = {"PPO-Sum": self.plan.ppo_variant("sum"), "Ours-SE": se,
-                "Ours (MoE, all)": self.plan.ppo_variant("moe", train_clusters, cluster="each")}
+        rows = {"PPO-Sum": self.plan.ppo_variant("sum"), "Ours-SE": se, "Ours (MoE, all)": self.moe_runs()}
         if self.ensure(se):
             sub, _ = PV.read_sub_clusters(se[0].out_dir, labels)
             rows["Ours-SE (sub)"] = self.plan.ppo_variant("se-sub", sub)
@@ -350,7 +374,12 @@ class Harness:
 
     def table2(self) -> str:
         body = []
+        num_train = len(np.unique(self.dataset.goals["object_id"][self.split == "train"]))
         for n in self.scale.os_objects:
+            if n >= num_train:
+                body.append([f"{n} objects", "-", fmt(PAPER_T2.get(n)), f"(the data set has {num_train} training "
+                                                                         "objects: see all objects)"])
+                continue
             runs = self.plan.ppo_variant("os", objects=n)
             self.ensure(runs)
             body.append([f"{n} object{'s' if n != 1 else ''}" if n else "all objects", fmt(success(runs)),
@@ -359,8 +388,13 @@ class Harness:
                         f"({self.header})", ["Objects", "Ours", "Paper", "Runs"], body,
                         ["Paper: 1, 9, 100 and all 1026 training objects; ours: the scale's os_objects."])
 
+    def moe_runs(self) -> list[Run]:
+        labels = self.labels()
+        return self.plan.ppo_variant("moe", np.unique(labels[self.split == "train"]).tolist(), cluster="each")
+
     def moe_experts(self) -> bool:
-        return self.ensure(self.experts()["Ours (MoE, all)"])
+        """Ensures the cluster experts (the students' teachers)."""
+        return self.ensure(self.moe_runs())
 
     def student_rows(self) -> dict[str, list[Run]]:
         rows = {"DAgger-SE": [self.plan.dagger("single")], "DAgger-MoE": [self.plan.dagger("moe")]}
@@ -391,10 +425,9 @@ class Harness:
 
     def table4(self) -> str:
         n = self.scale.table4_demos
-        rows = {g: [self.plan.student(n, g)] for g in PAPER_T4}
+        rows = {g: [self.plan.student(n, g, points=True)] for g in PAPER_T4}
         if self.moe_experts() or not self.execute:
-            self.ensure([self.plan.demos(point_cloud=True, per_goal=n), self.plan.demos(
-                per_goal=max(self.scale.demo_counts))])
+            self.ensure([self.plan.demos(point_cloud=True, per_goal=n)])
             for runs in rows.values():
                 self.ensure(runs)
         names = {"pose+pointcloud": "pose + point cloud", "pose+bbox": "pose + bounding box", "pose": "pose"}
@@ -435,8 +468,8 @@ class Harness:
     def fig5(self, out_dir: pathlib.Path) -> str:
         """Fig. 5 and the learning curves; returns a markdown paragraph pointing at them."""
         ours = self.plan.student(self.scale.demo_counts[-1])
-        curves = {name: runs for name, runs in self.experts().items() if name in ("PPO-Sum", "Ours-SE",
-                                                                                "Ours-SE (sub)")}
+        curves = {"PPO-Sum": self.plan.ppo_variant("sum"), "Ours-SE": self.plan.ppo_variant("se")}
+        curves.update({f"Ours c{r.args.cluster}": [r] for r in self.moe_runs()[:4]})
         if self.execute and self.moe_experts():
             self.ensure([ours])
         written = []
@@ -552,7 +585,7 @@ def main(args: Args) -> dict[str, str]:
         print(f"Table {name}:" if name != "fig5" else "Fig. 5 and learning curves:")
         if name == "fig5":
             if args.dry_run:
-                harness.experts()
+                harness.ensure([harness.plan.student(harness.scale.demo_counts[-1])])
                 continue
             text = harness.fig5(out_dir)
         else:

@@ -58,7 +58,8 @@ def write_run(run: T.Run, data: dataset.Dataset, labels, success=fake_success) -
         goals = {"train": sel.train, "test": sel.test}
     else:
         goals = {s: np.flatnonzero(split == s) for s in a.eval_splits}
-    report = {"episodes_per_goal": a.eval_episodes}
+    report = {"episodes_per_goal": a.eval_episodes,
+              {"ppo": "update", "dagger": "iterations"}.get(run.kind, "step"): T.planned_progress(run.kind, a)}
     for field in ("obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale"):
         if hasattr(a, field):
             report[field] = getattr(a, field)
@@ -169,8 +170,10 @@ def test_a_changed_run_is_run_again_and_a_missing_one_shows_as_a_dash(world, cap
     with pytest.raises(PE.UsageError, match="did not finish"):  # the recorder trains nothing
         T.main(T.Args(table="2", scale="tiny", data=str(root)))
     assert [(k, a.objects) for k, a in calls] == [("ppo", 1)]
+    assert not (run.out_dir / "eval.json").exists()  # the stale report went before the rerun
     # only the bookkeeping changed (another --checkpoint-every, an eval file of another table): reused
-    config["args"]["hidden_sizes"] = list(run.args.hidden_sizes)
+    write_run(run, dataset.load(root), labels)
+    config = json.loads((run.out_dir / "config.json").read_text())
     config["args"]["checkpoint_every"] = 7
     dataset.write_json(run.out_dir / "config.json", config)
     assert T.is_finished(run)
@@ -178,6 +181,11 @@ def test_a_changed_run_is_run_again_and_a_missing_one_shows_as_a_dash(world, cap
     report = json.loads((run.out_dir / "eval.json").read_text())
     dataset.write_json(run.out_dir / "eval.json", {**report, "episodes_per_goal": 99})
     assert not T.is_finished(run)
+    # ... and so is one of a policy trained less far than the plan (a longer rerun killed before its evaluation)
+    dataset.write_json(run.out_dir / "eval.json", {**report, "update": report["update"] - 1})
+    assert not T.is_finished(run)
+    dataset.write_json(run.out_dir / "eval.json", report)
+    assert T.is_finished(run)
     (run.out_dir / "eval.json").unlink()
     written = T.main(T.Args(table="2", scale="tiny", data=str(root), report_only=True))
     assert "| 1 object | - | 98.2 |" in written["2"]
