@@ -89,7 +89,9 @@ class Scale:
 
 
 _TINY_EVAL = {"episode_length": 3, "success_scale": 1e4, "eval_episodes": 1, "eval_envs": 16, "progress": False}
-_TINY_FIT = {"train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10, "checkpoint_every": 10}
+# horizon 2: a relaxed episode succeeds at its first step, so a demo is one step long (windows padded by T_o - 1)
+_TINY_FIT = {"train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10, "checkpoint_every": 10,
+             "horizon": 2}
 SCALES = {
     # the plumbing on one CPU: a few updates, 3-step student episodes, every first step a success (success_scale)
     "tiny": Scale(
@@ -103,7 +105,8 @@ SCALES = {
         bc={**_TINY_EVAL, **_TINY_FIT, "hidden_sizes": (32, 32)},
         dagger={"iterations": 2, "episodes_per_goal": 1, "num_envs": 16, "episode_length": 3, "success_scale": 1e4,
                 "hidden_sizes": (32, 32), "train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10,
-                "checkpoint_every": 10, "iteration_eval_episodes": 1, "eval_episodes": 1, "progress": False},
+                "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
+                "progress": False},
         demo_counts=(1, 2, 3), table4_demos=1),
     # the built-in data set on one GPU: 4096 envs, 100 PPO updates per expert (3.3M steps), 2000 student steps
     "default": Scale(
