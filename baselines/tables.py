@@ -555,6 +555,8 @@ def plot_curves(runs: dict[str, pathlib.Path], x: str, y: str, path: pathlib.Pat
         ax.set_ylabel(ylabel)
         if log:
             ax.set_yscale("log")
+        elif y == "success_rate":
+            ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=7)
         fig.tight_layout()
         save_figure(fig, path)
