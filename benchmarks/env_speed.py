@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
-import pathlib
 import sys
 import time
 
@@ -20,6 +19,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import tyro
+from record import append_rows  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build, objects
@@ -88,12 +88,7 @@ def main(args: Args) -> None:
                    date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
         print(json.dumps(row), flush=True)
         rows.append(row)
-    if args.out:
-        path = pathlib.Path(args.out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("a") as f:
-            for row in rows:
-                f.write(json.dumps(row) + "\n")
+    append_rows(args.out, rows)
 
 
 if __name__ == "__main__":

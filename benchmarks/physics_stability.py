@@ -14,13 +14,13 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
-import pathlib
 import sys
 import time
 
 import jax
 import numpy as np
 import tyro
+from record import append_rows  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build
@@ -68,11 +68,7 @@ def main(args: Args) -> None:
                    date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
         print(json.dumps(row), flush=True)
         rows.append(row)
-    if args.out:
-        path = pathlib.Path(args.out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("a") as f:
-            f.write("".join(json.dumps(r) + "\n" for r in rows))
+    append_rows(args.out, rows)
 
 
 if __name__ == "__main__":

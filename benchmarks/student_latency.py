@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
-import pathlib
 import sys
 import time
 
@@ -21,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import tyro
+from record import append_rows  # benchmarks/record.py, beside this script
 
 import diffusion_student as S
 import env as E
@@ -80,11 +80,7 @@ def main(args: Args) -> list[dict]:
                        date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
             print(json.dumps(row), flush=True)
             rows.append(row)
-    if args.out:
-        path = pathlib.Path(args.out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("a") as f:
-            f.write("".join(json.dumps(r) + "\n" for r in rows))
+    append_rows(args.out, rows)
     return rows
 
 
