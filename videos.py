@@ -5,10 +5,11 @@
     python videos.py runs/experts/default-g2-mutual-teacher-s0 --goals 2 --episodes 2 --out-dir videos/
 
 The run directory is an expert's (ppo_expert.py), a diffusion student's (diffusion_student.py) or a BC
-regressor's (baselines/bc.py); its config.json says which. Each episode runs in the batched env exactly as the policy is evaluated (its goal kept,
-a random placement, deterministic expert actions or the student's sampled ones) until its first episode ends,
-then is replayed on the CPU model and written as one MP4 per episode, `{goal}-{object}-{intent}-{n}.mp4`, into
-`<run>/videos/` (or --out-dir), with `videos.json` listing each file's goal, success and length.
+regressor's (baselines/bc.py); its config.json says which. Each episode runs in the batched env exactly as
+the policy is evaluated (its goal kept, a random placement, deterministic expert actions or the student's
+sampled ones) until its first episode ends, then is replayed on the CPU model and written as one MP4 per
+episode, `{goal}-{object}-{intent}-{n}.mp4`, into `<run>/videos/` (or --out-dir), with `videos.json` listing
+each file's goal, success and length.
 
 The ghost is the ShadowHand at the goal's joint angles, translucent, placed where the palm must be for the
 object's current pose to be the goal pose: when the real hand covers the ghost, the episode has succeeded.
