@@ -380,14 +380,7 @@ def main(args: Args) -> dict | None:
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
-    split = data.goal_split()
-    eval_goals = {}
-    for name in args.eval_splits:
-        if name not in ("train", "test"):
-            raise UsageError(f"--eval-splits {name!r}: use train and/or test")
-        eval_goals[name] = np.flatnonzero(split == name)
-        if args.eval_episodes > 0 and not len(eval_goals[name]):
-            raise UsageError(f"{data.root} has no {name} goals to evaluate on; pass --eval-splits without {name}")
+    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl)
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs

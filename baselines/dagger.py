@@ -467,14 +467,7 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
     data, data_name = PE.load_data(args.data)
-    split = data.goal_split()
-    eval_goals = {}
-    for name in args.eval_splits:
-        if name not in ("train", "test"):
-            raise UsageError(f"--eval-splits {name!r}: use train and/or test")
-        eval_goals[name] = np.flatnonzero(split == name)
-        if args.eval_episodes > 0 and not len(eval_goals[name]):
-            raise UsageError(f"{data.root} has no {name} goals to evaluate on; pass --eval-splits without {name}")
+    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes)
     found = D.expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
     experts = [PE.load_expert(run) for _, _, run in found]
     template = experts[0]

@@ -310,7 +310,7 @@ def sources(runs: list[Run]) -> str:
 def markdown(title: str, header: list[str], rows: list[list[str]], notes: list[str] = ()) -> str:
     lines = [f"# {title}", "", "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines + [""] + [f"{n}" for n in notes] + [""])
+    return "\n".join(lines + [""] + list(notes) + [""])
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -334,6 +334,10 @@ class Harness:
         self.execute = not (args.dry_run or args.report_only)
         self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
         self.header = f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"
+
+    def ensure_after(self, ready: bool, runs: list[Run]) -> bool:
+        """Ensures runs that need others first: only once those are `ready` (a dry run lists them anyway)."""
+        return self.ensure(runs) if ready or not self.execute else False
 
     def ensure(self, runs: list[Run]) -> bool:
         """Ensures every run (listing each once per harness, even after a missing one); True if all finished."""
@@ -359,7 +363,7 @@ class Harness:
             sub, _ = PV.read_sub_clusters(se[0].out_dir, labels)
             rows["Ours-SE (sub)"] = self.plan.ppo_variant("se-sub", sub)
             rows["Ours (sub)"] = self.plan.ppo_variant("moe-sub", sub)
-            if self.ensure(rows["Ours-SE (sub)"]) or not self.execute:
+            if self.ensure(rows["Ours-SE (sub)"]) or not self.execute:  # MoEF (sub) starts from SE (sub)
                 rows["Ours-MoEF (sub)"] = self.plan.ppo_variant("moef-sub", sub)
         return rows
 
@@ -410,14 +414,13 @@ class Harness:
     def table3(self) -> str:
         experts_ready = self.moe_experts() and self.ensure(self.plan.ppo_variant("se"))
         rows = self.student_rows()
-        if experts_ready or not self.execute:
-            self.ensure([self.plan.demos(per_goal=max(self.scale.demo_counts))])
+        if self.ensure_after(experts_ready, [self.plan.demos(per_goal=max(self.scale.demo_counts))]):
             for runs in rows.values():
                 self.ensure(runs)
         body = [[name, fmt(success(rows[name], "train")), fmt(PAPER_T3[name][0]), fmt(success(rows[name], "test")),
                  fmt(PAPER_T3[name][1]), sources(rows[name])] for name in PAPER_T3]
         ours = rows["Ours 20"]
-        head = headline(ours, self.dataset)
+        head = headline(ours)
         notes = [f"Headline (Ours, {self.scale.demo_counts[-1]} demos, training and test goals weighted by goal "
                  f"count): {fmt(head)} % (paper: {PAPER_HEADLINE})."]
         if self.scale.demo_counts != (5, 10, 20):
@@ -429,8 +432,7 @@ class Harness:
     def table4(self) -> str:
         n = self.scale.table4_demos
         rows = {g: [self.plan.student(n, g, points=True)] for g in PAPER_T4}
-        if self.moe_experts() or not self.execute:
-            self.ensure([self.plan.demos(point_cloud=True, per_goal=n)])
+        if self.ensure_after(self.moe_experts(), [self.plan.demos(point_cloud=True, per_goal=n)]):
             for runs in rows.values():
                 self.ensure(runs)
         names = {"pose+pointcloud": "pose + point cloud", "pose+bbox": "pose + bounding box", "pose": "pose"}
@@ -445,15 +447,13 @@ class Harness:
         split = "test" if self.has_test else "train"
         base = self.scale.student.get("success_scale", 1.0)
         cells = {}
-        trained = self.ensure([self.plan.student(n)]) if (self.moe_experts() or
-                                                                           not self.execute) else False
+        trained = self.ensure_after(self.moe_experts(), [self.plan.student(n)])
         for pos, rot in NOISE_LEVELS:
             for k in THRESHOLD_SCALES:
                 run = self.plan.student(n, eval_file=f"eval_noise{pos:g}cm{rot:g}deg_x{k:g}.json",
                                         obs_noise_pos_cm=pos, obs_noise_rot_deg=rot, success_scale=base * k,
                                         eval_splits=(split,))
-                if trained or not self.execute:
-                    self.ensure([run])
+                self.ensure_after(trained, [run])
                 cells[pos, rot, k] = run
         body = [[f"{pos:g} cm + {rot:g} deg" if pos or rot else "no noise"]
                 + [f"{fmt(success([cells[pos, rot, k]], split))} ({fmt(PAPER_T5[pos, rot][i])})"
@@ -491,7 +491,7 @@ class Harness:
                 if written else "Figures: no finished runs to draw yet.")
 
 
-def headline(runs: list[Run], data: dataset.Dataset) -> float | None:
+def headline(runs: list[Run]) -> float | None:
     """Training and test success weighted by goal count (the paper's 72.6 %)."""
     report = read_report(runs[0])
     if report is None:
