@@ -8,6 +8,10 @@ Sec. III-A; numbers in ../shared/PAPER_NOTES.md "Task", "Action", "Observations"
     state = jax.vmap(env.reset)(keys)               # (B,) batch of envs, each its own object and goal
     state = jax.vmap(env.step)(state, actions)      # actions: (B, 26) in [-1, 1]; done envs auto-reset
 
+The goals drawn at reset are `env.goal_pool`, a `GoalPool` that `reset` and `step` also take as an
+argument: passed as data (`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), the goal subset is
+not a constant of the compiled program, so one compilation serves every cluster's expert of a data set.
+
 One compiled program serves envs holding different objects: the object body is a fixed template of geom
 slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
 mass and inertia gathered from the task set by index. Inside `vmap` those fields become batched, which
@@ -26,7 +30,8 @@ arm flange, the frame the 6-D base action moves.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import os
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -166,6 +171,26 @@ def tasks_from_dataset(data, goal_mask=None, extra_objects: list[ObjectGeometry]
                          goals["obj_quat"], goals["finger_joints"])
 
 
+class GoalPool(NamedTuple):
+    """The goals an env draws at reset: ids[:count]. `ids` is padded to the task set's size, so every goal
+    subset of one task set has the same shapes and compiled programs taking a pool are shared between them."""
+
+    ids: jax.Array  # (num_goals,) int32
+    count: jax.Array  # () int32
+
+
+def make_goal_pool(goal_ids, num_goals: int) -> GoalPool:
+    """A GoalPool of `goal_ids` (ids into a task set of `num_goals` goals)."""
+    goal_ids = np.asarray(goal_ids, np.int32).reshape(-1)
+    padded = np.resize(goal_ids, max(num_goals, 1))  # the padding repeats ids and is never drawn
+    return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(len(goal_ids), jnp.int32))
+
+
+def draw_goal(key: jax.Array, pool: GoalPool) -> jax.Array:
+    """A goal id drawn uniformly from the pool."""
+    return pool.ids[jax.random.randint(key, (), 0, pool.count)]
+
+
 @struct.dataclass
 class State:
     data: mjx.Data
@@ -174,6 +199,16 @@ class State:
     done: jax.Array
     metrics: dict[str, jax.Array]
     info: dict[str, Any]
+
+
+def enable_compilation_cache(path: str | None = None) -> str:
+    """Keep compiled programs on disk (JAX's persistent compilation cache), so a rerun, a resumed run or another
+    cluster's expert skips compiling: in `path`, else $JAX_COMPILATION_CACHE_DIR, else ~/.cache/dexfunpregrasp/jax.
+    The scripts call it when run from the command line; returns the directory."""
+    path = path or os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.expanduser("~/.cache/dexfunpregrasp/jax")
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return path
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -274,7 +309,7 @@ class PregraspEnv:
         nb, nc = tasks.box_size.shape[1], tasks.capsule_size.shape[1]
         self.config = config
         self.tasks = tasks
-        self.goal_ids = jnp.asarray(goal_ids)
+        self.goal_pool = make_goal_pool(goal_ids, tasks.num_goals)
         self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
         m = self.mj_model
         self.mjx_model = mjx.put_model(m, impl=config.impl)
@@ -379,12 +414,12 @@ class PregraspEnv:
     # ------------------------------------------------------------------------------------------------------
     # reset / step
 
-    def reset(self, key: jax.Array, goal: jax.Array | None = None) -> State:
-        """A new episode: a goal from the env's set (or `goal`), its object dropped at a random x/y and
-        orientation onto the table, random mass, the arm and hand at the start pose."""
+    def reset(self, key: jax.Array, goal: jax.Array | None = None, pool: GoalPool | None = None) -> State:
+        """A new episode: a goal from `pool` (default: the env's goal_pool) or `goal`, its object dropped at a
+        random x/y and orientation onto the table, random mass, the arm and hand at the start pose."""
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(key, 6)
         if goal is None:
-            goal = self.goal_ids[jax.random.randint(k_goal, (), 0, self.goal_ids.shape[0])]
+            goal = draw_goal(k_goal, self.goal_pool if pool is None else pool)
         return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next)
 
     def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next, data: mjx.Data | None = None) -> State:
@@ -411,8 +446,9 @@ class PregraspEnv:
         metrics = self._metrics(dist, jnp.zeros(()), jnp.zeros(6), jnp.zeros((), bool), jnp.zeros((), bool))
         return State(data=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()), metrics=metrics, info=info)
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """One 1/30 s control step; an env that is done is reset (its last observation in info["final_obs"])."""
+    def step(self, state: State, action: jax.Array, pool: GoalPool | None = None) -> State:
+        """One 1/30 s control step; an env that is done is reset (its last observation in info["final_obs"]),
+        onto a goal drawn from `pool` (default: the env's goal_pool) if config.resample_goal."""
         if action.shape != (ACTION_DIM,):
             raise ValueError(f"an action must have shape ({ACTION_DIM},) per env (6 base + 20 hand), "
                              f"got {action.shape}; vmap step over a batch")
@@ -459,8 +495,8 @@ class PregraspEnv:
         info["nan_resets"] = info["nan_resets"] + (~finite).astype(jnp.int32)
         info["final_obs"] = obs
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(k_reset, 6)
-        goal = jnp.where(cfg.resample_goal,
-                         self.goal_ids[jax.random.randint(k_goal, (), 0, self.goal_ids.shape[0])], info["goal"])
+        goal = (draw_goal(k_goal, self.goal_pool if pool is None else pool) if cfg.resample_goal
+                else info["goal"])
         fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, data=data)
         fresh.info.update(nan_resets=info["nan_resets"], truncation=info["truncation"], final_obs=obs)
         stepped = State(data=data, obs=obs, reward=reward, done=done.astype(jnp.float32), metrics=metrics, info=info)

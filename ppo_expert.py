@@ -162,7 +162,8 @@ class Args:
     eval_episodes: int = 10
     """Episodes of the deterministic policy per goal after training (0: no evaluation)."""
     eval_envs: int = 0
-    """Parallel envs for evaluation (0: --num-envs)."""
+    """Parallel envs for evaluation (0: --num-envs); fewer slots than this are padded, so that every expert's
+    evaluation runs the same compiled program."""
 
 
 # The adaptive-KL learning-rate schedule of rl_games and legged_gym (rsl_rl), as the authors' code uses it.
@@ -258,11 +259,14 @@ class EpisodeStats:
 
 @struct.dataclass
 class Runner:
-    """The state a chunk of updates carries: the train state (replicated) and the envs (split over devices)."""
+    """The state a chunk of updates carries: the train state and the goal pool (replicated), and the envs
+    (split over devices). The pool is data, not a constant of the compiled chunk, so every cluster's expert
+    of one data set runs the same compiled program (and the persistent compilation cache serves it)."""
 
     train: TrainState
     env_state: E.State
     episode: EpisodeStats
+    pool: E.GoalPool
 
 
 class Transition(NamedTuple):
@@ -307,9 +311,9 @@ class LossInfo(NamedTuple):
 class Trainer(NamedTuple):
     """What make_train returns."""
 
-    init: Callable[[jax.Array], Runner]  # key -> Runner; jitted
+    init: Callable[..., Runner]  # (key, pool=env.goal_pool) -> Runner; jitted
     update_chunk: Callable[[Runner], tuple[Runner, dict]]  # K updates; metrics stacked (K,); jitted
-    train: Callable[[jax.Array], tuple[Runner, dict]]  # init and every update, one program; jitted
+    train: Callable[..., tuple[Runner, dict]]  # (key, pool=env.goal_pool): init and every update; jitted
     num_updates: int  # updates the whole run takes (ceil(total_timesteps / steps_per_update))
     steps_per_update: int  # env steps per update, all devices (num_envs * num_steps)
     obs_dim: int
@@ -425,9 +429,10 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
 
     Args:
       args: the run's settings (Args).
-      env: an env with `reset(key, goal=None) -> State` and `step(state, action) -> State` for one env,
-        auto-resetting, with `metrics["success"]`, `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv,
-        or ToyEnv below); `env.action_dim` if it has one, else env.ACTION_DIM.
+      env: an env with `reset(key, goal=None, pool=None) -> State`, `step(state, action, pool=None) -> State`
+        for one env and a default `goal_pool` (an env.GoalPool), auto-resetting, with `metrics["success"]`,
+        `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or ToyEnv below); `env.action_dim` if
+        it has one, else env.ACTION_DIM.
       mesh: a 1-D mesh with axis "data".
     """
     mesh = data_mesh() if mesh is None else mesh
@@ -450,7 +455,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
     # Adam's step direction; the adaptive learning rate, kept in the train state, scales it
     tx = optax.chain(optax.clip_by_global_norm(args.max_grad_norm), optax.scale_by_adam())
 
-    def init_local(key) -> Runner:
+    def init_local(key, pool: E.GoalPool) -> Runner:
         k_actor, k_critic, k_env, k_train = jax.random.split(key, 4)
         dummy = jnp.zeros(obs_dim)
         params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
@@ -458,9 +463,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
                            lr=jnp.asarray(args.learning_rate, jnp.float32), update=jnp.zeros((), jnp.int32),
                            key=k_train)
         env_keys = jax.random.split(jax.random.fold_in(k_env, jax.lax.axis_index(AXIS)), envs_per_device)
-        env_state = jax.vmap(env.reset)(env_keys)
+        env_state = jax.vmap(env.reset, in_axes=(0, None, None))(env_keys, None, pool)
         zeros = jnp.zeros(envs_per_device)
-        return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros))
+        return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool)
 
     def loss_fn(params, mb: Minibatch, old_log_std):
         mean, log_std = actor.apply(params["actor"], mb.obs)
@@ -488,7 +493,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             mean, log_std = actor.apply(train.params["actor"], obs)
             action = mean + jnp.exp(log_std) * jax.random.normal(k, mean.shape)
             value = critic.apply(train.params["critic"], obs)
-            env_state = jax.vmap(env.step)(env_state, action)
+            env_state = jax.vmap(env.step, in_axes=(0, 0, None))(env_state, action, runner.pool)
             final_obs = normalize(train.obs_norm, env_state.info["final_obs"][args.obs])
             bootstrap_value = critic.apply(train.params["critic"], final_obs)
             done = env_state.done
@@ -561,21 +566,23 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
                    "loss/policy": jnp.mean(info.policy), "loss/value": jnp.mean(info.value),
                    "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
                    "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"]))}
-        return Runner(train=train, env_state=env_state, episode=episode), metrics
+        return runner.replace(train=train, env_state=env_state, episode=episode), metrics
 
     # the train state is replicated; envs and episode statistics are split along their leading axis
-    spec = Runner(train=P(), env_state=P(AXIS), episode=P(AXIS))
+    spec = Runner(train=P(), env_state=P(AXIS), episode=P(AXIS), pool=P())
 
     def chunk_local(runner):
         return jax.lax.scan(update_local, runner, None, length=args.updates_per_call)
 
-    def train_local(key):
-        return jax.lax.scan(update_local, init_local(key), None, length=num_updates)
+    def train_local(key, pool):
+        return jax.lax.scan(update_local, init_local(key, pool), None, length=num_updates)
 
+    init = jax.jit(shard_map(init_local, mesh, (P(), P()), spec))
+    train = jax.jit(shard_map(train_local, mesh, (P(), P()), (spec, P())))
     return Trainer(
-        init=jax.jit(shard_map(init_local, mesh, P(), spec)),
+        init=lambda key, pool=env.goal_pool: init(key, pool),
         update_chunk=jax.jit(shard_map(chunk_local, mesh, (spec,), (spec, P())), donate_argnums=0),
-        train=jax.jit(shard_map(train_local, mesh, P(), (spec, P()))),
+        train=lambda key, pool=env.goal_pool: train(key, pool),
         num_updates=num_updates, steps_per_update=steps_per_update, obs_dim=obs_dim, action_dim=action_dim)
 
 
@@ -607,8 +614,8 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     goal_ids = np.asarray(goal_ids, np.int32)
     slots = np.repeat(goal_ids, args.eval_episodes)  # (G E,)
     devices = mesh.size
-    batch = min(args.eval_envs or args.num_envs, -(-len(slots) // devices) * devices)
-    batch = -(-batch // devices) * devices
+    # always this many envs, whatever the number of slots, so every expert's evaluation is one compiled program
+    batch = -(-(args.eval_envs or args.num_envs) // devices) * devices
     padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
     actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std)
 
@@ -883,14 +890,15 @@ class ToyEnv:
         angle = 2 * np.pi * np.arange(num_goals) / num_goals
         self.targets = jnp.asarray(0.6 * np.stack([np.cos(angle), np.sin(angle)], -1), jnp.float32)
         self.num_goals = num_goals
+        self.goal_pool = E.make_goal_pool(np.arange(num_goals), num_goals)
 
     def _obs(self, pos, goal):
         target = self.targets[goal]
         return {"teacher": jnp.concatenate([pos, target, target - pos]), "student": jnp.concatenate([pos, target])}
 
-    def reset(self, key, goal=None) -> E.State:
+    def reset(self, key, goal=None, pool: E.GoalPool | None = None) -> E.State:
         k_goal, k_pos, k_next = jax.random.split(key, 3)
-        goal = jax.random.randint(k_goal, (), 0, self.num_goals) if goal is None else goal
+        goal = E.draw_goal(k_goal, self.goal_pool if pool is None else pool) if goal is None else goal
         pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
         obs = self._obs(pos, goal)
         info = {"goal": goal, "step": jnp.zeros((), jnp.int32), "rng": k_next, "truncation": jnp.zeros(()),
@@ -898,7 +906,7 @@ class ToyEnv:
         return E.State(data=pos, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                        metrics={"success": jnp.zeros(()), "reward/total": jnp.zeros(())}, info=info)
 
-    def step(self, state: E.State, action) -> E.State:
+    def step(self, state: E.State, action, pool: E.GoalPool | None = None) -> E.State:
         info, goal = state.info, state.info["goal"]
         target = self.targets[goal]
         pos = jnp.clip(state.data + self.step_size * jnp.clip(action, -1.0, 1.0), -1.5, 1.5)
@@ -910,7 +918,7 @@ class ToyEnv:
         done = success | timeout
         obs = self._obs(pos, goal)
         k_reset, k_next = jax.random.split(info["rng"])
-        fresh = self.reset(k_reset, None if self.config.resample_goal else goal)
+        fresh = self.reset(k_reset, None if self.config.resample_goal else goal, pool)
         stepped = E.State(data=pos, obs=obs, reward=reward, done=done.astype(jnp.float32),
                           metrics={"success": success.astype(jnp.float32), "reward/total": reward},
                           info=dict(info, step=step, rng=k_next))
@@ -1051,6 +1059,7 @@ def main(args: Args) -> dict | None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
+    E.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

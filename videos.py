@@ -275,6 +275,7 @@ def main(args: Args) -> list[dict]:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
+    E.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -243,6 +243,7 @@ def main(args: Args) -> dict:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
+    PE.E.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -611,6 +611,7 @@ def main(args: Args) -> dict[str, str]:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
+    PE.E.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -72,4 +72,6 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    cli_args = tyro.cli(Args)
+    E.enable_compilation_cache()
+    main(cli_args)
