@@ -226,9 +226,17 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
       record: observation keys to record per step.
       mode: "scan" (one compiled lax.scan) or "loop" (jitted policy and jitted env step, dispatched per step;
         the env step is jax.jit(jax.vmap(env.step)), the same program as the test fixtures').
+
+    The env's `settings` (success thresholds, observation noise: env.Settings), if it has them, enter the compiled
+    reset as an argument: rollouts that differ only in them (Table V's cells) share one compilation.
     """
     mode = resolve_mode(mode)
-    reset, step = jax.vmap(env.reset), jax.vmap(env.step)
+    settings = getattr(env, "settings", None)
+    step = jax.vmap(env.step)
+    if settings is None:
+        reset = jax.vmap(lambda key, goal, _: env.reset(key, goal))
+    else:
+        reset = jax.vmap(lambda key, goal, s: env.reset(key, goal, settings=s), in_axes=(0, 0, None))
     # every input committed to one device: a jitted function called with uncommitted arrays (fresh jnp values,
     # whatever they derive from) and later with committed ones (outputs of restored checkpoints) compiles twice
     device = jax.devices()[0]
@@ -240,9 +248,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
     if mode == "scan":
 
         @jax.jit
-        def scanned(params, carry, goals, key):
+        def scanned(params, carry, goals, key, settings):
             k_reset, k_act = jax.random.split(key)
-            state = reset(jax.random.split(k_reset, goals.shape[0]), goals)
+            state = reset(jax.random.split(k_reset, goals.shape[0]), goals, settings)
 
             def body(c, k):
                 state, carry, first = c
@@ -257,16 +265,17 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
             _, recs = jax.lax.scan(body, (state, carry, first), jax.random.split(k_act, num_steps))
             return recs
 
-        return lambda params, carry, goals, key: scanned(*jax.device_put((params, carry, goals, key), device))
+        return lambda params, carry, goals, key: scanned(*jax.device_put((params, carry, goals, key, settings),
+                                                                         device))
 
     if mode != "loop":
         raise UsageError(f"unknown rollout mode {mode!r}; use auto, scan or loop")
     reset_j, step_j, policy_j = jax.jit(reset), jax.jit(step), jax.jit(policy_step)
 
     def rollout(params, carry, goals, key):
-        params, carry, goals, key = jax.device_put((params, carry, goals, key), device)
+        params, carry, goals, key, s = jax.device_put((params, carry, goals, key, settings), device)
         k_reset, k_act = jax.random.split(key)
-        state = reset_j(jax.random.split(k_reset, goals.shape[0]), goals)
+        state = reset_j(jax.random.split(k_reset, goals.shape[0]), goals, s)
         first = jax.device_put(jnp.ones(goals.shape, bool), device)
         keys = jax.random.split(k_act, num_steps)
         recs = []

@@ -191,6 +191,21 @@ def draw_goal(key: jax.Array, pool: GoalPool) -> jax.Array:
     return pool.ids[jax.random.randint(key, (), 0, pool.count)]
 
 
+class Settings(NamedTuple):
+    """An episode's success thresholds and observation noise (EnvConfig's), kept in info["settings"] as data, so
+    that runs differing only in them (Table V's noise and threshold cells) share compiled programs."""
+
+    thresholds: jax.Array  # (3,) position (m), orientation (rad), finger joints (rad)
+    obs_noise: jax.Array  # (2,) std of the observed object position (m) and orientation (rad)
+
+
+def make_settings(config: EnvConfig) -> Settings:
+    return Settings(thresholds=jnp.asarray([config.pos_threshold, config.ori_threshold, config.joint_threshold],
+                                           jnp.float32),
+                    obs_noise=jnp.asarray([config.obs_noise_pos_cm / 100.0, np.deg2rad(config.obs_noise_rot_deg)],
+                                          jnp.float32))
+
+
 @struct.dataclass
 class State:
     data: mjx.Data
@@ -310,6 +325,7 @@ class PregraspEnv:
         self.config = config
         self.tasks = tasks
         self.goal_pool = make_goal_pool(goal_ids, tasks.num_goals)
+        self.settings = make_settings(config)
         self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
         m = self.mj_model
         self.mjx_model = mjx.put_model(m, impl=config.impl)
@@ -414,15 +430,18 @@ class PregraspEnv:
     # ------------------------------------------------------------------------------------------------------
     # reset / step
 
-    def reset(self, key: jax.Array, goal: jax.Array | None = None, pool: GoalPool | None = None) -> State:
+    def reset(self, key: jax.Array, goal: jax.Array | None = None, pool: GoalPool | None = None,
+              settings: Settings | None = None) -> State:
         """A new episode: a goal from `pool` (default: the env's goal_pool) or `goal`, its object dropped at a
-        random x/y and orientation onto the table, random mass, the arm and hand at the start pose."""
+        random x/y and orientation onto the table, random mass, the arm and hand at the start pose. `settings`
+        (default: the env's, from its config) stay with the env through its auto-resets."""
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(key, 6)
         if goal is None:
             goal = draw_goal(k_goal, self.goal_pool if pool is None else pool)
-        return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next)
+        return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, self.settings if settings is None else settings)
 
-    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next, data: mjx.Data | None = None) -> State:
+    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next, settings: Settings,
+               data: mjx.Data | None = None) -> State:
         cfg = self.config
         obj = self.tasks.goal_object[goal]
         mass = jax.random.uniform(k_mass, (), minval=cfg.mass_range[0], maxval=cfg.mass_range[1])
@@ -433,7 +452,7 @@ class PregraspEnv:
         qpos = self._home_qpos.at[self._obj_qpos:self._obj_qpos + 7].set(jnp.concatenate([xy, z[None], quat]))
         info = {"goal": goal, "object": obj, "mass": mass, "step": jnp.zeros((), jnp.int32),
                 "arm_target": self._home_ctrl[:6], "hand_target": self._home_ctrl[6:], "rng": k_next,
-                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32)}
+                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32), "settings": settings}
         data = self._home_data if data is None else data
         home = {f: getattr(self._home_data, f) for f in _RESET_FIELDS}
         b = self._obj_body
@@ -475,8 +494,7 @@ class PregraspEnv:
         info["rng"] = key
         obs, pose = self._observe(data, info, k_noise)
         dist = distances(*pose, *self._goal(info["goal"]))
-        thresholds = (cfg.pos_threshold, cfg.ori_threshold, cfg.joint_threshold)
-        success = is_success(*dist, thresholds)
+        success = is_success(*dist, info["settings"].thresholds)
         obj_pos = data.qpos[self._obj_qpos:self._obj_qpos + 3]
         outside = jnp.abs(obj_pos[:2] - self._table_xy) - self._table_half_xy
         fell = ((obj_pos[2] < self.table_top - cfg.fall_depth) | (obj_pos[2] > self.table_top + cfg.escape_margin)
@@ -497,7 +515,7 @@ class PregraspEnv:
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(k_reset, 6)
         goal = (draw_goal(k_goal, self.goal_pool if pool is None else pool) if cfg.resample_goal
                 else info["goal"])
-        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, data=data)
+        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, info["settings"], data=data)
         fresh.info.update(nan_resets=info["nan_resets"], truncation=info["truncation"], final_obs=obs)
         stepped = State(data=data, obs=obs, reward=reward, done=done.astype(jnp.float32), metrics=metrics, info=info)
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
@@ -556,9 +574,9 @@ class PregraspEnv:
         finger_q = data.qpos[self._finger_qpos]
         # observed object pose: the true one, with Gaussian noise if configured (Table V)
         k_pos, k_rot = jax.random.split(key)
-        seen_pos = obj_pos + cfg.obs_noise_pos_cm / 100.0 * jax.random.normal(k_pos, (3,))
-        seen_quat = quat_mul(quat_from_rotvec(np.deg2rad(cfg.obs_noise_rot_deg) * jax.random.normal(k_rot, (3,))),
-                             obj_quat)
+        noise = info["settings"].obs_noise
+        seen_pos = obj_pos + noise[0] * jax.random.normal(k_pos, (3,))
+        seen_quat = quat_mul(quat_from_rotvec(noise[1] * jax.random.normal(k_rot, (3,))), obj_quat)
         seen_pos_palm, seen_quat_palm = self.to_palm(data, seen_pos, seen_quat)
 
         base_pos, base_quat = data.site_xpos[self._base_site], data.xquat[self._base_body]

@@ -217,3 +217,29 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
     print("MJX hold drift (m, rad):", np.asarray(drift_pos).round(4), np.asarray(drift_rot).round(3))
     np.testing.assert_array_less(np.asarray(drift_pos), 0.01)
     np.testing.assert_array_less(np.asarray(drift_rot), 0.1)
+
+
+def test_settings_are_data_of_the_compiled_programs(env, tasks):
+    """Envs that differ only in success thresholds and observation noise lower to the same reset (settings passed
+    in) and step programs, so Table V's cells share one compilation; the settings act and stay through resets."""
+    noisy = E.PregraspEnv(tasks, E.EnvConfig(obs_noise_pos_cm=5.0, obs_noise_rot_deg=5.0, pos_threshold=0.5),
+                          mj_model=env.mj_model)
+    np.testing.assert_allclose(np.asarray(noisy.settings.thresholds), [0.5, 0.1, 0.2])
+    np.testing.assert_allclose(np.asarray(noisy.settings.obs_noise), [0.05, np.deg2rad(5.0)], rtol=1e-6)
+
+    def reset(e):
+        return jax.jit(jax.vmap(lambda k, s: e.reset(k, settings=s), in_axes=(0, None)))
+
+    def step(e):
+        return jax.jit(jax.vmap(e.step))
+
+    keys = _keys(3)
+    assert reset(env).lower(keys, env.settings).as_text() == reset(noisy).lower(keys, noisy.settings).as_text()
+    shapes = jax.eval_shape(reset(env), keys, env.settings)
+    assert step(env).lower(shapes, _zeros()).as_text() == step(noisy).lower(shapes, _zeros()).as_text()
+
+    clean, seen = reset(env)(keys, env.settings), reset(env)(keys, noisy.settings)  # the same physics
+    np.testing.assert_array_equal(np.asarray(clean.data.qpos), np.asarray(seen.data.qpos))
+    assert not np.allclose(np.asarray(clean.obs["student"]), np.asarray(seen.obs["student"]))
+    stepped = step(env)(seen, _zeros())
+    np.testing.assert_allclose(np.asarray(stepped.info["settings"].thresholds), np.tile([0.5, 0.1, 0.2], (BATCH, 1)))

@@ -275,6 +275,26 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path):
         PE.main(_tiny_args(clustered_data, tmp_path / "st", total_timesteps=32, obs="student", init_from=str(out)))
 
 
+def test_experts_of_different_clusters_share_one_compiled_chunk(clustered_data):
+    """The goal pool is data of the update chunk, not a constant: envs on different goal subsets of one data set
+    lower to the same program (one compilation serves every cluster's expert), and each draws only its goals."""
+    data = dataset.load(clustered_data)
+    tasks = E.tasks_from_dataset(data)
+    config = E.EnvConfig(episode_length=8)
+    first = E.PregraspEnv(tasks, config, goal_ids=[0])
+    other = E.PregraspEnv(tasks, config, goal_ids=np.arange(1, data.num_goals), mj_model=first.mj_model)
+    args = _tiny_args(clustered_data, "unused")
+    texts = []
+    for e in (first, other):
+        trainer = PE.make_train(args, e)
+        runner = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+        texts.append(trainer.update_chunk.lower(runner).as_text())
+    assert texts[0] == texts[1]
+    keys = jax.random.split(jax.random.PRNGKey(0), 512)
+    drawn = jax.vmap(lambda k: E.draw_goal(k, other.goal_pool))(keys)
+    assert set(np.asarray(drawn).tolist()) == set(range(1, data.num_goals))
+
+
 def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
     data = dataset.load(clustered_data)
     with pytest.raises(PE.UsageError, match="cluster 7 does not exist: .* has clusters 0 to 2"):
