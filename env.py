@@ -11,6 +11,8 @@ Sec. III-A; numbers in ../shared/PAPER_NOTES.md "Task", "Action", "Observations"
 The goals drawn at reset are `env.goal_pool`, a `GoalPool` that `reset` and `step` also take as an
 argument: passed as data (`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), the goal subset is
 not a constant of the compiled program, so one compilation serves every cluster's expert of a data set.
+Likewise the success thresholds and observation noise (`env.settings`, from the config) live in
+info["settings"]: `reset(key, settings=...)` sets them as data, and auto-resets keep them.
 
 One compiled program serves envs holding different objects: the object body is a fixed template of geom
 slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
@@ -200,6 +202,7 @@ class Settings(NamedTuple):
 
 
 def make_settings(config: EnvConfig) -> Settings:
+    """The Settings of a config (noise converted to m and rad)."""
     return Settings(thresholds=jnp.asarray([config.pos_threshold, config.ori_threshold, config.joint_threshold],
                                            jnp.float32),
                     obs_noise=jnp.asarray([config.obs_noise_pos_cm / 100.0, np.deg2rad(config.obs_noise_rot_deg)],
