@@ -184,7 +184,7 @@ class GoalPool(NamedTuple):
 def make_goal_pool(goal_ids, num_goals: int) -> GoalPool:
     """A GoalPool of `goal_ids` (ids into a task set of `num_goals` goals)."""
     goal_ids = np.asarray(goal_ids, np.int32).reshape(-1)
-    padded = np.resize(goal_ids, max(num_goals, 1))  # the padding repeats ids and is never drawn
+    padded = np.resize(goal_ids, num_goals)  # the padding repeats ids and is never drawn
     return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(len(goal_ids), jnp.int32))
 
 
