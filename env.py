@@ -11,7 +11,7 @@ Sec. III-A; numbers in ../shared/PAPER_NOTES.md "Task", "Action", "Observations"
 The goals drawn at reset are `env.goal_pool`, a `GoalPool` that `reset` and `step` also take as an
 argument: passed as data (`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), the goal subset is
 not a constant of the compiled program, so one compilation serves every cluster's expert of a data set.
-Likewise the success thresholds and observation noise (`env.settings`, from the config) live in
+Likewise the success thresholds, observation noise and reward kind (`env.settings`, from the config) live in
 info["settings"]: `reset(key, settings=...)` sets them as data, and auto-resets keep them.
 
 One compiled program serves envs holding different objects: the object body is a fixed template of geom
@@ -32,6 +32,7 @@ arm flange, the frame the 6-D base action moves.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from typing import Any, NamedTuple
 
@@ -194,11 +195,13 @@ def draw_goal(key: jax.Array, pool: GoalPool) -> jax.Array:
 
 
 class Settings(NamedTuple):
-    """An episode's success thresholds and observation noise (EnvConfig's), kept in info["settings"] as data, so
-    that runs differing only in them (Table V's noise and threshold cells) share compiled programs."""
+    """An episode's success thresholds, observation noise and reward kind (EnvConfig's), kept in info["settings"]
+    as data, so that runs differing only in them (Table V's noise and threshold cells, PPO-Sum beside the mutual
+    reward's experts) share compiled programs."""
 
     thresholds: jax.Array  # (3,) position (m), orientation (rad), finger joints (rad)
     obs_noise: jax.Array  # (2,) std of the observed object position (m) and orientation (rad)
+    reward: jax.Array  # () int32: the reward kind, an index into mutual_reward.KINDS
 
 
 def make_settings(config: EnvConfig) -> Settings:
@@ -206,7 +209,8 @@ def make_settings(config: EnvConfig) -> Settings:
     return Settings(thresholds=jnp.asarray([config.pos_threshold, config.ori_threshold, config.joint_threshold],
                                            jnp.float32),
                     obs_noise=jnp.asarray([config.obs_noise_pos_cm / 100.0, np.deg2rad(config.obs_noise_rot_deg)],
-                                          jnp.float32))
+                                          jnp.float32),
+                    reward=jnp.asarray(mutual_reward.KINDS.index(config.reward), jnp.int32))
 
 
 @struct.dataclass
@@ -317,8 +321,8 @@ class PregraspEnv:
         """
         if config.impl not in ("jax", "warp"):
             raise ValueError(f"unknown MJX backend {config.impl!r}; use 'jax' or 'warp'")
-        if config.reward not in ("mutual", "sum", "authors"):
-            raise ValueError(f"unknown reward {config.reward!r}; use 'mutual', 'sum' or 'authors'")
+        if config.reward not in mutual_reward.KINDS:
+            raise ValueError(f"unknown reward {config.reward!r}; use one of {', '.join(mutual_reward.KINDS)}")
         goal_ids = np.arange(tasks.num_goals) if goal_ids is None else np.asarray(goal_ids, np.int32).reshape(-1)
         if goal_ids.size == 0:
             raise ValueError("the goal set is empty: pass at least one goal id")
@@ -502,7 +506,10 @@ class PregraspEnv:
         outside = jnp.abs(obj_pos[:2] - self._table_xy) - self._table_half_xy
         fell = ((obj_pos[2] < self.table_top - cfg.fall_depth) | (obj_pos[2] > self.table_top + cfg.escape_margin)
                 | jnp.any(outside > cfg.escape_margin))
-        reward = mutual_reward.total_reward(*dist, action[:6], success, kind=cfg.reward)
+        # the kind is data (info["settings"].reward): under vmap the switch computes the three and selects one
+        reward = jax.lax.switch(info["settings"].reward,
+                                [functools.partial(mutual_reward.total_reward, kind=k) for k in mutual_reward.KINDS],
+                                *dist, action[:6], success)
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         timeout = info["step"] >= cfg.episode_length
         done = success | fell | timeout | ~finite

@@ -17,6 +17,7 @@ EPS = (0.01, 0.1, 0.2)
 WEIGHTS = (3.0, 3.0, 3.0)
 ACTION_PENALTY_WEIGHT = -0.01
 SUCCESS_WEIGHT = 800.0
+KINDS = ("mutual", "sum", "authors")  # total_reward's kinds; env.Settings holds an index into these
 
 
 def normalize(dist, eps):

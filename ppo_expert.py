@@ -455,7 +455,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
     # Adam's step direction; the adaptive learning rate, kept in the train state, scales it
     tx = optax.chain(optax.clip_by_global_norm(args.max_grad_norm), optax.scale_by_adam())
 
-    def init_local(key, pool: E.GoalPool) -> Runner:
+    settings = getattr(env, "settings", None)  # env.Settings: passed in as data, not baked into the programs
+
+    def init_local(key, pool: E.GoalPool, settings) -> Runner:
         k_actor, k_critic, k_env, k_train = jax.random.split(key, 4)
         dummy = jnp.zeros(obs_dim)
         params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
@@ -463,7 +465,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
                            lr=jnp.asarray(args.learning_rate, jnp.float32), update=jnp.zeros((), jnp.int32),
                            key=k_train)
         env_keys = jax.random.split(jax.random.fold_in(k_env, jax.lax.axis_index(AXIS)), envs_per_device)
-        env_state = jax.vmap(env.reset, in_axes=(0, None, None))(env_keys, None, pool)
+        env_state = jax.vmap(lambda k: _reset(env, k, None, pool, settings))(env_keys)
         zeros = jnp.zeros(envs_per_device)
         return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool)
 
@@ -574,16 +576,21 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
     def chunk_local(runner):
         return jax.lax.scan(update_local, runner, None, length=args.updates_per_call)
 
-    def train_local(key, pool):
-        return jax.lax.scan(update_local, init_local(key, pool), None, length=num_updates)
+    def train_local(key, pool, settings):
+        return jax.lax.scan(update_local, init_local(key, pool, settings), None, length=num_updates)
 
-    init = jax.jit(shard_map(init_local, mesh, (P(), P()), spec))
-    train = jax.jit(shard_map(train_local, mesh, (P(), P()), (spec, P())))
+    init = jax.jit(shard_map(init_local, mesh, (P(), P(), P()), spec))
+    train = jax.jit(shard_map(train_local, mesh, (P(), P(), P()), (spec, P())))
     return Trainer(
-        init=lambda key, pool=env.goal_pool: init(key, pool),
+        init=lambda key, pool=env.goal_pool: init(key, pool, settings),
         update_chunk=jax.jit(shard_map(chunk_local, mesh, (spec,), (spec, P())), donate_argnums=0),
-        train=lambda key, pool=env.goal_pool: train(key, pool),
+        train=lambda key, pool=env.goal_pool: train(key, pool, settings),
         num_updates=num_updates, steps_per_update=steps_per_update, obs_dim=obs_dim, action_dim=action_dim)
+
+
+def _reset(env, key, goal, pool, settings):
+    """env.reset with its settings (thresholds, noise, reward kind) as an argument where the env has them."""
+    return env.reset(key, goal, pool) if settings is None else env.reset(key, goal, pool, settings)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -619,9 +626,10 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
     actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std)
 
-    def reset_local(keys, goals) -> EvalCarry:
+    def reset_local(keys, goals, settings) -> EvalCarry:
         no = jnp.zeros(goals.shape, bool)
-        return EvalCarry(state=jax.vmap(env.reset)(keys, goals), finished=no, success=no)
+        return EvalCarry(state=jax.vmap(lambda k, g: _reset(env, k, g, None, settings))(keys, goals), finished=no,
+                         success=no)
 
     def step_local(actor_params, obs_norm, carry: EvalCarry) -> EvalCarry:
         mean, _ = actor.apply(actor_params, normalize(obs_norm, carry.state.obs[args.obs]))
@@ -631,12 +639,12 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
         return EvalCarry(state=state, finished=carry.finished | ended,
                          success=jnp.where(first, state.metrics["success"] > 0, carry.success))
 
-    reset = jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)))
+    reset = jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS)))
     step = jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2)
     keys = jax.random.split(key, len(padded))
     success = []
     for i in range(0, len(padded), batch):
-        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]))
+        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), getattr(env, "settings", None))
         for _ in range(env.config.episode_length):
             carry = step(train.params["actor"], train.obs_norm, carry)
         success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots

@@ -9,6 +9,7 @@ import pytest
 from conftest import BATCH
 
 import env as E
+import mutual_reward
 from assets import objects, scene
 
 
@@ -220,10 +221,13 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
 
 
 def test_settings_are_data_of_the_compiled_programs(env, tasks):
-    """Envs that differ only in success thresholds and observation noise lower to the same reset (settings passed
-    in) and step programs, so Table V's cells share one compilation; the settings act and stay through resets."""
-    noisy = E.PregraspEnv(tasks, E.EnvConfig(obs_noise_pos_cm=5.0, obs_noise_rot_deg=5.0, pos_threshold=0.5),
-                          mj_model=env.mj_model)
+    """Envs that differ only in success thresholds, observation noise and reward kind lower to the same reset
+    (settings passed in) and step programs, so Table V's cells and PPO-Sum share one compilation; the settings act
+    and stay through resets."""
+    noisy = E.PregraspEnv(tasks, E.EnvConfig(obs_noise_pos_cm=5.0, obs_noise_rot_deg=5.0, pos_threshold=0.5,
+                                             reward="sum"), mj_model=env.mj_model)
+    assert int(env.settings.reward) == mutual_reward.KINDS.index("mutual")
+    assert int(noisy.settings.reward) == mutual_reward.KINDS.index("sum")
     np.testing.assert_allclose(np.asarray(noisy.settings.thresholds), [0.5, 0.1, 0.2])
     np.testing.assert_allclose(np.asarray(noisy.settings.obs_noise), [0.05, np.deg2rad(5.0)], rtol=1e-6)
 
@@ -243,3 +247,10 @@ def test_settings_are_data_of_the_compiled_programs(env, tasks):
     assert not np.allclose(np.asarray(clean.obs["student"]), np.asarray(seen.obs["student"]))
     stepped = step(env)(seen, _zeros())
     np.testing.assert_allclose(np.asarray(stepped.info["settings"].thresholds), np.tile([0.5, 0.1, 0.2], (BATCH, 1)))
+    rewards = {}
+    for kind, state in (("sum", stepped), ("mutual", step(env)(clean, _zeros()))):  # each as its settings say
+        m = state.metrics
+        rewards[kind] = mutual_reward.total_reward(m["dist/pos"], m["dist/ori"], m["dist/joint"],
+                                                   jnp.zeros((BATCH, 6)), m["success"] > 0, kind=kind)
+        np.testing.assert_allclose(np.asarray(state.reward), np.asarray(rewards[kind]), rtol=1e-5)
+    assert not np.allclose(np.asarray(rewards["sum"]), np.asarray(rewards["mutual"]))
