@@ -26,7 +26,8 @@ thresholds are relaxed and its trainings a few updates long, so its numbers say 
 steps per expert, 20 demos per goal, 100k student steps). SCALES holds every setting.
 
 Runs live where their scripts put them by default (runs/experts, runs/demos, runs/students, runs/baselines), so
-the harness shares them with runs started by hand. A run is reused when its eval file exists and its config.json
+the harness shares them with runs started by hand; a data set without goal clusters is clustered first
+(cluster_ae.py with SCALES' `clusters` settings). A run is reused when its eval file exists and its config.json
 holds the same run-defining arguments (everything but FREE_FIELDS); otherwise its script runs again and resumes
 its own checkpoints, so an interrupted reproduction continues where it stopped. Every cell is read from the
 files on disk (editing an eval.json changes its cell), and every table names the run directories its cells came
@@ -46,6 +47,7 @@ from typing import Any, Literal
 import numpy as np
 import tyro
 
+import cluster_ae as AE
 import demos as D
 import diffusion_student as S
 import ppo_expert as PE
@@ -86,6 +88,7 @@ class Scale:
     dagger: dict  # baselines/dagger.Args
     demo_counts: tuple[int, ...] = (5, 10, 20)  # Table III's demos per goal
     table4_demos: int = 5  # Table IV's demos per goal
+    clusters: dict = dataclasses.field(default_factory=dict)  # cluster_ae.Args, where the data set has no clusters
 
 
 _TINY_EVAL = {"episode_length": 3, "success_scale": 1e4, "eval_episodes": 1, "eval_envs": 16, "progress": False}
@@ -107,7 +110,7 @@ SCALES = {
                 "hidden_sizes": (32, 32), "train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10,
                 "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
                 "progress": False},
-        demo_counts=(1, 2, 3), table4_demos=1),
+        demo_counts=(1, 2, 3), table4_demos=1, clusters={"k": 5, "epochs": 5, "progress": False}),
     # the built-in data set on one GPU: 4096 envs, 100 PPO updates per expert (3.3M steps), 2000 student steps
     "default": Scale(
         ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 100, "eval_episodes": 4, "checkpoint_every": 20},
@@ -350,8 +353,14 @@ class Harness:
     def labels(self) -> np.ndarray:
         labels = PE.read_clusters(self.dataset)
         if labels is None:
-            raise UsageError(f"{self.dataset.root} has no {PE.CLUSTERS_FILE}: run `python cluster_ae.py --data "
-                             f"{self.data_spec}` first")
+            options = {"data": str(self.dataset.root), **self.scale.clusters}
+            if not self.execute:
+                flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items() if k != "progress")
+                raise UsageError(f"{self.dataset.root} has no {PE.CLUSTERS_FILE} and --dry-run / --report-only run "
+                                 f"nothing; cluster its goals with python cluster_ae.py {flags}")
+            print(f"{self.dataset.root} has no {PE.CLUSTERS_FILE}: clustering its goals (cluster_ae.py)", flush=True)
+            AE.main(AE.Args(**options))
+            labels = PE.read_clusters(self.dataset)
         return labels
 
     def experts(self) -> dict[str, list[Run]]:

@@ -198,3 +198,21 @@ def test_bad_input_gets_one_sentence(world):
     (root / PE.CLUSTERS_FILE).unlink()
     with pytest.raises(PE.UsageError, match="cluster_ae.py"):
         T.main(T.Args(table="1", scale="tiny", data=str(root), report_only=True))
+
+
+def test_a_data_set_without_clusters_is_clustered_first(world, monkeypatch):
+    """Run for real, the harness clusters a data set that has no clusters.npz (cluster_ae.py with the scale's
+    settings) before it plans the experts; --report-only names that command instead (above)."""
+    root, labels, calls = world
+    (root / PE.CLUSTERS_FILE).unlink()
+    clustered = []
+
+    def fake_cluster_ae(args):
+        clustered.append(args)
+        dataset.save_clusters(root, labels, source="test")
+
+    monkeypatch.setattr(T.AE, "main", fake_cluster_ae)
+    with pytest.raises(PE.UsageError, match="did not finish"):  # the recorder trains nothing
+        T.main(T.Args(table="1", scale="tiny", data=str(root)))
+    assert [(a.data, a.k, a.epochs) for a in clustered] == [(str(root), 5, 5)]
+    assert [kind for kind, _ in calls] == ["ppo"]  # then the first expert was started
