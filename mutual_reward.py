@@ -70,7 +70,7 @@ def total_reward(pos_dist, ori_dist, joint_dist, base_action, success, kind: str
     elif kind == "authors":
         dist = authors_distance_reward(pos_dist, ori_dist, joint_dist, eps)
     else:
-        raise ValueError(f"unknown reward kind {kind!r}; use 'mutual', 'sum' or 'authors'")
+        raise ValueError(f"unknown reward kind {kind!r}; use one of {', '.join(KINDS)}")
     action_norm = jnp.linalg.norm(base_action, axis=-1)
     if kind == "authors":
         action_norm = action_norm**2
