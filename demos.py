@@ -270,7 +270,14 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
 
     if mode != "loop":
         raise UsageError(f"unknown rollout mode {mode!r}; use auto, scan or loop")
-    reset_j, step_j, policy_j = jax.jit(reset), jax.jit(step), jax.jit(policy_step)
+    # the env's programs do not depend on the policy: every loop rollout of this process on an env of the same
+    # program_key shares them (tracing the scene's step takes seconds)
+    env_programs = lambda: (jax.jit(reset), jax.jit(step))  # noqa: E731
+    if hasattr(env, "program_key"):
+        (reset_j, step_j), _ = PE.shared(("rollout", env.program_key()), env_programs)
+    else:
+        reset_j, step_j = env_programs()
+    policy_j = jax.jit(policy_step)
 
     def rollout(params, carry, goals, key):
         params, carry, goals, key, s = jax.device_put((params, carry, goals, key, settings), device)

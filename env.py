@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import os
 from typing import Any, NamedTuple
 
@@ -174,6 +175,17 @@ def tasks_from_dataset(data, goal_mask=None, extra_objects: list[ObjectGeometry]
                          goals["obj_quat"], goals["finger_joints"])
 
 
+def digest(tree) -> str:
+    """A hash of a pytree's structure and array contents (a TaskSet): programs closing over trees with equal
+    digests compute the same thing."""
+    h = hashlib.sha1(repr(jax.tree.structure(tree)).encode())
+    for leaf in jax.tree.leaves(tree):
+        a = np.asarray(leaf)
+        h.update(f"{a.shape}{a.dtype}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
 class GoalPool(NamedTuple):
     """The goals an env draws at reset: ids[:count]. `ids` is padded to the task set's size, so every goal
     subset of one task set has the same shapes and compiled programs taking a pool are shared between them."""
@@ -202,6 +214,10 @@ class Settings(NamedTuple):
     thresholds: jax.Array  # (3,) position (m), orientation (rad), finger joints (rad)
     obs_noise: jax.Array  # (2,) std of the observed object position (m) and orientation (rad)
     reward: jax.Array  # () int32: the reward kind, an index into mutual_reward.KINDS
+
+
+SETTINGS_FIELDS = ("pos_threshold", "ori_threshold", "joint_threshold", "obs_noise_pos_cm", "obs_noise_rot_deg",
+                   "reward")  # the EnvConfig fields that make_settings turns into data
 
 
 def make_settings(config: EnvConfig) -> Settings:
@@ -336,6 +352,7 @@ class PregraspEnv:
         self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
         m = self.mj_model
         self.mjx_model = mjx.put_model(m, impl=config.impl)
+        self._program_key = None
         self.dt = scene.CTRL_DT
         self._substeps = config.num_substeps
 
@@ -436,6 +453,18 @@ class PregraspEnv:
 
     # ------------------------------------------------------------------------------------------------------
     # reset / step
+
+    def program_key(self, pool_as_data: bool = False) -> tuple:
+        """What programs closing over this env depend on: its task set and MuJoCo model (by content), its config
+        less the fields that are data (SETTINGS_FIELDS) and, unless the programs take the pool as an argument
+        (pool_as_data), its goal pool. Programs built on envs with equal keys compute the same thing, so one
+        process may trace them once (ppo_expert.shared)."""
+        if self._program_key is None:
+            model = np.zeros(mujoco.mj_sizeModel(self.mj_model), np.uint8)
+            mujoco.mj_saveModel(self.mj_model, None, model)
+            config = dataclasses.replace(self.config, **{f: getattr(EnvConfig(), f) for f in SETTINGS_FIELDS})
+            self._program_key = (digest(self.tasks), hashlib.sha1(model).hexdigest(), config)
+        return self._program_key + (() if pool_as_data else (digest(self.goal_pool),))
 
     def reset(self, key: jax.Array, goal: jax.Array | None = None, pool: GoalPool | None = None,
               settings: Settings | None = None) -> State:

@@ -26,7 +26,8 @@ Running again with the same --out-dir resumes from its last checkpoint (envs are
 Structure. `make_train(args, env)` builds the pure functions; the jitted unit is `update_chunk`, a `lax.scan`
 over K = --updates-per-call PPO updates (rollout scan, GAE, epochs x minibatches scans), so MJX runs for K
 updates without a host round trip; `main` loops over chunks for logging and checkpoints. `train(key)` is the
-same update scanned over the whole run, one program (PureJaxRL's form; the tests use it).
+same update scanned over the whole run, one program (PureJaxRL's form; the tests use it). Runs in one process
+(the tables harness, the tests) trace these programs once: `shared` keeps them by `program_key`.
 
 Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
 steps its own envs and draws its own minibatches; gradients, the KL that drives the learning rate, the
@@ -46,7 +47,7 @@ import math
 import pathlib
 import time
 from collections.abc import Callable, Sequence
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -311,9 +312,9 @@ class LossInfo(NamedTuple):
 class Trainer(NamedTuple):
     """What make_train returns."""
 
-    init: Callable[..., Runner]  # (key, pool=env.goal_pool) -> Runner; jitted
+    init: Callable[..., Runner]  # (key, pool=env.goal_pool, settings=env.settings) -> Runner; jitted
     update_chunk: Callable[[Runner], tuple[Runner, dict]]  # K updates; metrics stacked (K,); jitted
-    train: Callable[..., tuple[Runner, dict]]  # (key, pool=env.goal_pool): init and every update; jitted
+    train: Callable[..., tuple[Runner, dict]]  # (key, pool, settings as init's): init and every update; jitted
     num_updates: int  # updates the whole run takes (ceil(total_timesteps / steps_per_update))
     steps_per_update: int  # env steps per update, all devices (num_envs * num_steps)
     obs_dim: int
@@ -582,10 +583,39 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
     init = jax.jit(shard_map(init_local, mesh, (P(), P(), P()), spec))
     train = jax.jit(shard_map(train_local, mesh, (P(), P(), P()), (spec, P())))
     return Trainer(
-        init=lambda key, pool=env.goal_pool: init(key, pool, settings),
+        init=lambda key, pool=env.goal_pool, settings=settings: init(key, pool, settings),
         update_chunk=jax.jit(shard_map(chunk_local, mesh, (spec,), (spec, P())), donate_argnums=0),
-        train=lambda key, pool=env.goal_pool: train(key, pool, settings),
+        train=lambda key, pool=env.goal_pool, settings=settings: train(key, pool, settings),
         num_updates=num_updates, steps_per_update=steps_per_update, obs_dim=obs_dim, action_dim=action_dim)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PROGRAMS SHARED WITHIN A PROCESS
+#
+# Tracing the scene's PPO update and evaluation step takes 10-20 s on a CPU for every run, even when the persistent
+# compilation cache then holds the executable. Runs in one process (the tables harness, the tests) share them: a
+# run whose program key equals an earlier run's reuses that run's jitted functions, whose env differs from its own
+# only in what the programs take as data (the goal pool, env.Settings).
+
+HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
+                         "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "progress", "distributed",
+                         "eval_episodes"})  # Args fields that change no program (reward: env.Settings)
+_PROGRAMS: dict[tuple, Any] = {}
+
+
+def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh) -> tuple:
+    """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key: the programs
+    take the goal pool as data) and the mesh's devices."""
+    fields = tuple((k, v) for k, v in sorted(dataclasses.asdict(args).items()) if k not in HOST_FIELDS)
+    return fields, env.program_key(pool_as_data=True), tuple(d.id for d in mesh.devices.flat)
+
+
+def shared(key: tuple, build: Callable[[], Any]) -> tuple[Any, bool]:
+    """(build(), False) the first time `key` is asked for in this process, (that same result, True) after."""
+    if key in _PROGRAMS:
+        return _PROGRAMS[key], True
+    _PROGRAMS[key] = build()
+    return _PROGRAMS[key], False
 
 
 def _reset(env, key, goal, pool, settings):
@@ -603,7 +633,8 @@ class EvalCarry(NamedTuple):
     success: jax.Array  # (B,) bool: ... and succeeded
 
 
-def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None) -> np.ndarray:
+def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
+             share: bool = False) -> np.ndarray:
     """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
@@ -613,6 +644,9 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     The steps are dispatched from Python, one compiled step for any episode length: XLA:CPU compiled this
     loop of MJX steps as one program about 3x slower than one step (226 s vs 63-78 s, 300 steps, on this
     scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator.
+
+    With `share`, the compiled reset and step are those of an earlier evaluation in this process with the same
+    program_key (env.PregraspEnv envs only).
 
     Returns:
       (len(goal_ids),) success rates, in goal_ids' order.
@@ -639,8 +673,14 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
         return EvalCarry(state=state, finished=carry.finished | ended,
                          success=jnp.where(first, state.metrics["success"] > 0, carry.success))
 
-    reset = jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS)))
-    step = jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2)
+    def build():
+        return (jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS))),
+                jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2))
+
+    if share:
+        (reset, step), _ = shared(("evaluate", program_key(args, env, mesh), batch), build)
+    else:
+        reset, step = build()
     keys = jax.random.split(key, len(padded))
     success = []
     for i in range(0, len(padded), batch):
@@ -955,7 +995,7 @@ def main(args: Args) -> dict | None:
     tasks = E.tasks_from_dataset(data)
     config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length)
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
-    trainer = make_train(args, env, mesh)
+    trainer, _ = shared(("train", program_key(args, env, mesh)), lambda: make_train(args, env, mesh))
 
     # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
     resume = latest_checkpoint(ckpt_dir)
@@ -981,7 +1021,7 @@ def main(args: Args) -> dict | None:
     print(f"expert on {len(goals.train)} training goals ({len(goals.objects)} objects), {len(goals.test)} test "
           f"goals; {args.num_envs} envs on {mesh.size} device(s); writing {out_dir}")
 
-    runner = trainer.init(jax.random.PRNGKey(args.seed))
+    runner = trainer.init(jax.random.PRNGKey(args.seed), env.goal_pool, env.settings)
     update, env_steps = 0, 0
     if resume is not None:  # the whole train state; the envs start afresh
         runner = runner.replace(train=restore_checkpoint(ckpt_dir, resume[0], runner.train))
@@ -1002,8 +1042,10 @@ def main(args: Args) -> dict | None:
     t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
-        chunk = trainer.update_chunk.lower(runner).compile()
-        print(f"compiled the update chunk in {time.time() - t0:.0f} s")
+        chunk, reused = shared(("chunk", program_key(args, env, mesh)),
+                               lambda: trainer.update_chunk.lower(runner).compile())
+        print("the update chunk is an earlier run's (same program)" if reused
+              else f"compiled the update chunk in {time.time() - t0:.0f} s")
         writer = SummaryWriter(str(out_dir)) if logs else None
         bar = tqdm(total=trainer.num_updates * trainer.steps_per_update, initial=env_steps, unit="step",
                    unit_scale=True, dynamic_ncols=True, disable=not (args.progress and logs))
@@ -1053,7 +1095,7 @@ def main(args: Args) -> dict | None:
     eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False), mj_model=env.mj_model)
     t0 = time.time()
     success = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
-                       jax.random.PRNGKey(args.seed + 1), mesh)
+                       jax.random.PRNGKey(args.seed + 1), mesh, share=True)
     n = len(goals.train)
     report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
               "train": eval_report(data, goals.train, success[:n]),

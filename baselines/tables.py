@@ -41,6 +41,7 @@ import dataclasses
 import json
 import math
 import pathlib
+import time
 from collections.abc import Callable
 from typing import Any, Literal
 
@@ -228,11 +229,13 @@ def ensure(run: Run, execute: bool, log: Callable[[str], None] = print) -> bool:
         log(f"  missing   {run.label}")
         return False
     log(f"  running   {run.label}")
+    start = time.monotonic()
     # a stale report goes first: a rerun killed before its evaluation must not leave it looking finished
     (run.out_dir / run.eval_file).unlink(missing_ok=True)
     MAINS[run.kind](dataclasses.replace(run.args, out_dir=str(run.out_dir)))
     if not is_finished(run):
         raise UsageError(f"{run.out_dir} did not finish ({run.eval_file} missing or stale); see its output above")
+    log(f"  finished  {run.label} in {time.monotonic() - start:.0f} s")
     return True
 
 

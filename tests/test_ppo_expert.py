@@ -217,12 +217,13 @@ def _raw_checkpoint(run_dir: pathlib.Path, step: int) -> dict:
         return mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore())).state
 
 
-def test_main_end_to_end_and_resume(clustered_data, tmp_path):
+def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     """Two updates (two calls of the compiled chunk) on cluster 0 of the tiny data set write config,
-    checkpoints, metrics, TensorBoard events and eval.json; rerun with a larger budget, the script resumes
-    from the last checkpoint and continues the step count; a new run fine-tunes from it; a student-observation
-    run refuses to. Two MJX programs are compiled (the update chunk and the evaluation step); the resume and the
-    fine-tuning find the chunk in the persistent compilation cache."""
+    checkpoints, metrics, TensorBoard events and eval.json; the same run with the sum reward reuses its
+    programs; rerun with a larger budget, the script resumes from the last checkpoint and continues the step
+    count; a new run fine-tunes from it; a student-observation run refuses to. Two MJX programs are compiled (the
+    update chunk and the evaluation step); the resume and the fine-tuning find the chunk in the persistent
+    compilation cache."""
     data = dataset.load(clustered_data)
     cluster0 = np.flatnonzero(data.goals["object_id"] < 2)
     out = tmp_path / "run"
@@ -248,6 +249,15 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path):
     categories = {data.objects[o].category for o in data.goals["object_id"][cluster0]}
     assert set(ev["train"]["per_category"]) == categories
     assert 0.0 <= ev["train"]["success"] <= 1.0
+
+    # PPO-SUM beside it: the reward kind is data of the programs (env.Settings), so this run traces nothing anew
+    # (ppo_expert.shared) and plays the same first rollout (same seed and goals), rewarded by the sum reward
+    capsys.readouterr()
+    PE.main(_tiny_args(clustered_data, tmp_path / "sum", total_timesteps=64, eval_episodes=2, reward="sum"))
+    assert "the update chunk is an earlier run's" in capsys.readouterr().out
+    mutual, summed = rows[0], json.loads((tmp_path / "sum" / "metrics.jsonl").read_text().splitlines()[0])
+    assert summed["env/dist/pos"] == mutual["env/dist/pos"]
+    assert summed["env/reward/total"] > mutual["env/reward/total"]  # the min factor of the mutual reward is < 1
 
     # RESUME: same directory, budget for four updates but a time limit that one chunk exceeds: the third
     # continues from checkpoint 2, is checkpointed, and the run stops there without evaluating
@@ -293,6 +303,27 @@ def test_experts_of_different_clusters_share_one_compiled_chunk(clustered_data):
     keys = jax.random.split(jax.random.PRNGKey(0), 512)
     drawn = jax.vmap(lambda k: E.draw_goal(k, other.goal_pool))(keys)
     assert set(np.asarray(drawn).tolist()) == set(range(1, data.num_goals))
+
+
+def test_program_keys_name_what_the_programs_depend_on(clustered_data):
+    """Runs share traced programs (ppo_expert.shared) exactly when their program keys are equal: settings, goal
+    pool, seed and cluster are data; episode length, task set and network sizes are not."""
+    data = dataset.load(clustered_data)
+    tasks = E.tasks_from_dataset(data)
+    base = E.PregraspEnv(tasks, E.EnvConfig(episode_length=8), goal_ids=[0])
+    settings = E.EnvConfig(episode_length=8, reward="sum", pos_threshold=0.5, obs_noise_pos_cm=2.0)
+    other = E.PregraspEnv(tasks, settings, goal_ids=[1, 2], mj_model=base.mj_model)
+    assert other.program_key(pool_as_data=True) == base.program_key(pool_as_data=True)
+    assert other.program_key() != base.program_key()  # for programs that close over the env's own pool
+    longer = E.PregraspEnv(tasks, E.EnvConfig(episode_length=9), mj_model=base.mj_model)
+    fewer = E.PregraspEnv(E.tasks_from_dataset(data, np.arange(data.num_goals) > 0), E.EnvConfig(episode_length=8))
+    for env in (longer, fewer):
+        assert env.program_key(pool_as_data=True) != base.program_key(pool_as_data=True)
+    mesh = PE.data_mesh()
+    args = _tiny_args(clustered_data, "unused")
+    key = PE.program_key(args, base, mesh)
+    assert PE.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum"), other, mesh) == key
+    assert PE.program_key(dataclasses.replace(args, hidden_sizes=(16,)), base, mesh) != key
 
 
 def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
