@@ -152,7 +152,8 @@ class Args:
     eval_episodes: int = 10
     """Episodes per goal after training (0: none)."""
     eval_envs: int = 4096
-    """Parallel envs for evaluation."""
+    """Parallel envs for evaluation; fewer slots than this are padded (as demos.py --num-envs, so that on a CPU the
+    evaluation reuses the collection's compiled env step)."""
     eval_splits: tuple[str, ...] = ("train", "test")
     """Goal splits to evaluate on: train (the demos' goals) and test (unseen objects)."""
     eval_file: str = "eval.json"
@@ -741,10 +742,14 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     Returns:
       (len(goal_ids),) success rates, in goal_ids' order.
     """
+    if args.eval_envs < 1:
+        raise UsageError(f"--eval-envs {args.eval_envs}: an evaluation needs at least one env")
     goal_ids = np.asarray(goal_ids, np.int32)
     action_dim = getattr(env, "action_dim", E.ACTION_DIM) if action_dim is None else action_dim
     slots = np.repeat(goal_ids, args.eval_episodes)
-    batch = min(args.eval_envs, len(slots))
+    # always eval_envs envs (the padding repeats slots and is dropped): every evaluation on one env is one compiled
+    # rollout, and on a CPU its env step is the demonstrations' (demos.make_rollout shares it at equal batch sizes)
+    batch = args.eval_envs
     padded = np.resize(slots, -(-len(slots) // batch) * batch)
     act = history_act(make_policy(args, action_dim) if policy is None else policy, args.geometry)
     rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)

@@ -124,7 +124,7 @@ class Args:
     eval_episodes: int = 10
     """Episodes per goal after training (0: none)."""
     eval_envs: int = 4096
-    """Parallel envs for evaluation."""
+    """Parallel envs for evaluation; fewer slots are padded (diffusion_student.py --eval-envs)."""
     eval_splits: tuple[str, ...] = ("train", "test")
     """Goal splits to evaluate on: train (the demos' goals) and test (unseen objects)."""
     eval_file: str = "eval.json"
