@@ -678,7 +678,8 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
                 jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2))
 
     if share:
-        (reset, step), _ = shared(("evaluate", program_key(args, env, mesh), batch), build)
+        # env.program_key() with the pool: the step closes over it (unused while resample_goal is off)
+        (reset, step), _ = shared(("evaluate", program_key(args, env, mesh), env.program_key(), batch), build)
     else:
         reset, step = build()
     keys = jax.random.split(key, len(padded))
