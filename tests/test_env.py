@@ -220,7 +220,7 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
     np.testing.assert_array_less(np.asarray(drift_rot), 0.1)
 
 
-def test_settings_are_data_of_the_compiled_programs(env, tasks):
+def test_settings_are_data_of_the_compiled_programs(env, tasks, fns):
     """Envs that differ only in success thresholds, observation noise and reward kind lower to the same reset
     (settings passed in) and step programs, so Table V's cells and PPO-Sum share one compilation; the settings act
     and stay through resets."""
@@ -238,17 +238,18 @@ def test_settings_are_data_of_the_compiled_programs(env, tasks):
         return jax.jit(jax.vmap(e.step))
 
     keys = _keys(3)
-    assert reset(env).lower(keys, env.settings).as_text() == reset(noisy).lower(keys, noisy.settings).as_text()
-    shapes = jax.eval_shape(reset(env), keys, env.settings)
+    env_reset = reset(env)
+    assert env_reset.lower(keys, env.settings).as_text() == reset(noisy).lower(keys, noisy.settings).as_text()
+    shapes = jax.eval_shape(env_reset, keys, env.settings)
     assert step(env).lower(shapes, _zeros()).as_text() == step(noisy).lower(shapes, _zeros()).as_text()
 
-    clean, seen = reset(env)(keys, env.settings), reset(env)(keys, noisy.settings)  # the same physics
+    clean, seen = env_reset(keys, env.settings), env_reset(keys, noisy.settings)  # the same physics
     np.testing.assert_array_equal(np.asarray(clean.data.qpos), np.asarray(seen.data.qpos))
     assert not np.allclose(np.asarray(clean.obs["student"]), np.asarray(seen.obs["student"]))
-    stepped = step(env)(seen, _zeros())
+    stepped = fns["step"](seen, _zeros())
     np.testing.assert_allclose(np.asarray(stepped.info["settings"].thresholds), np.tile([0.5, 0.1, 0.2], (BATCH, 1)))
     rewards = {}
-    for kind, state in (("sum", stepped), ("mutual", step(env)(clean, _zeros()))):  # each as its settings say
+    for kind, state in (("sum", stepped), ("mutual", fns["step"](clean, _zeros()))):  # each as its settings say
         m = state.metrics
         rewards[kind] = mutual_reward.total_reward(m["dist/pos"], m["dist/ori"], m["dist/joint"],
                                                    jnp.zeros((BATCH, 6)), m["success"] > 0, kind=kind)
