@@ -272,7 +272,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         raise UsageError(f"unknown rollout mode {mode!r}; use auto, scan or loop")
     # the env's programs do not depend on the policy: every loop rollout of this process on an env of the same
     # program_key shares them (tracing the scene's step takes seconds)
-    env_programs = lambda: (jax.jit(reset), jax.jit(step))  # noqa: E731
+    def env_programs():
+        return jax.jit(reset), jax.jit(step)
+
     if hasattr(env, "program_key"):
         (reset_j, step_j), _ = PE.shared(("rollout", env.program_key()), env_programs)
     else:

@@ -603,11 +603,11 @@ HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", 
 _PROGRAMS: dict[tuple, Any] = {}
 
 
-def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh) -> tuple:
-    """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key: the programs
-    take the goal pool as data) and the mesh's devices."""
+def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool = True) -> tuple:
+    """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key; the training
+    programs take the goal pool as data) and the mesh's devices."""
     fields = tuple((k, v) for k, v in sorted(dataclasses.asdict(args).items()) if k not in HOST_FIELDS)
-    return fields, env.program_key(pool_as_data=True), tuple(d.id for d in mesh.devices.flat)
+    return fields, env.program_key(pool_as_data), tuple(d.id for d in mesh.devices.flat)
 
 
 def shared(key: tuple, build: Callable[[], Any]) -> tuple[Any, bool]:
@@ -678,8 +678,8 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
                 jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2))
 
     if share:
-        # env.program_key() with the pool: the step closes over it (unused while resample_goal is off)
-        (reset, step), _ = shared(("evaluate", program_key(args, env, mesh), env.program_key(), batch), build)
+        # with the env's goal pool: the step closes over it (unused while resample_goal is off)
+        (reset, step), _ = shared(("evaluate", program_key(args, env, mesh, pool_as_data=False), batch), build)
     else:
         reset, step = build()
     keys = jax.random.split(key, len(padded))
