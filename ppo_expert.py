@@ -996,7 +996,8 @@ def main(args: Args) -> dict | None:
     tasks = E.tasks_from_dataset(data)
     config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length)
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
-    trainer, _ = shared(("train", program_key(args, env, mesh)), lambda: make_train(args, env, mesh))
+    programs = program_key(args, env, mesh)
+    trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
 
     # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
     resume = latest_checkpoint(ckpt_dir)
@@ -1043,8 +1044,7 @@ def main(args: Args) -> dict | None:
     t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
-        chunk, reused = shared(("chunk", program_key(args, env, mesh)),
-                               lambda: trainer.update_chunk.lower(runner).compile())
+        chunk, reused = shared(("chunk", programs), lambda: trainer.update_chunk.lower(runner).compile())
         print("the update chunk is an earlier run's (same program)" if reused
               else f"compiled the update chunk in {time.time() - t0:.0f} s")
         writer = SummaryWriter(str(out_dir)) if logs else None
