@@ -17,11 +17,12 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (videos.py); read when mujoco is first imported
-jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache")))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 import env as E  # noqa: E402
 from assets import build, dataset, objects  # noqa: E402
+
+# the persistent cache, and XLA:CPU's faster compiles (env.CPU_XLA_FLAGS), before jax starts its backend
+E.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache")))
 
 BATCH = 4  # every batched test uses this many envs, so that one compiled program serves all
 NUM_PRIMITIVES = len(objects.primitive_objects())  # goals 0..5: placeholders on the primitive objects
