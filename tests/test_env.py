@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -255,3 +257,20 @@ def test_settings_are_data_of_the_compiled_programs(env, tasks, fns):
                                                    jnp.zeros((BATCH, 6)), m["success"] > 0, kind=kind)
         np.testing.assert_allclose(np.asarray(state.reward), np.asarray(rewards[kind]), rtol=1e-5)
     assert not np.allclose(np.asarray(rewards["sum"]), np.asarray(rewards["mutual"]))
+
+
+def test_cpu_compile_flags_only_where_jax_runs_on_the_cpu_alone(monkeypatch):
+    """enable_compilation_cache adds env.CPU_XLA_FLAGS to $XLA_FLAGS once when jax may use the CPU alone, and
+    leaves the flags of a process that may use an accelerator as they are."""
+    if jax.config.jax_platforms:
+        pytest.skip("jax_platforms is set for this session; the test sets $JAX_PLATFORMS")
+    cache = jax.config.jax_compilation_cache_dir  # unchanged: the session's cache
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda")
+    E.enable_compilation_cache(cache)
+    assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    E.enable_compilation_cache(cache)
+    E.enable_compilation_cache(cache)
+    assert os.environ["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=1 {E.CPU_XLA_FLAGS}"
+    assert jax.config.jax_compilation_cache_dir == cache
