@@ -146,9 +146,8 @@ _TWO_DEVICES = """
 import json, os
 os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
 import jax, numpy as np
-jax.config.update("jax_compilation_cache_dir", os.environ.get("JAX_COMPILATION_CACHE_DIR", ".jax_cache"))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 import ppo_expert as PE
+PE.E.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", ".jax_cache"))
 from test_ppo_expert import TOY
 assert jax.device_count() == 2, jax.devices()
 args = PE.dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
