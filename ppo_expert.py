@@ -112,7 +112,8 @@ class Args:
     num_envs: int = 12000
     """Parallel envs in total, split evenly over the devices (paper: 12000 per expert)."""
     updates_per_call: int = 10
-    """PPO updates per jitted call (one lax.scan); logging and checkpoints happen between calls."""
+    """PPO updates per jitted call (one lax.scan); logging and checkpoints happen between calls. On a CPU each
+    call runs one update (XLA:CPU miscompiles longer chunks: README, Known problems)."""
     checkpoint_every: int = 100
     """Save a checkpoint every this many updates (checked after each call) and at the end."""
     max_to_keep: int = 3
@@ -985,6 +986,12 @@ def main(args: Args) -> dict | None:
     if args.distributed:
         jax.distributed.initialize()
     mesh = data_mesh()
+    if args.updates_per_call > 1 and mesh.devices.flat[0].platform == "cpu":
+        # XLA:CPU (jax 0.6.2) miscompiles a scan of several updates: about 40% of the envs launch their object
+        # from the first step (results/RESULTS.md); one update per call computes the right physics
+        print(f"on the CPU, --updates-per-call {args.updates_per_call} -> 1 (XLA:CPU miscompiles a chunk of several "
+              "updates; README, Known problems)")
+        args = dataclasses.replace(args, updates_per_call=1)
     if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
         raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
                          f"use a multiple of {mesh.size}")

@@ -226,10 +226,16 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     data = dataset.load(clustered_data)
     cluster0 = np.flatnonzero(data.goals["object_id"] < 2)
     out = tmp_path / "run"
-    report = PE.main(_tiny_args(clustered_data, out, total_timesteps=64, eval_episodes=2))
+    # asked for chunks of two updates, which XLA:CPU miscompiles (objects launched off the table, episodes ending
+    # after 2-3 steps: README, Known problems), the script runs one update per call on the CPU
+    capsys.readouterr()
+    report = PE.main(dataclasses.replace(_tiny_args(clustered_data, out, total_timesteps=64, eval_episodes=2),
+                                         updates_per_call=2))
+    assert "--updates-per-call 2 -> 1" in capsys.readouterr().out
 
     config = json.loads((out / "config.json").read_text())
     assert config["args"]["cluster"] == "0" and config["args"]["num_envs"] == 4
+    assert config["args"]["updates_per_call"] == 1
     assert config["train_goals"] == cluster0.tolist() and config["test_goals"] == []
     assert sorted(p.name for p in (out / "checkpoints").iterdir() if p.name.isdigit()) == ["1", "2"]
     assert list(out.glob("events.out.tfevents.*"))
