@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import env as E  # noqa: E402
+from baselines.tables import save_figure  # noqa: E402
 
 PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or None, log scale)
     "env/reward/total": ("mutual reward per step", None, False),
@@ -58,12 +59,8 @@ def main(args: Args) -> None:
         ax.set_xlabel("env steps", fontsize=8)
     fig.suptitle(args.title or str(path), fontsize=9)
     fig.tight_layout()
-    out = pathlib.Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(out)
-    print(f"wrote {out}")
+    save_figure(fig, pathlib.Path(args.out))
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import numpy as np
 import tyro
 
 import env as E
-from assets import build, dataset
+import ppo_expert as PE
 
 
 @dataclasses.dataclass
@@ -53,7 +53,7 @@ def fall_rates(env: E.PregraspEnv, args: Args, outer: int) -> np.ndarray:
 
 
 def main(args: Args) -> None:
-    data = build.ensure(args.data) if args.data in build.PRESETS else dataset.load(args.data)
+    data, _ = PE.load_data(args.data)
     env = E.PregraspEnv(E.tasks_from_dataset(data), E.EnvConfig(), goal_ids=[args.goal])
     one, many = fall_rates(env, args, 1), fall_rates(env, args, args.outer)
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
@@ -65,5 +65,9 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
     E.enable_compilation_cache()
-    main(tyro.cli(Args))
+    try:
+        main(cli_args)
+    except PE.UsageError as e:
+        raise SystemExit(f"scan_miscompile.py: {e}") from None
