@@ -122,6 +122,9 @@ class Args:
     """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
     episode_length: int = 300
     """Maximum control steps per episode (Sec. V-A: 300)."""
+    stagger_starts: bool = True
+    """Start each env's first episode at a random step of the time limit, so that the envs do not all time out
+    together every episode_length steps (as Isaac Gym's legged_gym does; the paper does not say)."""
     time_limit: float = 0.0
     """Stop after this many seconds of training, with a checkpoint, and skip evaluation; run the same command
     again to continue (for time-limited jobs). 0: no limit."""
@@ -468,6 +471,10 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
                            key=k_train)
         env_keys = jax.random.split(jax.random.fold_in(k_env, jax.lax.axis_index(AXIS)), envs_per_device)
         env_state = jax.vmap(lambda k: _reset(env, k, None, pool, settings))(env_keys)
+        if args.stagger_starts:  # first episodes of random lengths: the envs' time-outs spread over the limit
+            k_start = jax.random.fold_in(k_env, num_devices + jax.lax.axis_index(AXIS))
+            start = jax.random.randint(k_start, (envs_per_device,), 0, env.config.episode_length)
+            env_state = env_state.replace(info={**env_state.info, "step": start.astype(jnp.int32)})
         zeros = jnp.zeros(envs_per_device)
         return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool)
 

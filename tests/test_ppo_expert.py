@@ -142,6 +142,15 @@ def test_ppo_learns_toy_task():
     assert trained.mean() >= 0.8 and trained.shape == (4,)
 
 
+def test_staggered_starts_spread_the_first_time_outs():
+    """--stagger-starts (default): the envs' first episodes start at random steps of the time limit;
+    without it every env starts at step 0."""
+    steps = np.asarray(PE.make_train(TOY, PE.ToyEnv()).init(jax.random.PRNGKey(0)).env_state.info["step"])
+    assert steps.min() >= 0 and steps.max() < 25 and len(np.unique(steps)) > 10
+    flat = PE.make_train(dataclasses.replace(TOY, stagger_starts=False), PE.ToyEnv()).init(jax.random.PRNGKey(0))
+    assert not np.any(np.asarray(flat.env_state.info["step"]))
+
+
 _TWO_DEVICES = """
 import json, os
 os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
@@ -203,7 +212,8 @@ def clustered_data(tiny_data, tmp_path_factory) -> pathlib.Path:
 
 def _tiny_args(data, out_dir, **kw) -> PE.Args:
     """4 envs, 8-step rollouts (the paper's), 8-step episodes, small networks: one update is 32 env steps,
-    and every env times out at the last step of every rollout (so the truncation bootstrap is on the path)."""
+    and every env times out once in every rollout (so the truncation bootstrap is on the path): the first
+    episodes, staggered, after a random 1-8 steps, the later ones at the last step of each rollout."""
     return PE.Args(data=str(data), cluster="0", num_envs=4, updates_per_call=1, episode_length=8,
                    hidden_sizes=(32, 32), out_dir=str(out_dir), progress=False, checkpoint_every=1, **kw)
 
@@ -244,7 +254,8 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     for key in ("success_rate", "episode_return", "episode_length", "env/reward/total", "env/reward/action",
                 "env/dist/pos", "sps", "lr", "kl", "loss/policy", "loss/value", "policy_std"):
         assert key in rows[0], key
-    assert all(r["episodes"] == 4 and r["episode_length"] == 8.0 for r in rows)  # every env timed out once
+    assert all(r["episodes"] == 4 for r in rows)  # every env timed out once per rollout
+    assert rows[0]["episode_length"] < 8.0 and rows[1]["episode_length"] == 8.0  # staggered first episodes
     assert rows[-1]["sps"] > 0 and all(math.isfinite(r["loss/value"]) for r in rows)
 
     ev = json.loads((out / "eval.json").read_text())
