@@ -639,10 +639,11 @@ class EvalCarry(NamedTuple):
     state: E.State
     finished: jax.Array  # (B,) bool: the slot's first episode has ended
     success: jax.Array  # (B,) bool: ... and succeeded
+    distance: jax.Array  # (B, 3): ... with these position, orientation and finger-joint distances at its end
 
 
 def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
-             share: bool = False) -> np.ndarray:
+             share: bool = False, distances: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
@@ -657,7 +658,9 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     program_key (env.PregraspEnv envs only).
 
     Returns:
-      (len(goal_ids),) success rates, in goal_ids' order.
+      (len(goal_ids),) success rates, in goal_ids' order; with `distances` also the (len(goal_ids),
+      args.eval_episodes, 3) position, orientation and finger-joint distances at the end of each episode (NaN
+      for an env without the "dist/*" metrics).
     """
     mesh = data_mesh() if mesh is None else mesh
     goal_ids = np.asarray(goal_ids, np.int32)
@@ -671,15 +674,18 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     def reset_local(keys, goals, settings) -> EvalCarry:
         no = jnp.zeros(goals.shape, bool)
         return EvalCarry(state=jax.vmap(lambda k, g: _reset(env, k, g, None, settings))(keys, goals), finished=no,
-                         success=no)
+                         success=no, distance=jnp.full(goals.shape + (3,), jnp.nan))
 
     def step_local(actor_params, obs_norm, carry: EvalCarry) -> EvalCarry:
         mean, _ = actor.apply(actor_params, normalize(obs_norm, carry.state.obs[args.obs]))
         state = jax.vmap(env.step)(carry.state, mean)
         ended = state.done > 0
         first = ended & ~carry.finished  # only each slot's first episode counts
+        dist = jnp.stack([state.metrics.get(f"dist/{k}", jnp.full(ended.shape, jnp.nan))
+                          for k in ("pos", "ori", "joint")], -1)
         return EvalCarry(state=state, finished=carry.finished | ended,
-                         success=jnp.where(first, state.metrics["success"] > 0, carry.success))
+                         success=jnp.where(first, state.metrics["success"] > 0, carry.success),
+                         distance=jnp.where(first[:, None], dist, carry.distance))
 
     def build():
         return (jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS))),
@@ -691,26 +697,40 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     else:
         reset, step = build()
     keys = jax.random.split(key, len(padded))
-    success = []
+    success, dist = [], []
     for i in range(0, len(padded), batch):
         carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), getattr(env, "settings", None))
         for _ in range(env.config.episode_length):
             carry = step(train.params["actor"], train.obs_norm, carry)
         success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
-    return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
+        dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
+    shape = (len(goal_ids), args.eval_episodes)
+    rates = np.concatenate(success)[:len(slots)].reshape(shape).mean(axis=1)
+    return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
 
 
-def eval_report(data: dataset.Dataset, goal_ids, success) -> dict:
-    """Overall, per-category (goal-weighted) and per-goal success for eval.json."""
+def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict:
+    """Overall, per-category (goal-weighted) and per-goal success for eval.json; with `distance` (goals,
+    episodes, 3) also the median position (m), orientation (rad) and finger-joint (rad) distance at the end of
+    the episodes, overall and per goal."""
     goal_ids = np.asarray(goal_ids)
     objs = data.goals["object_id"][goal_ids]
     categories = np.array([data.objects[o].category for o in objs])
+
+    def median(d):
+        return dict(zip(("pos", "ori", "joint"), np.median(d.reshape(-1, 3), axis=0).round(4).tolist(), strict=True))
+
     per_goal = [{"goal": int(g), "object": data.objects[o].name, "category": str(c),
                  "intent": dataset.INTENTS[int(data.goals["intent"][g])], "success": float(s)}
                 for g, o, c, s in zip(goal_ids, objs, categories, success, strict=True)]
-    return {"success": float(np.mean(success)), "num_goals": len(goal_ids),
-            "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
-            "per_goal": per_goal}
+    report = {"success": float(np.mean(success)), "num_goals": len(goal_ids),
+              "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
+              "per_goal": per_goal}
+    if distance is not None:
+        report["final_distance_median"] = median(distance)
+        for row, d in zip(per_goal, distance, strict=True):
+            row["final_distance_median"] = median(d)
+    return report
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -1109,14 +1129,17 @@ def main(args: Args) -> dict | None:
         return None
     eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False), mj_model=env.mj_model)
     t0 = time.time()
-    success = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
-                       jax.random.PRNGKey(args.seed + 1), mesh, share=True)
+    success, dist = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
+                             jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True)
     n = len(goals.train)
     report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
-              "train": eval_report(data, goals.train, success[:n]),
-              "test": eval_report(data, goals.test, success[n:]) if len(goals.test) else None}
+              "train": eval_report(data, goals.train, success[:n], dist[:n]),
+              "test": eval_report(data, goals.test, success[n:], dist[n:]) if len(goals.test) else None}
+    final = report["train"]["final_distance_median"]
     print(f"evaluated in {time.time() - t0:.0f} s: success {report['train']['success']:.3f} on training goals"
-          + (f", {report['test']['success']:.3f} on test goals" if report["test"] else ""))
+          + (f", {report['test']['success']:.3f} on test goals" if report["test"] else "")
+          + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
+          f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
     if logs:
         dataset.write_json(out_dir / "eval.json", report)
     return report

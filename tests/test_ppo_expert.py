@@ -265,6 +265,9 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     categories = {data.objects[o].category for o in data.goals["object_id"][cluster0]}
     assert set(ev["train"]["per_category"]) == categories
     assert 0.0 <= ev["train"]["success"] <= 1.0
+    final = ev["train"]["final_distance_median"]  # at the end of the deterministic episodes
+    assert set(final) == {"pos", "ori", "joint"} and all(0 <= v < 10 for v in final.values())
+    assert all(set(g["final_distance_median"]) == set(final) for g in ev["train"]["per_goal"])
 
     # PPO-SUM beside it: the reward kind is data of the programs (env.Settings), so this run traces nothing anew
     # (ppo_expert.shared) and plays the same first rollout (same seed and goals), rewarded by the sum reward
