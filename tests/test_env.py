@@ -188,30 +188,37 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
 
     @jax.jit
     @jax.vmap
-    def place_and_hold(state, hand_joints, hold, mass):
+    def place(state, hand_joints, hold, mass):
         state = state.replace(info=dict(state.info, mass=mass))
+        model = env.physics_model(state.info["object"], mass)
         qpos = state.data.qpos.at[env._hand_qpos].set(hand_joints)
-        state = env.set_state(state, qpos)  # forward kinematics: the palm where the goal's wrist puts it
-        palm_pos, palm_quat = env.palm_pose(state.data)
+        # forward kinematics alone (a whole mjx.forward more would double this program's compile time on a CPU):
+        # the palm where the goal's wrist puts it
+        palm_pos, palm_quat = env.palm_pose(E.mjx.kinematics(model, state.data.replace(qpos=qpos)))
         goal_pos, goal_quat, _ = env._goal(state.info["goal"])
         obj_pos = palm_pos + E.quat_to_mat(palm_quat) @ goal_pos
         obj_qpos = jnp.concatenate([obj_pos, E.quat_mul(palm_quat, goal_quat)])
         qpos = qpos.at[env._obj_qpos:env._obj_qpos + 7].set(obj_qpos)
         placed = env.set_state(state, qpos)
-        model = env.physics_model(state.info["object"], mass)
         # the table (box and plane) moved 10 m down: MJX fixes the colliding pairs, and so the data's sizes,
         # when it traces, so the table is taken out of reach rather than out of the model
         model = model.replace(geom_pos=model.geom_pos.at[table, 2].add(-10.0))
-        data = placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold]))
-        steps = int(round(1.0 / env.mj_model.opt.timestep))
-        data = jax.lax.fori_loop(0, steps, lambda _, d: E.mjx.step(model, d), data)
-        data = E.mjx.forward(model, data)
         rel0 = env.to_palm(placed.data, *env.object_pose(placed.data))
-        rel1 = env.to_palm(data, *env.object_pose(data))
-        drift = (jnp.linalg.norm(rel1[0] - rel0[0]), E.orientation_distance(rel1[1], rel0[1]))
-        return placed.metrics, drift
+        return placed.metrics, model, placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold])), rel0
 
-    metrics, (drift_pos, drift_rot) = place_and_hold(state, hand_joints, hold, mass)
+    @jax.jit
+    @jax.vmap
+    def drift(model, data, rel0):
+        data = E.mjx.kinematics(model, data)
+        rel1 = env.to_palm(data, *env.object_pose(data))
+        return jnp.linalg.norm(rel1[0] - rel0[0]), E.orientation_distance(rel1[1], rel0[1])
+
+    # 1 s of physics, one compiled step dispatched from Python
+    step = jax.jit(jax.vmap(E.mjx.step))
+    metrics, model, data, rel0 = place(state, hand_joints, hold, mass)
+    for _ in range(int(round(1.0 / env.mj_model.opt.timestep))):
+        data = step(model, data)
+    drift_pos, drift_rot = drift(model, data, rel0)
     np.testing.assert_array_less(np.asarray(metrics["dist/pos"]), 1e-4)
     np.testing.assert_array_less(np.asarray(metrics["dist/ori"]), 1e-3)
     np.testing.assert_array_less(np.asarray(metrics["dist/joint"]), 1e-4)
