@@ -607,7 +607,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
 
 HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
                          "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "progress", "distributed",
-                         "eval_episodes"})  # Args fields that change no program (reward: env.Settings)
+                         "eval_episodes", "total_timesteps"})
+# Args fields that change no program main runs (reward: env.Settings; total_timesteps only the length of the
+# whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
 _PROGRAMS: dict[tuple, Any] = {}
 
 
@@ -1032,6 +1034,7 @@ def main(args: Args) -> dict | None:
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     programs = program_key(args, env, mesh)
     trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
+    num_updates = max(1, -(-args.total_timesteps // trainer.steps_per_update))  # trainer's may be another run's
 
     # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
     resume = latest_checkpoint(ckpt_dir)
@@ -1074,7 +1077,7 @@ def main(args: Args) -> dict | None:
     # TRAIN: chunks of K updates, each one call of the compiled chunk; logs and checkpoints between calls
     options = ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep)
     mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=options)  # writes atomically, asynchronously
-    num_chunks = -(-(trainer.num_updates - update) // args.updates_per_call)
+    num_chunks = -(-(num_updates - update) // args.updates_per_call)
     t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
@@ -1082,7 +1085,7 @@ def main(args: Args) -> dict | None:
         print("the update chunk is an earlier run's (same program)" if reused
               else f"compiled the update chunk in {time.time() - t0:.0f} s")
         writer = SummaryWriter(str(out_dir)) if logs else None
-        bar = tqdm(total=trainer.num_updates * trainer.steps_per_update, initial=env_steps, unit="step",
+        bar = tqdm(total=num_updates * trainer.steps_per_update, initial=env_steps, unit="step",
                    unit_scale=True, dynamic_ncols=True, disable=not (args.progress and logs))
         for _ in range(num_chunks):
             t0 = time.time()
@@ -1107,7 +1110,7 @@ def main(args: Args) -> dict | None:
             bar.update(args.updates_per_call * trainer.steps_per_update)
             bar.set_postfix(sps=f"{sps:.3g}", success=f"{success:.3f}" if episodes else "-")
             out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
-            if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= trainer.num_updates
+            if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
                     or out_of_time):
                 save_checkpoint(mgr, runner.train, {
                     "update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
@@ -1122,8 +1125,8 @@ def main(args: Args) -> dict | None:
     mgr.close()
 
     # EVALUATE on the cluster's training goals and, if any, its test goals
-    if update < trainer.num_updates:
-        print(f"stopped at update {update} of {trainer.num_updates} (--time-limit); run again to continue")
+    if update < num_updates:
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue")
         return None
     if args.eval_episodes <= 0:
         return None

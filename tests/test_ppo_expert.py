@@ -231,8 +231,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     checkpoints, metrics, TensorBoard events and eval.json; the same run with the sum reward reuses its
     programs; rerun with a larger budget, the script resumes from the last checkpoint and continues the step
     count; a new run fine-tunes from it; a student-observation run refuses to. Two MJX programs are compiled (the
-    update chunk and the evaluation step); the resume and the fine-tuning find the chunk in the persistent
-    compilation cache."""
+    update chunk and the evaluation step); the other runs, whatever their step budgets, reuse them."""
     data = dataset.load(clustered_data)
     cluster0 = np.flatnonzero(data.goals["object_id"] < 2)
     out = tmp_path / "run"
@@ -280,7 +279,9 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
 
     # RESUME: same directory, budget for four updates but a time limit that one chunk exceeds: the third
     # continues from checkpoint 2, is checkpointed, and the run stops there without evaluating
+    capsys.readouterr()
     assert PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=2, time_limit=1e-6)) is None
+    assert "the update chunk is an earlier run's" in capsys.readouterr().out  # another budget, same program
     rows = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
     assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64), (3, 96)]
     assert (out / "checkpoints" / "3").is_dir()
@@ -341,7 +342,8 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
     mesh = PE.data_mesh()
     args = _tiny_args(clustered_data, "unused")
     key = PE.program_key(args, base, mesh)
-    assert PE.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum"), other, mesh) == key
+    assert PE.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum", total_timesteps=999), other,
+                          mesh) == key
     assert PE.program_key(dataclasses.replace(args, hidden_sizes=(16,)), base, mesh) != key
 
 
