@@ -319,7 +319,7 @@ class Trainer(NamedTuple):
     init: Callable[..., Runner]  # (key, pool=env.goal_pool, settings=env.settings) -> Runner; jitted
     update_chunk: Callable[[Runner], tuple[Runner, dict]]  # K updates; metrics stacked (K,); jitted
     train: Callable[..., tuple[Runner, dict]]  # (key, pool, settings as init's): init and every update; jitted
-    num_updates: int  # updates the whole run takes (ceil(total_timesteps / steps_per_update))
+    num_updates: int  # updates the whole run takes (count_updates)
     steps_per_update: int  # env steps per update, all devices (num_envs * num_steps)
     obs_dim: int
     action_dim: int
@@ -429,6 +429,11 @@ def data_mesh(devices=None) -> Mesh:
 # TRAINING
 
 
+def count_updates(args: Args) -> int:
+    """PPO updates a run of args.total_timesteps takes: ceil(total_timesteps / (num_envs * num_steps)), at least 1."""
+    return max(1, -(-args.total_timesteps // (args.num_envs * args.num_steps)))
+
+
 def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
     """The PPO training functions for `env`, data parallel over `mesh` (default: every device).
 
@@ -452,7 +457,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         raise UsageError(f"each device's rollout of {batch_per_device} steps ({envs_per_device} envs x "
                          f"{args.num_steps} steps) does not split into {args.num_minibatches} minibatches")
     steps_per_update = args.num_envs * args.num_steps
-    num_updates = max(1, -(-args.total_timesteps // steps_per_update))
+    num_updates = count_updates(args)
     action_dim = getattr(env, "action_dim", E.ACTION_DIM)
     obs_dim = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[args.obs].shape[-1]
     actor = Actor(action_dim, tuple(args.hidden_sizes), args.init_std)
@@ -1034,7 +1039,7 @@ def main(args: Args) -> dict | None:
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     programs = program_key(args, env, mesh)
     trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
-    num_updates = max(1, -(-args.total_timesteps // trainer.steps_per_update))  # trainer's may be another run's
+    num_updates = count_updates(args)  # trainer.num_updates may be another run's
 
     # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
     resume = latest_checkpoint(ckpt_dir)

@@ -216,7 +216,7 @@ def report_progress(kind: str, report: dict) -> int:
 def planned_progress(kind: str, a) -> int:
     """report_progress of a run trained to the end of the plan."""
     if kind == "ppo":
-        return max(1, -(-a.total_timesteps // (a.num_envs * a.num_steps)))
+        return PE.count_updates(a)
     return a.iterations if kind == "dagger" else a.train_steps
 
 
