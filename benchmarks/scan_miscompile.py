@@ -69,5 +69,5 @@ if __name__ == "__main__":
     E.enable_compilation_cache()
     try:
         main(cli_args)
-    except PE.UsageError as e:
+    except (PE.UsageError, PE.dataset.DatasetError) as e:
         raise SystemExit(f"scan_miscompile.py: {e}") from None
