@@ -156,8 +156,10 @@ class Args:
     """Entropy bonus coefficient (the notes name none; the state-independent std is learnt freely)."""
     max_grad_norm: float = 1.0
     """Gradients are clipped to this global norm."""
-    clip_value_loss: bool = True
-    """Clip the value update to +-clip_eps around the rollout's value (rsl_rl's default)."""
+    clip_value_loss: bool = False
+    """Clip the value update to +-clip_eps around the rollout's value. Off as in the authors' PPO
+    (use_clipped_value_loss defaults to False there): returns here are unnormalised, O(100-1000), and a
+    clip of 0.2 reward units lets the critic move only 0.2 per update."""
     hidden_sizes: tuple[int, ...] = (512, 256, 256)
     """Hidden layers of the actor and of the critic (separate networks, ELU)."""
     init_std: float = 0.8
@@ -389,9 +391,11 @@ def ppo_loss_terms(log_prob, old_log_prob, advantage, value, old_value, target, 
 
 
 def adapt_learning_rate(lr, kl, target_kl: float):
-    """rl_games / legged_gym's adaptive schedule: lr / 1.5 if kl > 2 target, lr * 1.5 if kl < target / 2,
-    kept within [1e-5, 1e-2]."""
-    lr = jnp.where(kl > 2 * target_kl, lr / LR_FACTOR, jnp.where(kl < target_kl / 2, lr * LR_FACTOR, lr))
+    """rl_games / legged_gym's adaptive schedule: lr / 1.5 if kl > 2 target, lr * 1.5 if 0 < kl < target / 2,
+    kept within [1e-5, 1e-2]. A KL of exactly 0 (the first minibatch of an update, taken before any step) leaves
+    the rate alone, as in the authors' PPO."""
+    lr = jnp.where(kl > 2 * target_kl, lr / LR_FACTOR,
+                   jnp.where((kl < target_kl / 2) & (kl > 0), lr * LR_FACTOR, lr))
     return jnp.clip(lr, LR_MIN, LR_MAX)
 
 

@@ -102,7 +102,8 @@ def test_adaptive_learning_rate():
     assert math.isclose(lr(3e-4, 0.001), 4.5e-4, rel_tol=1e-5)  # kl < target / 2: * 1.5
     assert math.isclose(lr(3e-4, 0.016), 3e-4, rel_tol=1e-5)  # in between: kept
     assert math.isclose(lr(1.2e-5, 1.0), 1e-5, rel_tol=1e-5)  # clamped below
-    assert math.isclose(lr(9e-3, 0.0), 1e-2, rel_tol=1e-5)  # and above
+    assert math.isclose(lr(9e-3, 0.001), 1e-2, rel_tol=1e-5)  # and above
+    assert math.isclose(lr(3e-4, 0.0), 3e-4, rel_tol=1e-5)  # no KL measured yet: kept
 
 
 def test_normalizer_matches_numpy_over_batches():
