@@ -292,6 +292,11 @@ def quat_conj(q):
     return q * jnp.array([1.0, -1.0, -1.0, -1.0])
 
 
+def quat_canonical(q):
+    """q with w >= 0: q and -q are one rotation, and a network that sees both must learn the pair."""
+    return jnp.where(q[..., :1] < 0, -q, q)
+
+
 def quat_to_mat(q):
     w, x, y, z = jnp.moveaxis(q, -1, 0)
     return jnp.stack([
@@ -663,14 +668,17 @@ class PregraspEnv:
         obj_ang = quat_to_mat(obj_quat) @ data.qvel[self._obj_dof + 3:self._obj_dof + 6]  # body -> world
         bbox = t.bbox[obj].reshape(6)
         goal_pos, goal_quat, goal_joints = self._goal(goal)
+        # every observed quaternion with w >= 0 (not in the paper: one input per rotation, not two)
+        seen_quat_palm = quat_canonical(seen_quat_palm)
+        q_base, q_tip, q_seen, q_goal = (quat_canonical(q) for q in (base_quat, tip_quat, seen_quat, goal_quat))
+        q_diff = quat_canonical(quat_mul(seen_quat_palm, quat_conj(goal_quat)))
         teacher = jnp.concatenate([
-            base_pos, base_quat, arm_q, arm_v, hand_q, hand_v,
-            tip_pos.reshape(-1), tip_quat.reshape(-1), tip_lin.reshape(-1), tip_ang.reshape(-1),
-            seen_pos, seen_quat, seen_pos_palm, seen_quat_palm, obj_lin, obj_ang, bbox,
-            goal_pos, goal_pos - seen_pos_palm, goal_quat, quat_mul(seen_quat_palm, quat_conj(goal_quat)),
-            goal_joints, goal_joints - finger_q])
-        student = jnp.concatenate([base_pos, base_quat, arm_q, hand_q, seen_pos_palm, seen_quat_palm,
-                                   goal_pos, goal_quat, goal_joints])
+            base_pos, q_base, arm_q, arm_v, hand_q, hand_v,
+            tip_pos.reshape(-1), q_tip.reshape(-1), tip_lin.reshape(-1), tip_ang.reshape(-1),
+            seen_pos, q_seen, seen_pos_palm, seen_quat_palm, obj_lin, obj_ang, bbox,
+            goal_pos, goal_pos - seen_pos_palm, q_goal, q_diff, goal_joints, goal_joints - finger_q])
+        student = jnp.concatenate([base_pos, q_base, arm_q, hand_q, seen_pos_palm, seen_quat_palm,
+                                   goal_pos, q_goal, goal_joints])
         obs = {"teacher": jnp.clip(teacher, -OBS_CLIP, OBS_CLIP), "student": jnp.clip(student, -OBS_CLIP, OBS_CLIP),
                "bbox": bbox}
         if cfg.point_cloud:

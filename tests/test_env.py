@@ -40,6 +40,8 @@ def test_reset_step_shapes_and_finite(fns):
     np.testing.assert_allclose(s[:, :13], t[:, :13])  # base pos, base quat, arm joints
     np.testing.assert_allclose(s[:, 13:37], t[:, 19:43])  # hand joints
     np.testing.assert_allclose(s[:, -18:], t[:, -36:-18])  # goal finger joints
+    # observed quaternions have w >= 0 (student: base, object w.r.t. palm, goal; teacher: the fingertips too)
+    assert np.all(s[:, [3, 40, 47]] >= 0) and np.all(t[:, 3] >= 0) and np.all(t[:, 82:102:4] >= 0)
 
 
 def test_objects_differ_per_env_and_come_to_rest(env, fns):
@@ -125,6 +127,8 @@ def test_distances_and_success_match_numpy():
     assert ok.any() and not ok.all()
     # the orientation distance ignores the quaternion's sign (q and -q are one rotation)
     np.testing.assert_allclose(np.asarray(E.orientation_distance(q1, -q1)), 0.0, atol=2e-3)
+    c = np.asarray(E.quat_canonical(q1))
+    assert np.all(c[:, 0] >= 0) and np.allclose(np.abs(np.sum(c * q1, axis=1)), 1.0, atol=1e-6)
 
 
 def test_nan_state_is_reset_and_counted(fns):
