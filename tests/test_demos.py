@@ -285,7 +285,8 @@ def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path):
     assert np.all(np.isfinite(demos.actions)) and np.all(np.abs(demos.actions) <= 1.0)
     goals = demos.traj_goal
     g = data.goals
-    expected_goal = np.concatenate([g["obj_pos"][goals], g["obj_quat"][goals], g["finger_joints"][goals]], axis=1)
+    quat = np.asarray(E.quat_canonical(g["obj_quat"][goals]))  # observed with w >= 0
+    expected_goal = np.concatenate([g["obj_pos"][goals], quat, g["finger_joints"][goals]], axis=1)
     np.testing.assert_allclose(demos.obs["student"][:, -25:], expected_goal, atol=1e-5)
     bbox = np.stack([data.objects[o].bbox.reshape(6) for o in g["object_id"][goals]])
     np.testing.assert_allclose(demos.obs["bbox"], bbox, atol=1e-6)
