@@ -627,14 +627,7 @@ def plot_latents(path: pathlib.Path, latents: np.ndarray, ids: np.ndarray, train
 # MAIN
 
 
-def load_data(spec: str) -> tuple[dataset.Dataset, str]:
-    """The data set named by --data, and the name runs are filed under (the preset, or the directory's)."""
-    if spec in build.PRESETS:
-        return build.ensure(spec), spec
-    path = pathlib.Path(spec)
-    if not path.is_dir():
-        raise UsageError(f"--data {spec!r} is neither a preset ({', '.join(build.PRESETS)}) nor a directory")
-    return dataset.load(path), path.resolve().name
+load_data = build.load  # --data -> (data set, the name runs are filed under); a preset is built if missing
 
 
 def _existing_source(root: pathlib.Path) -> str | None:

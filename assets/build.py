@@ -151,6 +151,17 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
     return root
 
 
+def load(spec: str) -> tuple[dataset.Dataset, str]:
+    """The data set a --data argument names, a preset (built if missing) or a directory; and the name runs on it
+    are filed under (the preset's, or the directory's)."""
+    if spec in PRESETS:
+        return ensure(spec), spec
+    path = pathlib.Path(spec)
+    if not path.is_dir():
+        raise dataset.DatasetError(f"--data {spec!r} is neither a preset ({', '.join(PRESETS)}) nor a directory")
+    return dataset.load(path), path.resolve().name
+
+
 def ensure(preset: str = "default", root: str | os.PathLike | None = None) -> dataset.Dataset:
     """Loads a preset's data set, building it first if it is missing (the main job's default data)."""
     path = pathlib.Path(root) if root is not None else default_root(preset)

@@ -146,12 +146,7 @@ class Args:
 
 
 def main(args: Args) -> dict:
-    if args.data in build.PRESETS:
-        data = build.ensure(args.data)
-    elif pathlib.Path(args.data).is_dir():
-        data = dataset.load(args.data)
-    else:
-        raise SystemExit(f"--data {args.data!r} is neither a preset ({', '.join(build.PRESETS)}) nor a directory")
+    data, _ = build.load(args.data)
     rep = report(data, dataset_reach(data))
     print(f"{rep['num_goals']} goals; reachable with the object at rest on the table: {100 * rep['reachable']:.1f}% "
           + ", ".join(f"({s} {100 * v:.1f}%)" for s, v in rep["reachable_by_split"].items()))
@@ -172,4 +167,7 @@ def main(args: Args) -> dict:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    try:
+        main(tyro.cli(Args))
+    except dataset.DatasetError as e:
+        raise SystemExit(str(e)) from None

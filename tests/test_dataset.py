@@ -123,3 +123,10 @@ def test_interrupted_write_leaves_nothing(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="No space"):
         dataset.write_npz(target, {"a": np.zeros(3)})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_data_argument_names_a_preset_or_a_directory(tiny_data, tmp_path):
+    data, name = build.load(str(tiny_data.root))
+    assert data.num_goals == tiny_data.num_goals and name == tiny_data.root.resolve().name
+    with pytest.raises(dataset.DatasetError, match="neither a preset .* nor a directory"):
+        build.load(str(tmp_path / "nowhere"))
