@@ -92,10 +92,11 @@ class GoalReach:
 
 def goal_reach(points, hand_points, obj_pos, obj_quat, poses: RestingPoses | None = None) -> GoalReach:
     """Whether one goal can be met with its object resting on the table (module docstring)."""
+    points = np.asarray(points, np.float64)
     poses = resting_poses(points) if poses is None else poses
     hand = hand_in_object_frame(hand_points, obj_pos, obj_quat)
-    c = clearances(np.asarray(points, np.float64), hand, poses.rotations)
-    nominal = float(clearances(np.asarray(points, np.float64), hand, np.eye(3)[None])[0])
+    c = clearances(points, hand, poses.rotations)
+    nominal = float(clearances(points, hand, np.eye(3)[None])[0])
     return GoalReach(best=float(c.max()), nominal=nominal,
                      reachable_probability=float(poses.probability[c >= -TOLERANCE].sum()))
 
