@@ -198,7 +198,8 @@ def mish(x):
 
 class DecoderLayer(nn.Module):
     """PyTorch's TransformerDecoderLayer as Chi uses it: norm first, GELU feed-forward of 4 x width, dropout on
-    the attention weights, on each residual branch and inside the feed-forward."""
+    the attention weights (a mask per sample and head, as PyTorch draws it), on each residual branch and inside
+    the feed-forward."""
 
     n_emb: int
     n_head: int
@@ -208,7 +209,8 @@ class DecoderLayer(nn.Module):
     def __call__(self, x, memory, self_mask, cross_mask, deterministic: bool):
         def attention(q, kv, mask):
             return nn.MultiHeadDotProductAttention(num_heads=self.n_head, qkv_features=self.n_emb,
-                                                   dropout_rate=self.dropout, kernel_init=DENSE_INIT)(
+                                                   dropout_rate=self.dropout, broadcast_dropout=False,
+                                                   kernel_init=DENSE_INIT)(
                 q, kv, mask=mask, deterministic=deterministic)
 
         drop = lambda y: nn.Dropout(self.dropout)(y, deterministic=deterministic)  # noqa: E731
@@ -630,6 +632,24 @@ def demo_arrays(demos: D.Demos, geometry: str) -> tuple[dict, np.ndarray, np.nda
     return feats, np.asarray(demos.actions[steps], np.float32), start, np.asarray(demos.traj_len)
 
 
+SCHEDULE_FIELDS = ("learning_rate", "warmup_steps", "train_steps")
+
+
+def schedule_check(args) -> dict:
+    """The learning-rate schedule's settings, which a resumed run must share (another --train-steps would move
+    the cosine decay under the steps already taken)."""
+    return {k: getattr(args, k) for k in SCHEDULE_FIELDS}
+
+
+def check_resumable(ckpt_dir, meta: dict, check: dict) -> None:
+    """A resumed run must match its checkpoint's settings; one sentence names the first that differs. The
+    schedule's settings are compared where the checkpoint records them (older checkpoints do not)."""
+    for k, v in check.items():
+        if meta.get(k, v if k in SCHEDULE_FIELDS else None) != v:
+            raise UsageError(f"{ckpt_dir} was trained with {k} = {meta.get(k)!r}, this run has {v!r}; "
+                             "pass the same options or another --out-dir")
+
+
 def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
     Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
@@ -653,14 +673,12 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     check = {"demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
              "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
              **{k: getattr(args, k) for k in ("obs_steps", "horizon", "n_layer", "n_head", "n_emb",
-                                              "num_train_timesteps", "point_features", "pad")}}
+                                              "num_train_timesteps", "point_features", "pad")},
+             **schedule_check(args)}
     state = trainer.init(jax.random.PRNGKey(args.seed), norm)
     resume = PE.latest_checkpoint(ckpt_dir)
     if resume is not None:
-        for k, v in check.items():
-            if resume[1].get(k) != v:
-                raise UsageError(f"{ckpt_dir} was trained with {k} = {resume[1].get(k)!r}, this run has {v!r}; "
-                                 "pass the same options or another --out-dir")
+        check_resumable(ckpt_dir, resume[1], check)
         state = PE.restore_checkpoint(ckpt_dir, resume[0], state)
         print(f"resuming from step {int(state.step)}")
     step = int(state.step)

@@ -270,14 +270,11 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
     check = {"model": "bc", "demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
              "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
              "hidden_sizes": list(args.hidden_sizes),
-             **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}}
+             **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}, **S.schedule_check(args)}
     state = trainer.init(jax.random.PRNGKey(args.seed), norm)
     resume = PE.latest_checkpoint(ckpt_dir)
     if resume is not None:
-        for k, v in check.items():
-            if resume[1].get(k) != v:
-                raise UsageError(f"{ckpt_dir} was trained with {k} = {resume[1].get(k)!r}, this run has {v!r}; "
-                                 "pass the same options or another --out-dir")
+        S.check_resumable(ckpt_dir, resume[1], check)
         state = PE.restore_checkpoint(ckpt_dir, resume[0], state)
         print(f"resuming from step {int(state.step)}")
     step = int(state.step)
