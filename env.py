@@ -49,7 +49,11 @@ from assets import scene
 from assets.objects import UNUSED_SIZE, ObjectGeometry
 
 ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (PAPER_NOTES.md "Action")
-TEACHER_OBS_DIM = 208
+# The paper's 208-D teacher vector, then the 20 hand actuators' targets (scaled to [-1, 1] by their ranges). Not in
+# the paper: its PhysX hand drives (stiffness 30) keep each joint near its target, where the ShadowHand model's
+# servos (kp 1, under 1 N m) leave a gap of about 0.4 rad (L2, median over the goals' hold targets), larger than
+# the 0.2 rad success threshold, that the policy would otherwise not see: the targets are relative.
+TEACHER_OBS_DIM = 208 + 20
 STUDENT_OBS_DIM = 69
 NUM_FINGER_JOINTS = len(scene.FINGER_JOINTS)  # 18
 
@@ -637,7 +641,7 @@ class PregraspEnv:
         return (pos - palm_pos) @ rot, quat_mul(quat_conj(palm_quat), quat)
 
     def _observe(self, data, info, key):
-        """Teacher (208), student (69) and geometry observations; and the true object pose in the palm frame
+        """Teacher (228), student (69) and geometry observations; and the true object pose in the palm frame
         with the finger joints, for distances."""
         cfg, t = self.config, self.tasks
         obj, goal = info["object"], info["goal"]
@@ -665,7 +669,8 @@ class PregraspEnv:
         tip_lin = cvel[:, 3:] + jnp.cross(cvel[:, :3], offset)
         tip_ang = cvel[:, :3]
         obj_lin = data.qvel[self._obj_dof:self._obj_dof + 3]
-        obj_ang = quat_to_mat(obj_quat) @ data.qvel[self._obj_dof + 3:self._obj_dof + 6]  # body -> world
+        # body -> world; scaled like the joint velocities (the authors' code tags it a velocity, not the linear one)
+        obj_ang = VELOCITY_SCALE * quat_to_mat(obj_quat) @ data.qvel[self._obj_dof + 3:self._obj_dof + 6]
         bbox = t.bbox[obj].reshape(6)
         goal_pos, goal_quat, goal_joints = self._goal(goal)
         # every observed quaternion with w >= 0 (not in the paper: one input per rotation, not two)
@@ -676,7 +681,8 @@ class PregraspEnv:
             base_pos, q_base, arm_q, arm_v, hand_q, hand_v,
             tip_pos.reshape(-1), q_tip.reshape(-1), tip_lin.reshape(-1), tip_ang.reshape(-1),
             seen_pos, q_seen, seen_pos_palm, seen_quat_palm, obj_lin, obj_ang, bbox,
-            goal_pos, goal_pos - seen_pos_palm, q_goal, q_diff, goal_joints, goal_joints - finger_q])
+            goal_pos, goal_pos - seen_pos_palm, q_goal, q_diff, goal_joints, goal_joints - finger_q,
+            2 * (info["hand_target"] - self._ctrl_lo) / (self._ctrl_hi - self._ctrl_lo) - 1])
         student = jnp.concatenate([base_pos, q_base, arm_q, hand_q, seen_pos_palm, seen_quat_palm,
                                    goal_pos, q_goal, goal_joints])
         obs = {"teacher": jnp.clip(teacher, -OBS_CLIP, OBS_CLIP), "student": jnp.clip(student, -OBS_CLIP, OBS_CLIP),

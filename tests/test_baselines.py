@@ -53,7 +53,7 @@ def toy_teacher(student_obs):
 
 
 def fake_expert(experts_dir, cluster: str, seed: int = 0):
-    """An untrained 208-D teacher expert where demos.expert_jobs looks for cluster `cluster`'s (test_demos.py's)."""
+    """An untrained teacher expert where demos.expert_jobs looks for cluster `cluster`'s (test_demos.py's)."""
     args = PE.Args(cluster=cluster, hidden_sizes=(32, 32), seed=seed)
     run = experts_dir / PE.default_out_dir(args, "tiny").name
     run.mkdir(parents=True)

@@ -247,7 +247,7 @@ def clustered_data(tiny_data, tmp_path_factory) -> pathlib.Path:
 
 
 def fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> pathlib.Path:
-    """An untrained 208-D teacher expert where demos.py looks for cluster `cluster`'s, saved as ppo_expert.main
+    """An untrained teacher-observation expert where demos.py looks for cluster `cluster`'s, saved as ppo_expert.main
     saves one."""
     args = PE.Args(cluster=cluster, hidden_sizes=(32, 32), seed=seed)
     run = experts_dir / PE.default_out_dir(args, "tiny").name

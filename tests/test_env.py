@@ -23,7 +23,7 @@ def _zeros():
     return jnp.zeros((BATCH, E.ACTION_DIM))
 
 
-def test_reset_step_shapes_and_finite(fns):
+def test_reset_step_shapes_and_finite(env, fns):
     state = fns["reset"](_keys(0))
     assert state.obs["teacher"].shape == (BATCH, E.TEACHER_OBS_DIM)
     assert state.obs["student"].shape == (BATCH, E.STUDENT_OBS_DIM)
@@ -39,7 +39,11 @@ def test_reset_step_shapes_and_finite(fns):
     t, s = np.asarray(state.obs["teacher"]), np.asarray(state.obs["student"])
     np.testing.assert_allclose(s[:, :13], t[:, :13])  # base pos, base quat, arm joints
     np.testing.assert_allclose(s[:, 13:37], t[:, 19:43])  # hand joints
-    np.testing.assert_allclose(s[:, -18:], t[:, -36:-18])  # goal finger joints
+    np.testing.assert_allclose(s[:, -18:], t[:, 172:190])  # goal finger joints
+    # after the paper's 208: the hand actuators' targets, scaled to [-1, 1] by the actuators' ranges
+    lo, hi = (np.asarray(r) for r in env.mj_model.actuator_ctrlrange[6:].T)
+    np.testing.assert_allclose(t[:, 208:], 2 * (np.asarray(state.info["hand_target"]) - lo) / (hi - lo) - 1,
+                               rtol=1e-5, atol=1e-6)
     # observed quaternions have w >= 0 (student: base, object w.r.t. palm, goal; teacher: the fingertips too)
     assert np.all(s[:, [3, 40, 47]] >= 0) and np.all(t[:, 3] >= 0) and np.all(t[:, 82:102:4] >= 0)
 
