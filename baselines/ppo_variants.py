@@ -22,8 +22,8 @@ Table I's sub rule (the paper says only "five clusters with varying learning dif
 the issue suggests): each cluster's difficulty is Ours-SE's success on its training goals (the mean of the
 per-goal successes in the SE run's eval.json "train" entries, grouped by the data set's clusters.npz); the K
 clusters with at least one evaluated goal are ranked by it, ascending, ties by cluster id; the five picked are those
-at ranks round_half_up(q (K - 1)) for q = 0.1, 0.3, 0.5, 0.7, 0.9 (the 10th ... 90th percentiles by the
-nearest-rank rule: for K = 20, ranks 2, 6, 10, 13, 17), hardest first.
+at ranks round_half_up(q (K - 1)) for q = 0.1, 0.3, 0.5, 0.7, 0.9 (the 10th ... 90th percentiles: the index
+of linear interpolation, rounded half up; for K = 20, ranks 2, 6, 10, 13, 17), hardest first.
 
 Out dirs: ppo_expert's defaults, except Ours-MoEF (sub), whose experts would share theirs with Ours-MoEF's
 (`...-c3-mutual-teacher-s0-ft`, whatever they were fine-tuned from, and a rerun resumes the other's checkpoint):
