@@ -144,8 +144,9 @@ class UsageError(ValueError):
 
 def pairwise_sq_dists(a, b):
     """Squared distances (..., P, Q) between a (..., P, 3) and b (..., Q, 3), as |a|^2 - 2 a.b + |b|^2 (one
-    matmul instead of a (P, Q, 3) difference); clamped at 0 against rounding."""
-    cross = jnp.einsum("...pd,...qd->...pq", a, b)
+    matmul instead of a (P, Q, 3) difference); clamped at 0 against rounding. The matmul runs at full float32
+    precision: the TF32 that GPUs use by default keeps about 3 digits of |a|^2, too few for a ball's edge."""
+    cross = jnp.einsum("...pd,...qd->...pq", a, b, precision=lax.Precision.HIGHEST)
     d2 = jnp.sum(a**2, -1)[..., :, None] - 2.0 * cross + jnp.sum(b**2, -1)[..., None, :]
     return jnp.maximum(d2, 0.0)
 
@@ -196,8 +197,9 @@ def pointnet2_grouping(points) -> tuple[Grouping, ...]:
 
 def chamfer_distance(a, b, chunk: int = CHAMFER_CHUNK):
     """Chamfer distance (B,) between clouds a (B, P, 3) and b (B, Q, 3): the mean over a's points of the
-    squared distance to the nearest point of b, plus the same from b to a (UniDexGrasp++'s definition,
-    PAPER_NOTES.md "Clustering"; pytorch3d's chamfer_distance with mean reductions).
+    squared distance to the nearest point of b, plus the same from b to a (pytorch3d's chamfer_distance with
+    mean reductions; UniDexGrasp++'s, PAPER_NOTES.md "Clustering", sums over the points instead: with 1024 points
+    each way, a constant factor).
 
     The (B, P, Q) squared distances are made in blocks of `chunk` of a's points (`lax.map`); each block gives
     its rows' minima and its share of the column minima, and is recomputed in the backward pass
