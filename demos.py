@@ -655,6 +655,13 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
             raise UsageError(f"{what} ({run} holds no checkpoint); train it with `python ppo_expert.py "
                              f"--data {data_name} --cluster {cluster} --seed {expert_seed}`"
                              + ("" if cluster == "all" else " or collect with --experts single"))
+        config = run / "config.json"
+        trained = json.loads(config.read_text()).get("train_goals") if config.exists() else None
+        if trained is not None and sorted(trained) != goals.tolist():
+            whose = "the data set" if cluster == "all" else f"cluster {cluster}"
+            raise UsageError(f"{run} was trained on other goals than the training goals of {whose} in {data.root} "
+                             f"(rebuilt or clustered again since); move it away and train it again with `python "
+                             f"ppo_expert.py --data {data_name} --cluster {cluster} --seed {expert_seed}`")
         jobs.append((f"c{cluster}", goals, run))
     return jobs
 

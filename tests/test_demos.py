@@ -304,6 +304,13 @@ def test_main_bad_input(clustered_data, tiny_data, tmp_path):
     with pytest.raises(PE.UsageError, match="no clusters.npz: run `python cluster_ae.py` first, or collect from the "
                                             "single expert with --experts single"):
         D.main(tiny_args(tiny_data.root, tmp_path))
+    # an expert trained on other goals than its cluster's (the data set was clustered again since)
+    stale = fake_expert(tmp_path / "stale", "all")
+    dataset.write_json(stale / "config.json", {**json.loads((stale / "config.json").read_text()), "train_goals": [0]})
+    with pytest.raises(PE.UsageError, match=r"tiny-call-mutual-teacher-s0 was trained on other goals than the training "
+                                            r"goals of the data set in .*; move it away and train it again with"):
+        D.main(dataclasses.replace(tiny_args(clustered_data, tmp_path), experts="single",
+                                   experts_dir=str(tmp_path / "stale")))
     (tmp_path / "demos").mkdir()
     (tmp_path / "demos" / "collection.json").write_text(json.dumps({"data_root": "/elsewhere"}))
     with pytest.raises(PE.UsageError, match="holds demonstrations of the data set /elsewhere, not"):
