@@ -483,7 +483,10 @@ def main(args: Args) -> dict | None:
                          f"env gives {obs_shapes[template.obs].shape[-1]}-D; retrain them with this version of env.py")
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
     settings = {"data_root": str(data.root.resolve()), "data_name": data_name, "experts_kind": args.experts,
-                "expert_dirs": {label: str(run_dir) for label, _, run_dir in found}, "obs_keys": ["student", "bbox"],
+                "expert_dirs": {label: str(run_dir) for label, _, run_dir in found},
+                # the experts' checkpoints: an expert trained further since would label the rest of the data
+                "expert_updates": {label: ex.step for (label, _, _), ex in zip(found, experts, strict=True)},
+                "obs_keys": ["student", "bbox"],
                 "expert_obs": template.obs, "episode_length": args.episode_length,
                 "success_scale": args.success_scale}
     jobs = [D.Job(label=label, params=(ex.actor_params, ex.obs_norm), goals=goals, source=str(run_dir))
