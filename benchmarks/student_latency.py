@@ -4,8 +4,8 @@ diffusion) and of the BC baseline, at several batch sizes, with freshly initiali
     python benchmarks/student_latency.py --batch 1 256 4096 --sampler ddpm ddim
 
 Each row (appended to results/student_latency.jsonl with the card, date and command) gives the median
-milliseconds per call after warm-up, and actions per second (batch / latency). The paper runs the student at
-the control rate, 60 Hz: one call per control step must take well under 16.7 ms at batch 1.
+milliseconds per call after warm-up, and actions per second (batch / latency). The student acts at the env's
+control rate, 30 Hz (the authors' code): one call per control step must take well under 33 ms at batch 1.
 """
 
 from __future__ import annotations
