@@ -234,6 +234,12 @@ def main(args: Args) -> dict:
             print("Table I's sub clusters (10/30/50/70/90th percentile): " + ", ".join(
                 f"c{c} ({success[c]:.3f})" for c in clusters))
     runs = plan(args, clusters)
+    if args.variant in ("moef", "moef-sub") and not args.init_from and not args.dry_run:
+        source = pathlib.Path(runs[0].init_from)  # SE, or SE (sub): fine-tuning starts from its final weights
+        if not (source / "eval.json").exists():
+            se = args.variant.replace("moef", "se")
+            raise UsageError(f"{source} has not finished (no eval.json): train and evaluate it first (--variant {se}), "
+                             "or pass --init-from to fine-tune from it as it stands")
     commands = [command_line(a) for a in runs]
     for c in commands:
         print(c)

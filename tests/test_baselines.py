@@ -456,3 +456,10 @@ def test_ppo_variants_main_reads_the_se_evaluation_and_runs_ppo_expert(tiny_data
     assert all(a.data == str(root) and a.reward == "mutual" for a in calls)
     with pytest.raises(PE.UsageError, match="no .*eval.json: train and evaluate Ours-SE first"):
         PV.main(PV.Args(variant="se-sub", data=str(root), se_run=str(tmp_path / "nothing")))
+    # MoEF fine-tunes from the finished SE only, unless --init-from names a checkpoint to take as it is
+    with pytest.raises(PE.UsageError, match=r"nothing has not finished \(no eval.json\): train and evaluate it first "
+                                            r"\(--variant se\), or pass --init-from"):
+        PV.main(PV.Args(variant="moef", cluster="1", data=str(root), se_run=str(tmp_path / "nothing")))
+    calls.clear()
+    PV.main(PV.Args(variant="moef", cluster="1", data=str(root), init_from=str(tmp_path / "nothing")))
+    assert [(a.cluster, a.init_from) for a in calls] == [("1", str(tmp_path / "nothing"))]
