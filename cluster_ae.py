@@ -94,7 +94,7 @@ class Args:
     """Size of the latent code that is clustered (UniDexGrasp++: 128)."""
     epochs: int = 100
     """Passes over the training goals (neither paper gives a number). On the default data set an epoch takes
-    about 20 s on 2 CPU cores (results/cluster_ae_default.md: 10 epochs)."""
+    about 10 s on 2 CPU cores (results/cluster_ae_default.md: 8-17 s over 10 epochs)."""
     batch_size: int = 32
     """Clouds per gradient step (one epoch is ceil(G_train / batch) steps; the last batch is filled up with
     goals drawn again). 256 fits a GPU."""

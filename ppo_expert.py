@@ -12,8 +12,9 @@ experts"). Clusters come from `python cluster_ae.py`, which writes `clusters.npz
 (assets/dataset.py save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
 
 Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, e.g.
-`runs/experts/default-c3-mutual-teacher-s0`; a cluster list is written `c1-4-7`, `--objects N` appends
-`-o{N}` and `--init-from` appends `-ft`; later stages find experts by this name):
+`runs/experts/default-c3-mutual-teacher-s0`; a cluster list is written `c1-4-7`, `--goals 3,5` gives `g3-5` in
+place of the cluster, `--objects N` appends `-o{N}` and `--init-from` appends `-ft`; later stages find experts
+by this name):
 
     config.json     every argument, the goals and objects trained on, the devices
     checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
