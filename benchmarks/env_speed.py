@@ -13,13 +13,14 @@ import datetime
 import json
 import sys
 import time
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import tyro
-from record import append_rows  # benchmarks/record.py, beside this script
+from record import append_rows, set_matmul_precision  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build, objects
@@ -39,6 +40,8 @@ class Args:
     """Physics steps per control step."""
     out: str = "results/env_speed.jsonl"
     """Where rows are appended ('' to skip)."""
+    matmul_precision: Literal["default", "highest"] = "default"
+    """jax's float32 matmul precision: default (TF32 on recent NVIDIA GPUs, full float32 on a CPU) or highest."""
     cone: str = "pyramidal"
     """Friction cone: pyramidal (the scene's) or elliptic (grasps hold better; 24x slower in MJX-JAX)."""
     data: str = "primitives"
@@ -47,6 +50,7 @@ class Args:
 
 
 def main(args: Args) -> None:
+    set_matmul_precision(args.matmul_precision)
     if args.data == "primitives":
         objs = objects.primitive_objects()
         g = len(objs)
@@ -81,7 +85,7 @@ def main(args: Args) -> None:
         jax.block_until_ready(state)
         elapsed = time.time() - t
         row = dict(benchmark="env_speed", batch=batch, impl=args.impl, substeps=args.substeps, cone=args.cone,
-                   data=args.data,
+                   data=args.data, matmul_precision=args.matmul_precision,
                    control_steps_per_s=round(batch * args.steps * args.repeats / elapsed),
                    warmup_s=round(compile_s, 1), finite=bool(jnp.all(jnp.isfinite(state.obs["teacher"]))),
                    nan_resets=int(state.info["nan_resets"].sum()), device=device.device_kind,

@@ -16,11 +16,12 @@ import datetime
 import json
 import sys
 import time
+from typing import Literal
 
 import jax
 import numpy as np
 import tyro
-from record import append_rows  # benchmarks/record.py, beside this script
+from record import append_rows, set_matmul_precision  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build
@@ -41,9 +42,12 @@ class Args:
     seed: int = 0
     out: str = "results/physics_stability.jsonl"
     """Where rows are appended ('' to skip)."""
+    matmul_precision: Literal["default", "highest"] = "default"
+    """jax's float32 matmul precision: default (TF32 on recent NVIDIA GPUs, full float32 on a CPU) or highest."""
 
 
 def main(args: Args) -> None:
+    set_matmul_precision(args.matmul_precision)
     preset = args.data if args.data in build.PRESETS else "default"
     tasks = E.tasks_from_dataset(build.ensure(preset, None if args.data in build.PRESETS else args.data))
     rows = []
@@ -64,7 +68,8 @@ def main(args: Args) -> None:
             falls += int(np.sum(np.asarray(state.metrics["fell"])))
         row = dict(benchmark="physics_stability", iterations=iterations, env_steps=args.batch * args.steps,
                    spinning_steps=spins, nonfinite_resets=nonfinite, falls=falls, spin_threshold=args.spin,
-                   data=args.data, wall_s=round(time.time() - t0, 1), device=jax.devices()[0].device_kind,
+                   data=args.data, matmul_precision=args.matmul_precision, wall_s=round(time.time() - t0, 1),
+                   device=jax.devices()[0].device_kind,
                    date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
         print(json.dumps(row), flush=True)
         rows.append(row)

@@ -14,3 +14,11 @@ def append_rows(out: str, rows: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("a") as f:
         f.write("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def set_matmul_precision(precision: str) -> None:
+    """Sets jax_default_matmul_precision for the physics' matmuls ("default" leaves jax's own choice)."""
+    if precision == "highest":
+        import jax
+
+        jax.config.update("jax_default_matmul_precision", "highest")
