@@ -532,7 +532,7 @@ class PregraspEnv:
         home.update(qpos=qpos, xpos=home["xpos"].at[b].set(qpos[self._obj_qpos:][:3]),
                     xquat=home["xquat"].at[b].set(quat))
         data = data.replace(**home)
-        obs, pose = self._observe(data, info, k_next)
+        obs, pose = self._observe(data, info, jax.random.fold_in(k_next, 1))  # noise key apart from the env's rng
         dist = distances(*pose, *self._goal(goal))
         info["final_obs"] = obs
         metrics = self._metrics(dist, jnp.zeros(()), jnp.zeros(6), jnp.zeros((), bool), jnp.zeros((), bool))
@@ -610,7 +610,7 @@ class PregraspEnv:
         hand_act = np.array([self.mj_model.actuator_trnid[i, 0] for i in range(6, self.mj_model.nu)])
         act_qpos = self.mj_model.jnt_qposadr[hand_act]
         info = dict(state.info, arm_target=qpos[:6], hand_target=qpos[act_qpos])
-        obs, pose = self._observe(data, info, info["rng"])
+        obs, pose = self._observe(data, info, jax.random.fold_in(info["rng"], 1))
         dist = distances(*pose, *self._goal(info["goal"]))
         metrics = dict(state.metrics, **{"dist/pos": dist[0], "dist/ori": dist[1], "dist/joint": dist[2]})
         return state.replace(data=data.replace(ctrl=jnp.concatenate([qpos[:6], qpos[act_qpos]])), obs=obs,
