@@ -296,6 +296,11 @@ def quat_conj(q):
     return q * jnp.array([1.0, -1.0, -1.0, -1.0])
 
 
+def to_unit_range(x, lo, hi):
+    """x scaled from [lo, hi] to [-1, 1] (joint positions and targets in the observations, authors' code)."""
+    return 2 * (x - lo) / (hi - lo) - 1
+
+
 def quat_canonical(q):
     """q with w >= 0: q and -q are one rotation, and a network that sees both must learn the pair."""
     return jnp.where(q[..., :1] < 0, -q, q)
@@ -656,8 +661,8 @@ class PregraspEnv:
         seen_pos_palm, seen_quat_palm = self.to_palm(data, seen_pos, seen_quat)
 
         base_pos, base_quat = data.site_xpos[self._base_site], data.xquat[self._base_body]
-        arm_q = 2 * (data.qpos[:6] - self._arm_lo) / (self._arm_hi - self._arm_lo) - 1
-        hand_q = 2 * (data.qpos[self._hand_qpos] - self._hand_lo) / (self._hand_hi - self._hand_lo) - 1
+        arm_q = to_unit_range(data.qpos[:6], self._arm_lo, self._arm_hi)
+        hand_q = to_unit_range(data.qpos[self._hand_qpos], self._hand_lo, self._hand_hi)
         arm_v = VELOCITY_SCALE * data.qvel[:6]
         hand_v = VELOCITY_SCALE * data.qvel[self._hand_dof]
         palm_pos, palm_quat = self.palm_pose(data)
@@ -682,7 +687,7 @@ class PregraspEnv:
             tip_pos.reshape(-1), q_tip.reshape(-1), tip_lin.reshape(-1), tip_ang.reshape(-1),
             seen_pos, q_seen, seen_pos_palm, seen_quat_palm, obj_lin, obj_ang, bbox,
             goal_pos, goal_pos - seen_pos_palm, q_goal, q_diff, goal_joints, goal_joints - finger_q,
-            2 * (info["hand_target"] - self._ctrl_lo) / (self._ctrl_hi - self._ctrl_lo) - 1])
+            to_unit_range(info["hand_target"], self._ctrl_lo, self._ctrl_hi)])
         student = jnp.concatenate([base_pos, q_base, arm_q, hand_q, seen_pos_palm, seen_quat_palm,
                                    goal_pos, q_goal, goal_joints])
         obs = {"teacher": jnp.clip(teacher, -OBS_CLIP, OBS_CLIP), "student": jnp.clip(student, -OBS_CLIP, OBS_CLIP),
