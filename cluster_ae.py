@@ -679,18 +679,22 @@ def main(args: Args) -> dict:
     k_init, k_train, k_kmeans = jax.random.split(key, 3)
     del key
     state = trainer.init(k_init)
-    # the goals the autoencoder is trained on: a rebuilt data set must not resume an old run
-    fingerprint = hashlib.sha256((data.root / "goals.npz").read_bytes()).hexdigest()[:16]
+    # the goals, object points and split the autoencoder is trained on: a rebuilt data set must not resume an old run
+    digest = hashlib.sha256()
+    for name in ("goals.npz", "objects.npz", "objects.json"):
+        digest.update((data.root / name).read_bytes())
+    fingerprint = digest.hexdigest()[:16]
     meta = {"encoder": args.encoder, "latent_dim": args.latent_dim, "num_points": int(clouds.shape[1]),
-            "goals_sha256": fingerprint}
+            "data_sha256": fingerprint}
     mgr = ocp.CheckpointManager((out_dir / "checkpoints").resolve(),
                                 options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep, create=True))
     latest = mgr.latest_step()
     if latest is not None:
         saved = dict(mgr.restore(latest, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
-        if saved.get("goals_sha256") != fingerprint:
-            raise UsageError(f"{out_dir / 'checkpoints'} holds an autoencoder trained on other goals than those of "
-                             f"{data.root} (the data set was rebuilt); remove {out_dir} or pass another --out-dir")
+        if saved.get("data_sha256") != fingerprint:
+            raise UsageError(f"{out_dir / 'checkpoints'} holds an autoencoder trained on other goals or objects "
+                             f"than those of {data.root} (the data set was rebuilt); remove {out_dir} or pass "
+                             "another --out-dir")
         if {k: saved.get(k) for k in meta} != meta:
             raise UsageError(f"{out_dir / 'checkpoints'} holds an autoencoder with {saved}, this run asks for {meta}; "
                              "pass the same --encoder and --latent-dim or another --out-dir")

@@ -289,9 +289,14 @@ def test_end_to_end_on_tiny(tiny_data, tmp_path, capsys):
     assert len(dataset.load_clusters(root)) == data.num_goals
     assert (shared.stat().st_mtime_ns if shared.exists() else None) == shared_before  # the fixture is untouched
 
-    # a rebuilt data set (other goals) does not resume the old autoencoder
+    # a rebuilt data set (other goals, or other objects or split) does not resume the old autoencoder
+    original = (root / "goals.npz").read_bytes()
     goals = dict(data.goals)
     goals["obj_pos"] = goals["obj_pos"] + np.float32(0.001)
     dataset.write_npz(root / "goals.npz", goals)
-    with pytest.raises(C.UsageError, match="other goals"):
+    with pytest.raises(C.UsageError, match="other goals or objects"):
+        C.main(dataclasses.replace(args, epochs=4))
+    (root / "goals.npz").write_bytes(original)
+    (root / "objects.json").write_text((root / "objects.json").read_text() + "\n")
+    with pytest.raises(C.UsageError, match="other goals or objects"):
         C.main(dataclasses.replace(args, epochs=4))
