@@ -64,3 +64,30 @@ def env(tasks):
 def fns(env):
     """Jitted, vmapped reset (keys, or keys and goals) and step of the session env."""
     return {"reset": jax.jit(jax.vmap(env.reset)), "step": jax.jit(jax.vmap(env.step))}
+
+
+def _fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> pathlib.Path:
+    """An untrained teacher-observation expert where demos.expert_jobs looks for cluster `cluster`'s (tiny data
+    set), saved as ppo_expert.main saves one: config.json and an update-1 checkpoint."""
+    import dataclasses
+
+    import orbax.checkpoint as ocp
+
+    import ppo_expert as PE
+
+    args = PE.Args(cluster=cluster, hidden_sizes=(32, 32), seed=seed)
+    run = experts_dir / PE.default_out_dir(args, "tiny").name
+    run.mkdir(parents=True)
+    dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args)})
+    state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))
+    with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
+        PE.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
+                                        "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": cluster})
+        mgr.wait_until_finished()
+    return run
+
+
+@pytest.fixture(scope="session")
+def fake_expert():
+    """_fake_expert(experts_dir, cluster, seed=0) -> its run directory (test_demos.py, test_baselines.py)."""
+    return _fake_expert

@@ -19,7 +19,6 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 import pytest
 import tyro
 
@@ -50,20 +49,6 @@ def toy_teacher(student_obs):
     target): what the expert saw at a stored step."""
     pos, target = student_obs[..., :2], student_obs[..., 2:4]
     return np.concatenate([pos, target, target - pos], axis=-1)
-
-
-def fake_expert(experts_dir, cluster: str, seed: int = 0):
-    """An untrained teacher expert where demos.expert_jobs looks for cluster `cluster`'s (test_demos.py's)."""
-    args = PE.Args(cluster=cluster, hidden_sizes=(32, 32), seed=seed)
-    run = experts_dir / PE.default_out_dir(args, "tiny").name
-    run.mkdir(parents=True)
-    dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args)})
-    state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))
-    with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
-        PE.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
-                                        "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": cluster})
-        mgr.wait_until_finished()
-    return run
 
 
 @pytest.fixture(scope="module")
@@ -296,7 +281,7 @@ def test_dagger_with_a_diffusion_student(tmp_path):
     assert label_explained(data, range(4)) == 1.0 and label_explained(data, range(4, 12)) < 0.9  # the student acted
 
 
-def test_dagger_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path):
+def test_dagger_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, fake_expert):
     """DAgger-MoE with untrained experts on clusters 0 and 2 for two iterations: 3-step episodes at relaxed success
     thresholds (every first step succeeds: one-step trajectories, hence T_p = 2), one episode per goal."""
     for c in ("0", "2"):

@@ -246,21 +246,6 @@ def clustered_data(tiny_data, tmp_path_factory) -> pathlib.Path:
     return root
 
 
-def fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> pathlib.Path:
-    """An untrained teacher-observation expert where demos.py looks for cluster `cluster`'s, saved as ppo_expert.main
-    saves one."""
-    args = PE.Args(cluster=cluster, hidden_sizes=(32, 32), seed=seed)
-    run = experts_dir / PE.default_out_dir(args, "tiny").name
-    run.mkdir(parents=True)
-    dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args)})
-    state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))
-    with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
-        PE.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
-                                        "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": cluster})
-        mgr.wait_until_finished()
-    return run
-
-
 def tiny_args(data, tmp_path, **kw) -> D.Args:
     """4 envs and 3-step rollouts (as test_diffusion_student's evaluation: one compiled env step serves both)."""
     return D.Args(data=str(data), experts_dir=str(tmp_path / "experts"), per_goal=2, num_envs=4, max_rounds=3,
@@ -268,7 +253,7 @@ def tiny_args(data, tmp_path, **kw) -> D.Args:
                   progress=False, **kw)
 
 
-def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path):
+def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, fake_expert):
     """Untrained experts on clusters 0 and 2, success thresholds relaxed so that every first step succeeds: each
     slot's 3-step rollout holds three 1-step demonstrations. The recorded student observations hold the goal of
     the trajectory's goal id, the bounding boxes its object's."""
@@ -296,7 +281,7 @@ def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path):
         assert set(labels[np.load(shard / "traj_goal.npy")].tolist()) == {int(shard.name[1])}
 
 
-def test_main_bad_input(clustered_data, tiny_data, tmp_path):
+def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):
     fake_expert(tmp_path / "experts", "0")
     with pytest.raises(PE.UsageError, match=r"no expert for cluster 2 \(.*tiny-c2-mutual-teacher-s0 holds no "
                        r"checkpoint\); train it with `python ppo_expert.py --data tiny --cluster 2"):
