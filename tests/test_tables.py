@@ -111,7 +111,12 @@ def test_writes_every_table_from_the_reports_and_reuses_finished_runs(world, cap
     for name in ("table1.md", "table2.md", "table3.md", "table4.md", "table5.md", "summary.md",
                  "fig5_categories.png"):
         assert (tables / name).stat().st_size > 0, name
-    # every row has our numbers (columns 1, and 3 for train / test tables) and names its run directories
+    assert_filled(written)
+
+
+def assert_filled(written: dict[str, str]) -> None:
+    """Every row of Tables I-V has our numbers (column 1, and 3 for the train / test tables; Table V's three)
+    and names its run directories; Table III has the headline."""
     for name, ours in (("1", (1,)), ("2", (1,)), ("3", (1, 3)), ("4", (1, 3)), ("5", (1, 2, 3))):
         rows = [[c.strip() for c in ln.strip("|").split("|")] for ln in written[name].splitlines()
                 if ln.startswith("| ") and "`runs/" in ln]
@@ -216,3 +221,26 @@ def test_a_data_set_without_clusters_is_clustered_first(world, monkeypatch):
         T.main(T.Args(table="1", scale="tiny", data=str(root)))
     assert [(a.data, a.k, a.epochs) for a in clustered] == [(str(root), 5, 5)]
     assert [kind for kind, _ in calls] == ["ppo"]  # then the first expert was started
+
+
+def test_tiny_scale_for_real(tiny_data, tmp_path, monkeypatch, capsys):
+    """`python -m baselines.tables --scale tiny` with nothing replaced, on a copy of the tiny data set without
+    clusters and with one test object: cluster_ae.py clusters it, then every expert, demonstration set, student,
+    BC and DAgger run of the plan trains and evaluates through its script's main, and every cell of Tables I-V
+    is filled from their reports; a second run finds every run finished and trains nothing."""
+    root = tmp_path / "data" / "tiny"
+    shutil.copytree(tiny_data.root, root)
+    (root / PE.CLUSTERS_FILE).unlink(missing_ok=True)
+    objs = json.loads((root / "objects.json").read_text())
+    objs[-1]["split"] = "test"
+    dataset.write_json(root / "objects.json", objs)
+    monkeypatch.chdir(tmp_path)
+    written = T.main(T.Args(table="all", scale="tiny", data=str(root)))
+    assert dataset.load_clusters(root) is not None
+    assert_filled(written)
+    assert all((tmp_path / "runs" / "tables" / "tiny" / f).stat().st_size > 0
+               for f in ("summary.md", "fig5_categories.png", "curves_experts.png", "curves_students.png"))
+    capsys.readouterr()
+    assert T.main(T.Args(table="all", scale="tiny", data=str(root))) == written
+    out = capsys.readouterr().out
+    assert "running" not in out and "reused" in out
