@@ -10,19 +10,24 @@ object's objects and grasps come from generators seeded with (seed, object index
 worker processes.
 
 Objects are processed in parallel; each finished object's goals go to DIR/.partial/ (atomically), so a
-killed build resumes where it stopped. Objects on which no valid goal was found are left out, and the
-train/test split is drawn over the objects that remain (dataset.split_objects).
+killed build resumes where it stopped. DIR/.partial/build.json names the preset, seed, code (source_digest)
+and MuJoCo version that made them; a build that differs in any of them starts afresh rather than mix goals.
+Objects on which no valid goal was found are left out, and the train/test split is drawn over the objects that
+remain (dataset.split_objects).
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import hashlib
+import json
 import os
 import pathlib
 import shutil
 import time
 
+import mujoco
 import numpy as np
 from tqdm import tqdm
 
@@ -31,6 +36,13 @@ from assets import objects as objects_lib
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA_ROOT = pathlib.Path(os.environ.get("DEXFUN_DATA", REPO_ROOT / "data"))
+SOURCES = ("build.py", "dataset.py", "grasps.py", "object_set.py", "objects.py", "scene.py")  # under assets/
+
+
+def source_digest() -> str:
+    """16 hex digits of SHA-256 over the code a data set's objects and goals come from (SOURCES)."""
+    here = pathlib.Path(__file__).resolve().parent
+    return hashlib.sha256(b"".join((here / f).read_bytes() for f in SOURCES)).hexdigest()[:16]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,7 +116,12 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
     root = pathlib.Path(out) if out is not None else default_root(preset)
     root.mkdir(parents=True, exist_ok=True)
     partial = root / ".partial"
+    stamp = {"preset": preset, "seed": seed, "sources": source_digest(), "mujoco": mujoco.__version__}
+    if any(partial.glob("*.npz")) and _read_stamp(partial) != stamp:
+        print(f"{partial} holds goals of another build (preset, seed, code or MuJoCo version); starting afresh")
+        shutil.rmtree(partial)
     partial.mkdir(exist_ok=True)
+    dataset.write_json(partial / "build.json", stamp)
     t0 = time.time()
     made = object_set.generate(cfg.per_category, seed, categories=cfg.categories)
     objs = [o for o, _, _ in made]
@@ -149,6 +166,13 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
     dataset.save(root, kept_objs, instances, splits, goals, meta)
     shutil.rmtree(partial, ignore_errors=True)
     return root
+
+
+def _read_stamp(partial: pathlib.Path) -> dict | None:
+    try:
+        return json.loads((partial / "build.json").read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def load(spec: str) -> tuple[dataset.Dataset, str]:

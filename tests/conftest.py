@@ -7,7 +7,6 @@ between runs.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import pathlib
 
@@ -27,15 +26,10 @@ E.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", str(ROOT 
 BATCH = 4  # every batched test uses this many envs, so that one compiled program serves all
 NUM_PRIMITIVES = len(objects.primitive_objects())  # goals 0..5: placeholders on the primitive objects
 
-_SOURCES = ["assets/build.py", "assets/dataset.py", "assets/grasps.py", "assets/object_set.py", "assets/objects.py",
-            "assets/scene.py"]
-
-
 @pytest.fixture(scope="session")
 def tiny_data() -> dataset.Dataset:
     """The `tiny` preset, built once per version of the code that makes it (cached under .test_cache/)."""
-    digest = hashlib.sha256(b"".join((ROOT / f).read_bytes() for f in _SOURCES)).hexdigest()[:16]
-    root = ROOT / ".test_cache" / f"tiny-{digest}"
+    root = ROOT / ".test_cache" / f"tiny-{build.source_digest()}"
     if not (root / "meta.json").exists():
         build.build("tiny", root, workers=2, progress=False)
     return dataset.load(root)

@@ -90,6 +90,42 @@ def test_build_resumes_from_partial_results(tmp_path, monkeypatch):
     np.testing.assert_array_equal(first["obj_pos"], again["obj_pos"])
 
 
+def test_partial_results_of_another_build_are_not_reused(tmp_path, monkeypatch, capsys):
+    """build() resumes from .partial only where its build.json names the same preset, seed, code and MuJoCo
+    version; other goals there (an older synthesis, another seed) are dropped, not mixed in."""
+    made = []
+
+    def record(index, obj, category, seed, preset, partial_dir):
+        made.append(index)
+        path = partial_dir / f"{index:05d}_{obj.name}.npz"
+        assert not path.exists(), "a goal file of another build was reused"
+        dataset.write_npz(path, {"attempts": np.int64(1)})
+        raise KeyboardInterrupt  # stop after the first object: what is left is a partial build
+
+    monkeypatch.setattr(build, "_object_goals", record)
+    root = tmp_path / "ds"
+    with pytest.raises(KeyboardInterrupt):
+        build.build("tiny", root, workers=1, progress=False)
+    stamp = json.loads((root / ".partial" / "build.json").read_text())
+    assert stamp["preset"] == "tiny" and stamp["sources"] == build.source_digest() and made == [0]
+    # the same build again: the stamp matches and the finished object's file stays
+    def stop(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(build, "_object_goals", stop)
+    with pytest.raises(KeyboardInterrupt):
+        build.build("tiny", root, workers=1, progress=False)
+    assert len(list((root / ".partial").glob("*.npz"))) == 1
+    # another code version: the partial is dropped before anything is made
+    dataset.write_json(root / ".partial" / "build.json", dict(stamp, sources="0" * 16))
+    capsys.readouterr()
+    monkeypatch.setattr(build, "_object_goals", record)
+    made.clear()
+    with pytest.raises(KeyboardInterrupt):
+        build.build("tiny", root, workers=1, progress=False)
+    assert "starting afresh" in capsys.readouterr().out and made == [0]
+
+
 def test_broken_files_give_clear_errors(tmp_path, tiny_data):
     root = tmp_path / "ds"
     shutil.copytree(tiny_data.root, root)
