@@ -4,7 +4,8 @@ scripts' own report format); the harness then writes every table and figure from
 reads its cells from the reports (editing one changes its cell), plans Table I's sub experiments from Ours-SE's
 report, reruns a run whose config no longer matches and refuses what it cannot do. The trainings themselves are
 the scripts' own and are tested end to end in their test files (test_ppo_expert.py, test_demos.py,
-test_diffusion_student.py, test_baselines.py); `python -m baselines.tables --scale tiny` runs them all for real."""
+test_diffusion_student.py, test_baselines.py), and test_tiny_scale_for_real (last) runs the whole tiny scale through
+them."""
 
 from __future__ import annotations
 
