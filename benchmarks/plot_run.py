@@ -1,7 +1,12 @@
-"""Learning curves of a PPO expert run: one panel per metric of its metrics.jsonl against env steps, with the
-success thresholds (env.EnvConfig) drawn on the distance panels.
+"""Learning curves of PPO expert runs: one panel per metric of their metrics.jsonl against env steps, the runs
+overlaid (each labelled by its run directory), with the success thresholds (env.EnvConfig) drawn on the distance
+panels.
 
     python benchmarks/plot_run.py results/ppo_single_goal/metrics.jsonl --out results/ppo_single_goal/curves.png
+    python benchmarks/plot_run.py runs/mutual-s0/metrics.jsonl runs/sum-s0/metrics.jsonl --out mutual_vs_sum.png
+
+The reward panel is each run's own reward (the mutual and the sum reward differ in scale); the distances,
+success rate and episode length compare across rewards.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import env as E  # noqa: E402
 from baselines.tables import save_figure  # noqa: E402
 
 PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or None, log scale)
-    "env/reward/total": ("mutual reward per step", None, False),
+    "env/reward/total": ("reward per step (each run's own)", None, False),
     "env/dist/pos": ("object position distance (m)", "pos_threshold", True),
     "env/dist/ori": ("object orientation distance (rad)", "ori_threshold", True),
     "env/dist/joint": ("finger joint distance (rad)", "joint_threshold", True),
@@ -32,32 +37,40 @@ PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or 
 
 @dataclasses.dataclass
 class Args:
-    metrics: Annotated[str, tyro.conf.Positional]
-    """A run's metrics.jsonl (ppo_expert.py writes it in its out-dir)."""
+    metrics: Annotated[tuple[str, ...], tyro.conf.Positional]
+    """One or more runs' metrics.jsonl (ppo_expert.py writes it in its out-dir)."""
     out: str = "curves.png"
     """PNG to write."""
+    labels: tuple[str, ...] = ()
+    """A legend label per run (default: the name of the folder holding its metrics.jsonl)."""
     title: str = ""
 
 
 def main(args: Args) -> None:
-    path = pathlib.Path(args.metrics)
-    if not path.is_file():
-        raise SystemExit(f"plot_run.py: {path} does not exist; give a run's metrics.jsonl")
-    rows = [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+    paths = [pathlib.Path(m) for m in args.metrics]
+    for path in paths:
+        if not path.is_file():
+            raise SystemExit(f"plot_run.py: {path} does not exist; give a run's metrics.jsonl")
+    if args.labels and len(args.labels) != len(paths):
+        raise SystemExit(f"plot_run.py: {len(args.labels)} --labels for {len(paths)} runs; give one per run")
+    labels = args.labels or [p.resolve().parent.name for p in paths]
+    runs = [[json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()] for p in paths]
     config = E.EnvConfig()
     fig, axes = plt.subplots(2, 3, figsize=(11, 5.5))
     for ax, (key, (label, thr, log)) in zip(axes.ravel(), PANELS.items(), strict=True):
-        pts = [(r["global_step"], r[key]) for r in rows if r.get(key) is not None]
-        if pts:
-            ax.plot(*zip(*pts, strict=True), lw=0.8)
+        for rows, name in zip(runs, labels, strict=True):
+            pts = [(r["global_step"], r[key]) for r in rows if r.get(key) is not None]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), lw=0.8, label=name if len(runs) > 1 else None)
         if thr is not None:
             ax.axhline(getattr(config, thr), color="tab:red", ls="--", lw=0.8, label="success threshold")
+        if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
         if log:
             ax.set_yscale("log")
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
-    fig.suptitle(args.title or str(path), fontsize=9)
+    fig.suptitle(args.title or ", ".join(str(p) for p in paths), fontsize=9)
     fig.tight_layout()
     save_figure(fig, pathlib.Path(args.out))
     print(f"wrote {args.out}")

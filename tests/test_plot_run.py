@@ -1,0 +1,39 @@
+"""benchmarks/plot_run.py: the learning curves of one run or of several overlaid (finding 2's mutual vs sum)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+import sys
+
+import pytest
+
+_PATH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "plot_run.py"
+_spec = importlib.util.spec_from_file_location("plot_run", _PATH)
+plot_run = sys.modules["plot_run"] = importlib.util.module_from_spec(_spec)  # dataclasses look it up
+_spec.loader.exec_module(plot_run)
+
+
+def _metrics(path, scale):
+    path.parent.mkdir(parents=True)
+    rows = [{"global_step": 32 * (i + 1), "env/reward/total": scale * i, "env/dist/pos": 0.1 / (i + 1),
+             "env/dist/ori": 1.0, "env/dist/joint": None, "success_rate": 0.0, "episode_length": 8.0}
+            for i in range(5)]
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return str(path)
+
+
+def test_one_or_several_runs_and_bad_input(tmp_path):
+    mutual = _metrics(tmp_path / "mutual" / "metrics.jsonl", 1.0)
+    summed = _metrics(tmp_path / "sum" / "metrics.jsonl", 3.0)
+    out = tmp_path / "one.png"
+    plot_run.main(plot_run.Args(metrics=(mutual,), out=str(out)))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    out = tmp_path / "two.png"
+    plot_run.main(plot_run.Args(metrics=(mutual, summed), out=str(out)))
+    assert out.stat().st_size > 0
+    with pytest.raises(SystemExit, match="2 --labels for 1 runs"):
+        plot_run.main(plot_run.Args(metrics=(mutual,), labels=("a", "b"), out=str(out)))
+    with pytest.raises(SystemExit, match="does not exist"):
+        plot_run.main(plot_run.Args(metrics=(str(tmp_path / "nope.jsonl"),), out=str(out)))
