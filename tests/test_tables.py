@@ -21,18 +21,25 @@ from assets import dataset
 from baselines import tables as T
 
 
-@pytest.fixture()
-def world(tiny_data, tmp_path, monkeypatch):
-    """A working directory with the tiny data set (5 clusters, a third of the objects in the test split) and
-    the harness's MAINS replaced by a recorder that fails the test if anything would train."""
+def tiny_with_a_test_object(tiny_data, tmp_path, monkeypatch):
+    """A copy of the tiny data set under tmp_path/data/tiny, its last object in the test split (the preset has
+    no test objects; Tables III-V read test goals), and tmp_path the working directory."""
     root = tmp_path / "data" / "tiny"
     shutil.copytree(tiny_data.root, root)
     objs = json.loads((root / "objects.json").read_text())
-    objs[-1]["split"] = "test"  # the tiny preset has no test objects; Tables III-V read test goals
+    objs[-1]["split"] = "test"
     dataset.write_json(root / "objects.json", objs)
+    monkeypatch.chdir(tmp_path)
+    return root
+
+
+@pytest.fixture()
+def world(tiny_data, tmp_path, monkeypatch):
+    """A working directory with the tiny data set (5 clusters, one of its four objects in the test split) and
+    the harness's MAINS replaced by a recorder that fails the test if anything would train."""
+    root = tiny_with_a_test_object(tiny_data, tmp_path, monkeypatch)
     labels = np.arange(tiny_data.num_goals) % 5
     dataset.save_clusters(root, labels, source="test")
-    monkeypatch.chdir(tmp_path)
     calls = []
     monkeypatch.setattr(T, "MAINS", {k: (lambda a, k=k: calls.append((k, a))) for k in T.MAINS})
     return root, labels, calls
@@ -229,13 +236,8 @@ def test_tiny_scale_for_real(tiny_data, tmp_path, monkeypatch, capsys):
     clusters and with one test object: cluster_ae.py clusters it, then every expert, demonstration set, student,
     BC and DAgger run of the plan trains and evaluates through its script's main, and every cell of Tables I-V
     is filled from their reports; a second run finds every run finished and trains nothing."""
-    root = tmp_path / "data" / "tiny"
-    shutil.copytree(tiny_data.root, root)
+    root = tiny_with_a_test_object(tiny_data, tmp_path, monkeypatch)
     (root / PE.CLUSTERS_FILE).unlink(missing_ok=True)
-    objs = json.loads((root / "objects.json").read_text())
-    objs[-1]["split"] = "test"
-    dataset.write_json(root / "objects.json", objs)
-    monkeypatch.chdir(tmp_path)
     written = T.main(T.Args(table="all", scale="tiny", data=str(root)))
     assert dataset.load_clusters(root) is not None
     assert_filled(written)
