@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import json
 import pathlib
 import time
@@ -680,10 +679,7 @@ def main(args: Args) -> dict:
     del key
     state = trainer.init(k_init)
     # the goals, object points and split the autoencoder is trained on: a rebuilt data set must not resume an old run
-    digest = hashlib.sha256()
-    for name in ("goals.npz", "objects.npz", "objects.json"):
-        digest.update((data.root / name).read_bytes())
-    fingerprint = digest.hexdigest()[:16]
+    fingerprint = dataset.files_digest(data.root / name for name in ("goals.npz", "objects.npz", "objects.json"))
     meta = {"encoder": args.encoder, "latent_dim": args.latent_dim, "num_points": int(clouds.shape[1]),
             "data_sha256": fingerprint}
     mgr = ocp.CheckpointManager((out_dir / "checkpoints").resolve(),

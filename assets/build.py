@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import hashlib
 import json
 import os
 import pathlib
@@ -42,7 +41,7 @@ SOURCES = ("build.py", "dataset.py", "grasps.py", "object_set.py", "objects.py",
 def source_digest() -> str:
     """16 hex digits of SHA-256 over the code a data set's objects and goals come from (SOURCES)."""
     here = pathlib.Path(__file__).resolve().parent
-    return hashlib.sha256(b"".join((here / f).read_bytes() for f in SOURCES)).hexdigest()[:16]
+    return dataset.files_digest(here / f for f in SOURCES)
 
 
 @dataclasses.dataclass(frozen=True)

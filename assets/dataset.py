@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import os
 import pathlib
@@ -125,6 +126,14 @@ def trim_jsonl(path: pathlib.Path, field: str, last: int) -> None:
     if path.exists():
         lines = [ln for ln in path.read_text().splitlines() if ln and json.loads(ln)[field] <= last]
         write_text(path, "".join(ln + "\n" for ln in lines))
+
+
+def files_digest(paths) -> str:
+    """16 hex digits of SHA-256 over the files' bytes, in order: what a resumed run checks it was made from."""
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(pathlib.Path(path).read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def write_json(path: pathlib.Path, obj) -> None:
