@@ -585,7 +585,8 @@ class PregraspEnv:
         timeout = info["step"] >= cfg.episode_length
         done = success | fell | timeout | ~finite
         reward = jnp.where(finite, reward, 0.0)
-        obs = jax.tree_util.tree_map(lambda x: jnp.where(finite, x, 0.0), obs)
+        # a non-finite env's last observation is the one it acted on: a truncation bootstraps from its value
+        obs = jax.tree_util.tree_map(lambda x, last: jnp.where(finite, x, last), obs, state.obs)
         metrics = self._metrics(dist, reward, action[:6], success, fell)
         metrics["timeout"] = (timeout & ~success & ~fell).astype(jnp.float32)
 

@@ -108,6 +108,14 @@ CONE = mujoco.mjtCone.mjCONE_PYRAMIDAL
 # steps, 1/30 s); dmax 0.99 keeps grasp penetration near 1 mm (assets/grasps.py validates at 3 mm).
 CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # hand, object and table; MuJoCo takes the max of a pair
 
+# Contacts handed to the constraint solver per physics step (MJX's `max_contact_points` numeric: the most
+# penetrating ones of the 222 that the candidate pairs emit). MJX-JAX solves for every contact it emits,
+# touching or not, so this cap is the solver's size; it changes nothing while no more contacts touch at once.
+# benchmarks/contact_budget.py on the default data set: every goal grasp held 0.5 s touches at most 20 at once,
+# random-action rollouts at most 17, and the per-function maxima of both together sum to 55
+# (results/contact_budget.json). 0 turns the cap off.
+MAX_CONTACT_POINTS = 64
+
 # Object template: slots for a compound of primitives (env.py fills them per env).
 NUM_BOX_SLOTS = 2
 NUM_CAPSULE_SLOTS = 3
@@ -302,9 +310,15 @@ def _add_actuators(spec: mujoco.MjSpec) -> None:
                           forcelimited=True)
 
 
-def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS) -> mujoco.MjSpec:
-    """The whole scene as an MjSpec (arm, hand, table, object template with the given slot counts)."""
+def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS,
+               max_contact_points: int = MAX_CONTACT_POINTS) -> mujoco.MjSpec:
+    """The whole scene as an MjSpec (arm, hand, table, object template with the given slot counts, at most
+    `max_contact_points` contacts per step in MJX; 0: all)."""
     spec = _new_spec("pregrasp_scene")
+    if max_contact_points < 0:
+        raise ValueError(f"max_contact_points must be 0 (no cap) or positive, got {max_contact_points}")
+    if max_contact_points:
+        spec.add_numeric(name="max_contact_points", data=[max_contact_points])
     flange = _add_arm(spec)
     _add_hand(spec, flange)
     _add_table_and_object(spec, num_boxes, num_capsules)
@@ -365,10 +379,11 @@ def solve_arm_ik(model: mujoco.MjModel, pos, mat, seed=_HOME_SEED, site: str = "
     return (q + np.pi) % (2 * np.pi) - np.pi
 
 
-def build_model(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS) -> mujoco.MjModel:
+def build_model(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS,
+                max_contact_points: int = MAX_CONTACT_POINTS) -> mujoco.MjModel:
     """The compiled scene, with a keyframe "home": the arm at the start pose, the hand open, the object
     resting at the table centre."""
-    spec = build_spec(num_boxes, num_capsules)
+    spec = build_spec(num_boxes, num_capsules, max_contact_points)
     with _without_prefix_notice():
         model = spec.compile()
     qpos = model.qpos0.copy()

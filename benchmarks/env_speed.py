@@ -42,6 +42,8 @@ class Args:
     """Where rows are appended ('' to skip)."""
     matmul_precision: Literal["default", "highest"] = "default"
     """jax's float32 matmul precision: default (TF32 on recent NVIDIA GPUs, full float32 on a CPU) or highest."""
+    max_contact_points: int = E.scene.MAX_CONTACT_POINTS
+    """Contacts handed to the solver per physics step (the scene's cap; 0: all 222)."""
     cone: str = "pyramidal"
     """Friction cone: pyramidal (the scene's) or elliptic (grasps hold better; 24x slower in MJX-JAX)."""
     data: str = "primitives"
@@ -59,7 +61,7 @@ def main(args: Args) -> None:
     else:
         preset = args.data if args.data in build.PRESETS else "default"
         tasks = E.tasks_from_dataset(build.ensure(preset, None if args.data in build.PRESETS else args.data))
-    model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1])
+    model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1], args.max_contact_points)
     cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
     model.opt.cone = cones[args.cone]
     env = E.PregraspEnv(tasks, E.EnvConfig(impl=args.impl, num_substeps=args.substeps), mj_model=model)
@@ -85,6 +87,7 @@ def main(args: Args) -> None:
         jax.block_until_ready(state)
         elapsed = time.time() - t
         row = dict(benchmark="env_speed", batch=batch, impl=args.impl, substeps=args.substeps, cone=args.cone,
+                   max_contact_points=args.max_contact_points,
                    data=args.data, matmul_precision=args.matmul_precision,
                    control_steps_per_s=round(batch * args.steps * args.repeats / elapsed),
                    warmup_s=round(compile_s, 1), finite=bool(jnp.all(jnp.isfinite(state.obs["teacher"]))),

@@ -139,8 +139,11 @@ def test_nan_state_is_reset_and_counted(fns):
     state = fns["reset"](_keys(3))
     bad = state.data.qvel.at[1, 0].set(jnp.nan)
     state = state.replace(data=state.data.replace(qvel=bad))
+    last_obs = state.obs["teacher"][1]
     state = fns["step"](state, _zeros())
     assert np.asarray(state.metrics["nan_reset"]).tolist() == [0, 1, 0, 0]
+    # its time-out bootstraps from the observation it acted on, not from a made-up one
+    np.testing.assert_array_equal(np.asarray(state.info["final_obs"]["teacher"][1]), np.asarray(last_obs))
     assert np.asarray(state.info["nan_resets"]).tolist() == [0, 1, 0, 0]
     assert float(state.done[1]) == 1.0 and float(state.info["truncation"][1]) == 1.0
     assert bool(jnp.all(jnp.isfinite(state.data.qvel))) and bool(jnp.all(jnp.isfinite(state.obs["teacher"])))
@@ -176,6 +179,15 @@ def test_bad_arguments_get_one_clear_error(env, tasks):
         E.make_task_set([], [], np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 18)))
     with pytest.raises(ValueError, match="reward"):
         E.PregraspEnv(tasks, E.EnvConfig(reward="max"), mj_model=env.mj_model)
+    with pytest.raises(ValueError, match="max_contact_points"):
+        scene.build_spec(max_contact_points=-1)
+
+
+def test_the_solver_gets_at_most_the_scenes_contact_cap(env):
+    """MJX sizes its contact list from the model: the scene's cap, where the candidate pairs emit more."""
+    capped = E.mjx.make_data(env.mj_model)._impl.contact.dist.shape[0]
+    every = E.mjx.make_data(scene.build_model(max_contact_points=0))._impl.contact.dist.shape[0]
+    assert capped == scene.MAX_CONTACT_POINTS < every
 
 
 def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
