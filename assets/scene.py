@@ -111,8 +111,8 @@ CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # hand, object and table; MuJoCo
 # Contacts handed to the constraint solver per physics step (MJX's `max_contact_points` numeric: the most
 # penetrating ones of the 222 that the candidate pairs emit). MJX-JAX solves for every contact it emits,
 # touching or not, so this cap is the solver's size; it changes nothing while no more contacts touch at once.
-# benchmarks/contact_budget.py on the default data set: every goal grasp held 0.5 s touches at most 20 at once,
-# random-action rollouts at most 17, and the per-function maxima of both together sum to 55
+# benchmarks/contact_budget.py on the default data set: every goal grasp held 0.5 s touches at most 20 at once
+# (24 in float64), random-action rollouts at most 17, and the per-function maxima of both together sum to 55
 # (results/contact_budget.json). 0 turns the cap off.
 MAX_CONTACT_POINTS = 64
 
