@@ -101,7 +101,9 @@ FRICTION = (1.0, 0.005, 0.0001)
 INTEGRATOR = mujoco.mjtIntegrator.mjINT_EULER
 # Pyramidal friction cones. Elliptic ones hold grasps better (with pyramidal, a held knife creeps 0.1-0.3 rad
 # in 1 s, and about half as many synthesised grasps pass assets/grasps.py's test), but MJX-JAX runs this scene
-# 24x slower with them on an H100 (results/env_speed.jsonl: 2.8K against 68K control steps/s at 1024 envs).
+# 24x slower with them on an H100 (results/env_speed.jsonl: 2.8K against 68K control steps/s at 1024 envs,
+# both with all 222 contacts; with MAX_CONTACT_POINTS below, elliptic on a 2-core CPU runs at 401 against
+# pyramidal's 1012, and its GPU figure is unmeasured).
 CONE = mujoco.mjtCone.mjCONE_PYRAMIDAL
 # Contact impedance of hand and object geoms. MuJoCo's default (dmax 0.95) lets a finger sink 5-10 mm into a
 # held object at this time step (a finger link is light, and the contact time constant is clamped to two
