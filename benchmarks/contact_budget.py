@@ -153,8 +153,7 @@ def main(args: Args) -> dict:
     if args.x64 and args.envs:
         raise ValueError("--x64 compares the grasps only (env.step's physics loop is not float64-clean in MJX); "
                          "add --envs 0")
-    preset = args.data if args.data in build.PRESETS else "default"
-    data = build.ensure(preset, None if args.data in build.PRESETS else args.data)
+    data, _ = build.load(args.data)
     tasks = E.tasks_from_dataset(data)
     nb, nc = tasks.box_size.shape[1], tasks.capsule_size.shape[1]
     config = E.EnvConfig(resample_goal=False)

@@ -59,8 +59,7 @@ def main(args: Args) -> None:
         tasks = E.make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
                                 np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
     else:
-        preset = args.data if args.data in build.PRESETS else "default"
-        tasks = E.tasks_from_dataset(build.ensure(preset, None if args.data in build.PRESETS else args.data))
+        tasks = E.tasks_from_dataset(build.load(args.data)[0])
     model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1], args.max_contact_points)
     cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
     model.opt.cone = cones[args.cone]

@@ -48,8 +48,7 @@ class Args:
 
 def main(args: Args) -> None:
     set_matmul_precision(args.matmul_precision)
-    preset = args.data if args.data in build.PRESETS else "default"
-    tasks = E.tasks_from_dataset(build.ensure(preset, None if args.data in build.PRESETS else args.data))
+    tasks = E.tasks_from_dataset(build.load(args.data)[0])
     rows = []
     for iterations in args.iterations:
         env = E.PregraspEnv(tasks)
