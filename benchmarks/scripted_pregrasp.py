@@ -1,0 +1,161 @@
+"""Can the task be solved in this env? A scripted controller that reads the object's true pose tries each goal.
+
+    python benchmarks/scripted_pregrasp.py --data default --goals 640 --nominal
+
+No learning: every control step the controller computes where the palm must be for the goal (the object's
+current pose composed with the inverse of the goal's object pose in the palm frame) and sends the base and
+hand actions that move there at the env's own speed limits, in three phases:
+
+1. approach: the palm to a point `--standoff` metres behind that pose (along the back of the hand), the
+   wrist at the goal's targets, the fingers open;
+2. slide in: the palm to the goal pose, at `--slow` of the base's speed limit;
+3. close: the hand servos to the goal's finger joints (`--close-to goal`) or its hold targets (`hold`: past
+   the joints, the squeeze the goals were validated with) at `--slow` of the hand's speed limit, the palm
+   held at the goal pose.
+
+An episode succeeds when the env reports success (1 cm, 0.1 rad, 0.2 rad) before it ends. The object is not
+lifted or reoriented, so a goal is only within reach of this controller where the hand at the goal pose
+clears the table with the object resting as reset left it (`assets/reachability.py`); `--nominal` resets
+the object upright, where the reachability figures say which goals clear the table. The success rate is
+a lower bound on what a policy can reach in the env, and the distances at the end say what stopped the rest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import sys
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import tyro
+
+import env as E
+from assets import build
+
+
+@dataclasses.dataclass
+class Args:
+    data: str = "default"
+    """A data set preset (tiny, default, paper: built if missing) or a data set directory."""
+    goals: tuple[int, ...] = (640,)
+    """Goal ids to try (each with --episodes episodes)."""
+    episodes: int = 16
+    """Episodes per goal, from distinct resets."""
+    nominal: bool = False
+    """Reset every object upright (the env's nominal orientation) instead of 20% of them."""
+    standoff: float = 0.08
+    """Metres the approach stops short of the goal pose."""
+    slow: float = 0.1
+    """Base and hand speed in phases 2 and 3, as a share of the env's limits (the object is not to be knocked)."""
+    close_to: Literal["hold", "goal"] = "goal"
+    """Phase 3's hand targets: the goal joints, or the goal's hold targets."""
+    approach_steps: int = 90
+    """Control steps of phase 1; phase 2 runs as long again, then phase 3 to the episode's end."""
+    seed: int = 0
+    out: str = "results/scripted_pregrasp.json"
+    """Where the figures are written ('' to skip)."""
+
+
+def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: int, slow: float):
+    """(state) -> action for one env: the three phases above, from the true object pose."""
+    home_hand = env._home_ctrl[6:]
+    open_hand = home_hand.at[:2].set(hold_ctrl[:2])  # the goal's wrist, the fingers open
+    dt = env.dt
+
+    def act(state: E.State) -> jax.Array:
+        data, info = state.data, state.info
+        goal_pos, goal_quat, _ = env._goal(info["goal"])
+        obj_pos, obj_quat = env.object_pose(data)
+        # object = palm * goal  =>  palm = object * goal^-1
+        palm_quat_goal = E.quat_mul(obj_quat, E.quat_conj(goal_quat))
+        palm_pos_goal = obj_pos - E.quat_to_mat(palm_quat_goal) @ goal_pos
+        away = E.quat_to_mat(palm_quat_goal)[:, 1]  # the back of the hand: the palm faces -y
+        t = info["step"]
+        target_pos = jnp.where(t < approach_steps, palm_pos_goal + standoff * away, palm_pos_goal)
+        palm_pos, palm_quat = env.palm_pose(data)
+        base_pos = data.site_xpos[env._base_site]
+        d_rot = E.rotvec_from_quat(E.quat_canonical(E.quat_mul(palm_quat_goal, E.quat_conj(palm_quat))))
+        d_pos = target_pos - palm_pos
+        # a world rotation turn of the base about its own origin also swings the palm: compensate
+        move = d_pos - jnp.cross(d_rot, palm_pos - base_pos)
+        base = jnp.concatenate([move / (E.BASE_SPEED * dt), d_rot / (E.BASE_ANGULAR_SPEED * dt)])
+        base = jnp.clip(base, -1.0, 1.0) * jnp.where(t < approach_steps, 1.0, slow)
+        hand = jnp.where(t < 2 * approach_steps, open_hand, hold_ctrl)
+        hand_action = jnp.clip((hand - info["hand_target"]) / (E.HAND_SPEED * dt), -1.0, 1.0)
+        hand_action = hand_action * jnp.where(t < approach_steps, 1.0, slow)
+        return jnp.concatenate([base, hand_action])
+
+    return act
+
+
+def main(args: Args) -> dict:
+    data, _ = build.load(args.data)
+    goal_ids = np.asarray(args.goals)
+    if goal_ids.min() < 0 or goal_ids.max() >= data.num_goals:
+        raise ValueError(f"--goals must lie in [0, {data.num_goals}) for this data set")
+    tasks = E.tasks_from_dataset(data)
+    config = E.EnvConfig(resample_goal=False, nominal_orientation_prob=1.0 if args.nominal else 0.2)
+    env = E.PregraspEnv(tasks, config)
+    episode_length = config.episode_length
+    goals = jnp.asarray(np.repeat(goal_ids, args.episodes))
+    if args.close_to == "hold":
+        close = data.goals["hold_ctrl"]
+    else:  # each hand actuator's joint, from the goal's hand joints (scene.HAND_JOINTS order)
+        m = env.mj_model
+        qposadr = {int(a): i for i, a in enumerate(env._hand_qpos)}
+        close = data.goals["hand_joints"][:, [qposadr[int(m.jnt_qposadr[m.actuator_trnid[i, 0]])]
+                                             for i in range(6, m.nu)]]
+    hold = jnp.asarray(close)[goals]
+    n = goals.shape[0]
+
+    def policy(h):
+        return controller(env, h, args.standoff, args.approach_steps, args.slow)
+
+    @jax.jit
+    def run(key):
+        state = jax.vmap(env.reset)(jax.random.split(key, n), goals)
+
+        def body(carry, _):
+            state, ended, success, last = carry
+            action = jax.vmap(lambda s, h: policy(h)(s))(state, hold)
+            nxt = jax.vmap(env.step)(state, action)
+            live = ~ended
+            success = success | (live & (nxt.metrics["success"] > 0))
+            last = jax.tree_util.tree_map(lambda a, b: jnp.where(live, b, a), last, nxt.metrics)
+            return (nxt, ended | (nxt.done > 0), success, last), ()
+
+        init = (state, jnp.zeros(n, bool), jnp.zeros(n, bool), state.metrics)
+        (_, _, success, last), _ = jax.lax.scan(body, init, None, length=episode_length)
+        return success, last
+
+    success, last = jax.device_get(run(jax.random.PRNGKey(args.seed)))
+    per_goal = {}
+    for i, g in enumerate(goal_ids):
+        sl = slice(i * args.episodes, (i + 1) * args.episodes)
+        per_goal[int(g)] = {
+            "success_rate": float(success[sl].mean()),
+            "fell": float(last["fell"][sl].mean()),
+            "final_dist_median": {k: float(np.median(last[f"dist/{k}"][sl])) for k in ("pos", "ori", "joint")}}
+        d = per_goal[int(g)]["final_dist_median"]
+        print(f"goal {g}: success {success[sl].sum()}/{args.episodes}; at the end (median) "
+              f"{d['pos'] * 100:.1f} cm, {d['ori']:.2f} rad, {d['joint']:.2f} rad; fell {last['fell'][sl].sum()}")
+    report = {"nominal": args.nominal, "close_to": args.close_to, "slow": args.slow,
+              "episodes": args.episodes, "standoff": args.standoff,
+              "approach_steps": args.approach_steps, "success_rate": float(success.mean()), "goals": per_goal,
+              "device": jax.devices()[0].device_kind, "date": datetime.date.today().isoformat(),
+              "command": " ".join(["python"] + sys.argv)}
+    print(f"scripted controller: {success.sum()}/{n} episodes succeed")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(report, f, indent=1)
+    return report
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    E.enable_compilation_cache()
+    main(cli_args)
