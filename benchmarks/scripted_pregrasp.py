@@ -43,6 +43,8 @@ class Args:
     """A data set preset (tiny, default, paper: built if missing) or a data set directory."""
     goals: tuple[int, ...] = (640,)
     """Goal ids to try (each with --episodes episodes)."""
+    all_goals: bool = False
+    """Try every goal of the data set instead."""
     episodes: int = 16
     """Episodes per goal, from distinct resets."""
     nominal: bool = False
@@ -94,7 +96,7 @@ def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: i
 
 def main(args: Args) -> dict:
     data, _ = build.load(args.data)
-    goal_ids = np.asarray(args.goals)
+    goal_ids = np.arange(data.num_goals) if args.all_goals else np.asarray(args.goals)
     if goal_ids.min() < 0 or goal_ids.max() >= data.num_goals:
         raise ValueError(f"--goals must lie in [0, {data.num_goals}) for this data set")
     tasks = E.tasks_from_dataset(data)
@@ -141,11 +143,16 @@ def main(args: Args) -> dict:
             "fell": float(last["fell"][sl].mean()),
             "final_dist_median": {k: float(np.median(last[f"dist/{k}"][sl])) for k in ("pos", "ori", "joint")}}
         d = per_goal[int(g)]["final_dist_median"]
-        print(f"goal {g}: success {success[sl].sum()}/{args.episodes}; at the end (median) "
-              f"{d['pos'] * 100:.1f} cm, {d['ori']:.2f} rad, {d['joint']:.2f} rad; fell {last['fell'][sl].sum()}")
+        if len(goal_ids) <= 20:
+            print(f"goal {g}: success {success[sl].sum()}/{args.episodes}; at the end (median) {d['pos'] * 100:.1f} "
+                  f"cm, {d['ori']:.2f} rad, {d['joint']:.2f} rad; fell {last['fell'][sl].sum()}")
+    rates = np.array([v["success_rate"] for v in per_goal.values()])
+    if len(goal_ids) > 1:
+        print(f"goals with at least one success: {int((rates > 0).sum())}/{len(goal_ids)}")
     report = {"nominal": args.nominal, "close_to": args.close_to, "slow": args.slow,
               "episodes": args.episodes, "standoff": args.standoff,
-              "approach_steps": args.approach_steps, "success_rate": float(success.mean()), "goals": per_goal,
+              "approach_steps": args.approach_steps, "success_rate": float(success.mean()),
+              "goals_with_a_success": int((rates > 0).sum()), "goals": per_goal,
               "device": jax.devices()[0].device_kind, "date": datetime.date.today().isoformat(),
               "command": " ".join(["python"] + sys.argv)}
     print(f"scripted controller: {success.sum()}/{n} episodes succeed")
