@@ -22,9 +22,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import datetime
-import json
-import sys
 import time
 
 import jax
@@ -33,6 +30,7 @@ import mujoco
 import numpy as np
 import tyro
 from mujoco.mjx._src import collision_driver
+from record import stamp, write_report  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build
@@ -211,8 +209,7 @@ def main(args: Args) -> dict:
                          "capped_vs_all_object_pos_diff_m": quantiles(dpos),
                          "capped_vs_all_object_rot_diff_rad": quantiles(drot)},
               "rollouts": rollouts,
-              "device": jax.devices()[0].device_kind, "date": datetime.date.today().isoformat(),
-              "command": " ".join(["python"] + sys.argv)}
+              **stamp()}
     print(f"{'function':<16}{'pairs':>6}{'contacts':>9}{'overlap: grasp':>16}{'rollout':>8}"
           f"{'touching: grasp':>17}{'rollout':>8}")
     for i, n in enumerate(names):
@@ -226,9 +223,7 @@ def main(args: Args) -> dict:
           f"and {np.percentile(drot, 50):.5f}, {np.percentile(drot, 99):.4f}, {drot.max():.4f} rad", end="")
     print(f"; rollout joint positions by at most {dq:.2e} after {args.steps} steps ({same} envs that did not reset)"
           if args.envs else " (no rollouts, -1 above)")
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(report, f, indent=1)
+    write_report(args.out, report)
     return report
 
 

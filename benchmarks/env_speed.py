@@ -9,9 +9,7 @@ and compile again). Each row is appended to results/env_speed.jsonl with the car
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
-import sys
 import time
 from typing import Literal
 
@@ -20,7 +18,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import tyro
-from record import append_rows, set_matmul_precision  # benchmarks/record.py, beside this script
+from record import append_rows, set_matmul_precision, stamp  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build, objects
@@ -64,7 +62,6 @@ def main(args: Args) -> None:
     cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
     model.opt.cone = cones[args.cone]
     env = E.PregraspEnv(tasks, E.EnvConfig(impl=args.impl, num_substeps=args.substeps), mj_model=model)
-    device = jax.devices()[0]
     rows = []
     for batch in args.batch:
         @jax.jit
@@ -90,8 +87,7 @@ def main(args: Args) -> None:
                    data=args.data, matmul_precision=args.matmul_precision,
                    control_steps_per_s=round(batch * args.steps * args.repeats / elapsed),
                    warmup_s=round(compile_s, 1), finite=bool(jnp.all(jnp.isfinite(state.obs["teacher"]))),
-                   nan_resets=int(state.info["nan_resets"].sum()), device=device.device_kind,
-                   date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
+                   nan_resets=int(state.info["nan_resets"].sum()), **stamp())
         print(json.dumps(row), flush=True)
         rows.append(row)
     append_rows(args.out, rows)

@@ -12,16 +12,14 @@ dispatched from Python (one compiled step), so the CPU needs no long scan compil
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
-import sys
 import time
 from typing import Literal
 
 import jax
 import numpy as np
 import tyro
-from record import append_rows, set_matmul_precision  # benchmarks/record.py, beside this script
+from record import append_rows, set_matmul_precision, stamp  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build
@@ -68,8 +66,7 @@ def main(args: Args) -> None:
         row = dict(benchmark="physics_stability", iterations=iterations, env_steps=args.batch * args.steps,
                    spinning_steps=spins, nonfinite_resets=nonfinite, falls=falls, spin_threshold=args.spin,
                    data=args.data, matmul_precision=args.matmul_precision, wall_s=round(time.time() - t0, 1),
-                   device=jax.devices()[0].device_kind,
-                   date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
+                   **stamp())
         print(json.dumps(row), flush=True)
         rows.append(row)
     append_rows(args.out, rows)

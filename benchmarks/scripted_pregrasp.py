@@ -23,15 +23,13 @@ a lower bound on what a policy can reach in the env, and the distances at the en
 from __future__ import annotations
 
 import dataclasses
-import datetime
-import json
-import sys
 from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import tyro
+from record import stamp, write_report  # benchmarks/record.py, beside this script
 
 import env as E
 from assets import build
@@ -153,12 +151,9 @@ def main(args: Args) -> dict:
               "episodes": args.episodes, "standoff": args.standoff,
               "approach_steps": args.approach_steps, "success_rate": float(success.mean()),
               "goals_with_a_success": int((rates > 0).sum()), "goals": per_goal,
-              "device": jax.devices()[0].device_kind, "date": datetime.date.today().isoformat(),
-              "command": " ".join(["python"] + sys.argv)}
+              **stamp()}
     print(f"scripted controller: {success.sum()}/{n} episodes succeed")
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(report, f, indent=1)
+    write_report(args.out, report)
     return report
 
 

@@ -11,16 +11,14 @@ control rate, 30 Hz (the authors' code): one call per control step must take wel
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
-import sys
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import tyro
-from record import append_rows  # benchmarks/record.py, beside this script
+from record import append_rows, stamp  # benchmarks/record.py, beside this script
 
 import diffusion_student as S
 import env as E
@@ -69,15 +67,13 @@ def main(args: Args) -> list[dict]:
         ba = BC.Args()
         state = BC.make_train(ba, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
         models.append(("bc-mlp", jax.jit(BC.make_policy(ba, action_dim)), state, ba.obs_steps))
-    device = jax.devices()[0]
     rows = []
     for name, policy, state, obs_steps in models:
         for batch in args.batch:
             history = {"obs": jnp.zeros((batch, obs_steps, obs_dim))}
             ms = time_calls(policy, state.ema_params, state.norm, history, repeats=args.repeats)
             row = dict(benchmark="student_latency", model=name, batch=batch, ms_per_call=round(ms, 3),
-                       actions_per_s=round(batch / ms * 1e3), device=device.device_kind,
-                       date=datetime.date.today().isoformat(), command=" ".join(["python"] + sys.argv))
+                       actions_per_s=round(batch / ms * 1e3), **stamp())
             print(json.dumps(row), flush=True)
             rows.append(row)
     append_rows(args.out, rows)
