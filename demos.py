@@ -178,12 +178,14 @@ class Windows(NamedTuple):
 
 def make_env(tasks: E.TaskSet, episode_length: int = 300, success_scale: float = 1.0, point_cloud: bool = False,
              obs_noise_pos_cm: float = 0.0, obs_noise_rot_deg: float = 0.0, impl: str = "jax",
-             mj_model=None) -> E.PregraspEnv:
+             mj_model=None, nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob) -> E.PregraspEnv:
     """The env that collects demonstrations and evaluates students: every env keeps its goal at auto-reset,
-    success thresholds scaled by `success_scale`. Built the same way for both, so that on a CPU the student's
-    evaluation finds the demonstrations' compiled env step in the persistent compilation cache."""
+    success thresholds scaled by `success_scale`, the object upright in `nominal_orientation_prob` of the resets
+    (the authors' 0.2). Built the same way for both, so that on a CPU the student's evaluation finds the
+    demonstrations' compiled env step in the persistent compilation cache."""
     paper = E.EnvConfig()
     config = E.EnvConfig(episode_length=episode_length, resample_goal=False, point_cloud=point_cloud,
+                         nominal_orientation_prob=nominal_orientation_prob,
                          pos_threshold=paper.pos_threshold * success_scale,
                          ori_threshold=paper.ori_threshold * success_scale,
                          joint_threshold=paper.joint_threshold * success_scale,
@@ -211,7 +213,8 @@ def resolve_mode(mode: str) -> str:
     return ("loop" if jax.default_backend() == "cpu" else "scan") if mode == "auto" else mode
 
 
-def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (), mode: str = "scan") -> Callable:
+def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (), mode: str = "scan",
+                 observe: Callable = lambda state: state.obs) -> Callable:
     """rollout(params, carry, goals, key) -> Records (T = num_steps, B = len(goals), on the device).
 
     Every env slot b is reset onto goals[b] (distinct keys) and stepped num_steps times; done envs reset
@@ -226,6 +229,8 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
       record: observation keys to record per step.
       mode: "scan" (one compiled lax.scan) or "loop" (jitted policy and jitted env step, dispatched per step;
         the env step is jax.jit(jax.vmap(env.step)), the same program as the test fixtures').
+      observe: what `act` is given as obs, from the batched State: its observation dict (a policy), or the whole
+        state (a scripted controller that reads the true object pose: benchmarks/scripted_pregrasp.py).
 
     The env's `settings` (success thresholds, observation noise: env.Settings), if it has them, enter the compiled
     reset as an argument: rollouts that differ only in them (Table V's cells) share one compilation.
@@ -241,9 +246,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
     # whatever they derive from) and later with committed ones (outputs of restored checkpoints) compiles twice
     device = jax.devices()[0]
 
-    def policy_step(params, obs, carry, first, key):
-        action, carry = act(params, obs, carry, first, key)
-        return jnp.clip(action, -1.0, 1.0), carry, {k: obs[k] for k in record}
+    def policy_step(params, state, carry, first, key):
+        action, carry = act(params, observe(state), carry, first, key)
+        return jnp.clip(action, -1.0, 1.0), carry, {k: state.obs[k] for k in record}
 
     if mode == "scan":
 
@@ -254,7 +259,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
 
             def body(c, k):
                 state, carry, first = c
-                action, carry, obs = policy_step(params, state.obs, carry, first, k)
+                action, carry, obs = policy_step(params, state, carry, first, k)
                 goal = state.info["goal"]
                 state = step(state, action)
                 done = state.done > 0
@@ -289,7 +294,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         keys = jax.random.split(k_act, num_steps)
         recs = []
         for t in range(num_steps):
-            action, carry, obs = policy_j(params, state.obs, carry, first, keys[t])
+            action, carry, obs = policy_j(params, state, carry, first, keys[t])
             goal = state.info["goal"]
             state = step_j(state, action)
             first = state.done > 0

@@ -158,6 +158,11 @@ class Args:
     """Goal splits to evaluate on: train (the demos' goals) and test (unseen objects)."""
     eval_file: str = "eval.json"
     """Name of the evaluation report in --out-dir (one per evaluation setting, e.g. for Table V)."""
+    eval_goals: tuple[int, ...] = ()
+    """Evaluate on these goal ids only (each under its split of --eval-splits) instead of every goal of the splits."""
+    nominal_orientation_prob: float = 0.2
+    """Share of evaluation resets with the object upright (the authors' 0.2; 1 for demonstrations from upright
+    resets, such as benchmarks/scripted_pregrasp.py --nominal collects)."""
     episode_length: int = 300
     """Maximum control steps per evaluation episode (Sec. V-A: 300)."""
     obs_noise_pos_cm: float = 0.0
@@ -781,17 +786,27 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
 
 
-def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int) -> dict[str, np.ndarray]:
+def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int, only=()) -> dict[str, np.ndarray]:
     """{split: goal ids} of --eval-splits (train and/or test), refusing an unknown split or, when evaluating, an
-    empty one."""
+    empty one; with `only` (--eval-goals), just those goal ids, each under its split (a split none of them is in
+    is left out)."""
     split = data.goal_split()
+    only = np.asarray(only, np.int64)
+    if len(only) and (only.min() < 0 or only.max() >= data.num_goals):
+        raise UsageError(f"--eval-goals must lie in [0, {data.num_goals}) for {data.root}")
     eval_goals = {}
     for name in splits:
         if name not in ("train", "test"):
             raise UsageError(f"--eval-splits {name!r}: use train and/or test")
         eval_goals[name] = np.flatnonzero(split == name)
-        if eval_episodes > 0 and not len(eval_goals[name]):
+        if len(only):
+            eval_goals[name] = np.intersect1d(eval_goals[name], only)
+            if not len(eval_goals[name]):
+                del eval_goals[name]
+        elif eval_episodes > 0 and not len(eval_goals[name]):
             raise UsageError(f"{data.root} has no {name} goals to evaluate on; pass --eval-splits without {name}")
+    if len(only) and not eval_goals:
+        raise UsageError(f"none of --eval-goals is a goal of --eval-splits {' '.join(splits)}")
     return eval_goals
 
 
@@ -865,9 +880,10 @@ def main(args: Args) -> dict | None:
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
-    eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes)
+    eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale,
-                     args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl)
+                     args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
+                     nominal_orientation_prob=args.nominal_orientation_prob)
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
     for key in ("student", "bbox") if args.geometry == "pose+bbox" else ("student",):
         if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:

@@ -18,11 +18,20 @@ lifted or reoriented, so a goal is only within reach of this controller where th
 clears the table with the object resting as reset left it (`assets/reachability.py`); `--nominal` resets
 the object upright, where the reachability figures say which goals clear the table. The success rate is
 a lower bound on what a policy can reach in the env, and the distances at the end say what stopped the rest.
+
+With `--demos-out DIR` it also collects its successful episodes as a demonstration set in demos.py's format
+(up to `--per-goal` per goal, in the env the students are evaluated in, demos.make_env), so that the student
+and BC can be trained on a teacher that succeeds without a trained PPO expert:
+
+    python benchmarks/scripted_pregrasp.py --goals 640 --nominal --demos-out runs/demos/default-scripted640
+    python diffusion_student.py --demos-dir runs/demos/default-scripted640 --demos 20 --eval-goals 640 \
+        --nominal-orientation-prob 1
 """
 
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 from typing import Literal
 
 import jax
@@ -31,6 +40,7 @@ import numpy as np
 import tyro
 from record import stamp, write_report  # benchmarks/record.py, beside this script
 
+import demos as D
 import env as E
 from assets import build
 
@@ -58,6 +68,14 @@ class Args:
     seed: int = 0
     out: str = "results/scripted_pregrasp.json"
     """Where the figures are written ('' to skip)."""
+    demos_out: str = ""
+    """Also collect the successful episodes here as a demonstration set (demos.py's format; '' to skip)."""
+    per_goal: int = 20
+    """Demonstrations per goal to collect with --demos-out."""
+    num_envs: int = 64
+    """Parallel envs of each collection round (every goal repeated over them)."""
+    max_rounds: int = 10
+    """Collection rounds at most (each one episode_length rollout)."""
 
 
 def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: int, slow: float):
@@ -92,15 +110,43 @@ def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: i
     return act
 
 
+def collect_demos(args: Args, env: E.PregraspEnv, close: np.ndarray, goal_ids: np.ndarray, data_root: str) -> dict:
+    """The controller's successful episodes as a demonstration set in args.demos_out (demos.collect: sharded,
+    resumable), recording the student's observations and the bounding box as demos.py does."""
+    hold_table = jnp.asarray(close, jnp.float32)
+
+    def act(table, state, carry, first, key):
+        del first, key
+        return jax.vmap(lambda s: policy(env, table[s.info["goal"]], args)(s))(state), carry
+
+    obs_keys = ["student", "bbox"]
+    rollout = D.make_rollout(env, act, env.config.episode_length, obs_keys, D.resolve_mode("auto"),
+                             observe=lambda state: state)
+    settings = {"data_root": data_root, "data_name": pathlib.Path(data_root).name, "experts_kind": "scripted",
+                "expert_dirs": {}, "obs_keys": obs_keys, "episode_length": env.config.episode_length,
+                "success_scale": 1.0, "expert_obs": "state",
+                "controller": {k: getattr(args, k) for k in ("nominal", "standoff", "slow", "close_to",
+                                                              "approach_steps")}}
+    job = D.Job(label="scripted", params=hold_table, goals=np.asarray(goal_ids), source=__file__)
+    meta = D.collect(args.demos_out, rollout, [job], env.tasks.num_goals, args.per_goal, args.num_envs,
+                     args.max_rounds, settings, seed=args.seed)
+    print(f"demonstrations: {meta['goals_reached']} of {meta['num_goals']} goals have {args.per_goal} "
+          f"({meta['num_trajectories']} trajectories) in {args.demos_out}")
+    return meta
+
+
+def policy(env: E.PregraspEnv, hold_ctrl, args: Args):
+    return controller(env, hold_ctrl, args.standoff, args.approach_steps, args.slow)
+
+
 def main(args: Args) -> dict:
     data, _ = build.load(args.data)
     goal_ids = np.arange(data.num_goals) if args.all_goals else np.asarray(args.goals)
     if goal_ids.min() < 0 or goal_ids.max() >= data.num_goals:
         raise ValueError(f"--goals must lie in [0, {data.num_goals}) for this data set")
     tasks = E.tasks_from_dataset(data)
-    config = E.EnvConfig(resample_goal=False, nominal_orientation_prob=1.0 if args.nominal else 0.2)
-    env = E.PregraspEnv(tasks, config)
-    episode_length = config.episode_length
+    env = D.make_env(tasks, nominal_orientation_prob=1.0 if args.nominal else 0.2)  # the students' evaluation env
+    episode_length = env.config.episode_length
     goals = jnp.asarray(np.repeat(goal_ids, args.episodes))
     if args.close_to == "hold":
         close = data.goals["hold_ctrl"]
@@ -112,16 +158,13 @@ def main(args: Args) -> dict:
     hold = jnp.asarray(close)[goals]
     n = goals.shape[0]
 
-    def policy(h):
-        return controller(env, h, args.standoff, args.approach_steps, args.slow)
-
     @jax.jit
     def run(key):
         state = jax.vmap(env.reset)(jax.random.split(key, n), goals)
 
         def body(carry, _):
             state, ended, success, last = carry
-            action = jax.vmap(lambda s, h: policy(h)(s))(state, hold)
+            action = jax.vmap(lambda s, h: policy(env, h, args)(s))(state, hold)
             nxt = jax.vmap(env.step)(state, action)
             live = ~ended
             success = success | (live & (nxt.metrics["success"] > 0))
@@ -154,6 +197,8 @@ def main(args: Args) -> dict:
               **stamp()}
     print(f"scripted controller: {success.sum()}/{n} episodes succeed")
     write_report(args.out, report)
+    if args.demos_out:
+        report["demos"] = collect_demos(args, env, close, goal_ids, str(data.root.resolve()))
     return report
 
 

@@ -137,6 +137,23 @@ def test_episodes_split_a_rollout():
 # collection on the toy env
 
 
+@pytest.mark.parametrize("mode", ["scan", "loop"])
+def test_a_controller_on_the_state_acts_as_the_policy_on_observations(mode):
+    """make_rollout(observe=...) hands the policy the whole State (a scripted controller reads the true pose): a
+    controller on the toy env's true position and goal takes the actions `reach` takes from the observations."""
+    env = PE.ToyEnv(config=TOY_CONFIG)
+
+    def on_state(params, state, carry, first, key):
+        return (env.targets[state.info["goal"]] - state.data) / PE.ToyEnv.step_size, carry
+
+    goals, key = jnp.array([0, 1, 2, 0, 1, 2]), jax.random.PRNGKey(3)
+    by_state = D.make_rollout(env, on_state, 25, ("student",), mode, observe=lambda s: s)(None, None, goals, key)
+    by_obs = D.make_rollout(env, D.stateless(reach), 25, ("student",), mode)(None, None, goals, key)
+    np.testing.assert_allclose(by_state.action, by_obs.action, atol=1e-5)
+    np.testing.assert_array_equal(by_state.obs["student"], by_obs.obs["student"])
+    assert by_state.success.any() and np.array_equal(by_state.success, by_obs.success)
+
+
 def test_collect_keeps_only_successes_and_caps_per_goal(tmp_path):
     meta = toy_collect(tmp_path, per_goal=5)
     assert meta["counts"] == [5, 5, 5, 0] and meta["goals_reached"] == 3 and meta["num_goals"] == 4

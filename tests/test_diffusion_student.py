@@ -315,6 +315,16 @@ def test_scan_rollouts_trace_on_the_real_env(tiny_data):
     assert recs.action.shape == (300, 8, 26) and recs.done.dtype == bool
 
 
+def test_eval_goals_pick_goal_ids_under_their_split(tiny_data):
+    train = np.flatnonzero(tiny_data.goal_split() == "train")
+    picked = S.eval_goal_ids(tiny_data, ("train", "test"), 1, only=train[[-1, 0]])
+    assert list(picked) == ["train"] and picked["train"].tolist() == [train[0], train[-1]]
+    with pytest.raises(PE.UsageError, match=r"--eval-goals must lie in \[0, "):
+        S.eval_goal_ids(tiny_data, ("train",), 1, only=[tiny_data.num_goals])
+    with pytest.raises(PE.UsageError, match="none of --eval-goals is a goal of --eval-splits test"):
+        S.eval_goal_ids(tiny_data, ("test",), 1, only=train[:1])
+
+
 def test_main_bad_input(tiny_data, tmp_path):
     with pytest.raises(PE.UsageError, match="no demonstrations at .*; collect them with python demos.py"):
         S.main(tiny_args(tiny_data, tmp_path))
