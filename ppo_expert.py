@@ -124,6 +124,10 @@ class Args:
     """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
     episode_length: int = 300
     """Maximum control steps per episode (Sec. V-A: 300)."""
+    nominal_orientation_prob: float = 0.2
+    """Share of resets with the object upright, in training and evaluation (the authors' code: 0.2; 1 trains on
+    upright starts only, where benchmarks/scripted_pregrasp.py shows which goals a policy can reach without
+    reorienting the object)."""
     stagger_starts: bool = True
     """Start each env's first episode at a random step of the time limit, so that the envs do not all time out
     together every episode_length steps (as Isaac Gym's legged_gym does; the paper does not say)."""
@@ -824,6 +828,8 @@ def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
     name = f"{data_name}-{which}-{args.reward}-{args.obs}-s{args.seed}"
     name += f"-o{args.objects}" if args.objects else ""
     name += "-ft" if args.init_from else ""
+    name += f"-nom{args.nominal_orientation_prob:g}" if args.nominal_orientation_prob != Args.nominal_orientation_prob \
+        else ""
     return pathlib.Path("runs") / "experts" / name
 
 
@@ -863,7 +869,7 @@ def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
 
 # the arguments that define what a run learns: a rerun into the same directory must repeat them to resume it
 RUN_DEFINING = ("data", "cluster", "goals", "objects", "objects_seed", "reward", "obs", "init_from", "seed",
-                "episode_length", "hidden_sizes")
+                "episode_length", "hidden_sizes", "nominal_orientation_prob")
 
 
 def check_same_run(config_path: pathlib.Path, args: Args) -> None:
@@ -1034,7 +1040,11 @@ def main(args: Args) -> dict | None:
     ckpt_dir = out_dir / "checkpoints"
     logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
     tasks = E.tasks_from_dataset(data)
-    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length)
+    if not 0.0 <= args.nominal_orientation_prob <= 1.0:
+        raise UsageError(f"--nominal-orientation-prob {args.nominal_orientation_prob} is a probability; pass one "
+                         "in [0, 1]")
+    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
+                         nominal_orientation_prob=args.nominal_orientation_prob)
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     programs = program_key(args, env, mesh)
     trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))

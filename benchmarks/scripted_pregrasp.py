@@ -13,6 +13,11 @@ hand actions that move there at the env's own speed limits, in three phases:
    the joints, the squeeze the goals were validated with) at `--slow` of the hand's speed limit, the palm
    held at the goal pose.
 
+`--phases timed` switches phases at fixed steps (`--approach-steps`, twice that). `--phases state` reads the
+phase from the state alone, so that a student that sees no clock can imitate it: slide in while the palm is
+within `--align-pos` of the approach line and `--align-rot` of the goal orientation (else back to the
+standoff point at full speed), close while it is within `--close-pos` of the goal pose (else open).
+
 An episode succeeds when the env reports success (1 cm, 0.1 rad, 0.2 rad) before it ends. The object is not
 lifted or reoriented, so a goal is only within reach of this controller where the hand at the goal pose
 clears the table with the object resting as reset left it (`assets/reachability.py`); `--nominal` resets
@@ -23,7 +28,8 @@ With `--demos-out DIR` it also collects its successful episodes as a demonstrati
 (up to `--per-goal` per goal, in the env the students are evaluated in, demos.make_env), so that the student
 and BC can be trained on a teacher that succeeds without a trained PPO expert:
 
-    python benchmarks/scripted_pregrasp.py --goals 640 --nominal --demos-out runs/demos/default-scripted640
+    python benchmarks/scripted_pregrasp.py --goals 640 --nominal --phases state --gain 0.3 \
+        --demos-out runs/demos/default-scripted640
     python diffusion_student.py --demos-dir runs/demos/default-scripted640 --demos 20 --eval-goals 640 \
         --nominal-orientation-prob 1
 """
@@ -63,8 +69,19 @@ class Args:
     """Base and hand speed in phases 2 and 3, as a share of the env's limits (the object is not to be knocked)."""
     close_to: Literal["hold", "goal"] = "goal"
     """Phase 3's hand targets: the goal joints, or the goal's hold targets."""
+    gain: float = 1.0
+    """Share of the remaining pose error the base action asks for in one control step (before the speed
+    limits; 1: all of it, which the lagging arm overshoots)."""
+    phases: Literal["timed", "state"] = "timed"
+    """Phase switches at fixed steps, or from the state (see above)."""
     approach_steps: int = 90
-    """Control steps of phase 1; phase 2 runs as long again, then phase 3 to the episode's end."""
+    """timed: control steps of phase 1; phase 2 runs as long again, then phase 3 to the episode's end."""
+    align_pos: float = 0.02
+    """state: metres off the approach line within which the palm slides in."""
+    align_rot: float = 0.2
+    """state: radians from the goal orientation within which the palm slides in."""
+    close_pos: float = 0.01
+    """state: metres from the goal position within which the fingers close."""
     seed: int = 0
     out: str = "results/scripted_pregrasp.json"
     """Where the figures are written ('' to skip)."""
@@ -78,8 +95,14 @@ class Args:
     """Collection rounds at most (each one episode_length rollout)."""
 
 
-def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: int, slow: float):
-    """(state) -> action for one env: the three phases above, from the true object pose."""
+CONTROLLER_FIELDS = ("nominal", "phases", "gain", "standoff", "slow", "close_to", "approach_steps", "align_pos",
+                     "align_rot", "close_pos")
+
+
+def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: int, slow: float,
+               by_state: tuple[float, float, float] | None = None, gain: float = 1.0):
+    """(state) -> action for one env: the three phases above, from the true object pose; switched at fixed
+    steps, or by the state where `by_state` = (align_pos, align_rot, close_pos)."""
     home_hand = env._home_ctrl[6:]
     open_hand = home_hand.at[:2].set(hold_ctrl[:2])  # the goal's wrist, the fingers open
     dt = env.dt
@@ -92,19 +115,27 @@ def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: i
         palm_quat_goal = E.quat_mul(obj_quat, E.quat_conj(goal_quat))
         palm_pos_goal = obj_pos - E.quat_to_mat(palm_quat_goal) @ goal_pos
         away = E.quat_to_mat(palm_quat_goal)[:, 1]  # the back of the hand: the palm faces -y
-        t = info["step"]
-        target_pos = jnp.where(t < approach_steps, palm_pos_goal + standoff * away, palm_pos_goal)
         palm_pos, palm_quat = env.palm_pose(data)
-        base_pos = data.site_xpos[env._base_site]
         d_rot = E.rotvec_from_quat(E.quat_canonical(E.quat_mul(palm_quat_goal, E.quat_conj(palm_quat))))
+        if by_state is None:
+            t = info["step"]
+            approach, close = t < approach_steps, t >= 2 * approach_steps
+        else:
+            align_pos, align_rot, close_pos = by_state
+            off = palm_pos - palm_pos_goal
+            off_line = off - jnp.dot(off, away) * away
+            aligned = (jnp.linalg.norm(off_line) < align_pos) & (jnp.linalg.norm(d_rot) < align_rot)
+            approach, close = ~aligned, aligned & (jnp.linalg.norm(off) < close_pos)
+        target_pos = jnp.where(approach, palm_pos_goal + standoff * away, palm_pos_goal)
+        base_pos = data.site_xpos[env._base_site]
         d_pos = target_pos - palm_pos
         # a world rotation turn of the base about its own origin also swings the palm: compensate
         move = d_pos - jnp.cross(d_rot, palm_pos - base_pos)
-        base = jnp.concatenate([move / (E.BASE_SPEED * dt), d_rot / (E.BASE_ANGULAR_SPEED * dt)])
-        base = jnp.clip(base, -1.0, 1.0) * jnp.where(t < approach_steps, 1.0, slow)
-        hand = jnp.where(t < 2 * approach_steps, open_hand, hold_ctrl)
+        base = gain * jnp.concatenate([move / (E.BASE_SPEED * dt), d_rot / (E.BASE_ANGULAR_SPEED * dt)])
+        base = jnp.clip(base, -1.0, 1.0) * jnp.where(approach, 1.0, slow)
+        hand = jnp.where(close, hold_ctrl, open_hand)
         hand_action = jnp.clip((hand - info["hand_target"]) / (E.HAND_SPEED * dt), -1.0, 1.0)
-        hand_action = hand_action * jnp.where(t < approach_steps, 1.0, slow)
+        hand_action = hand_action * jnp.where(approach & (by_state is None), 1.0, slow)
         return jnp.concatenate([base, hand_action])
 
     return act
@@ -125,8 +156,7 @@ def collect_demos(args: Args, env: E.PregraspEnv, close: np.ndarray, goal_ids: n
     settings = {"data_root": data_root, "data_name": pathlib.Path(data_root).name, "experts_kind": "scripted",
                 "expert_dirs": {}, "obs_keys": obs_keys, "episode_length": env.config.episode_length,
                 "success_scale": 1.0, "expert_obs": "state",
-                "controller": {k: getattr(args, k) for k in ("nominal", "standoff", "slow", "close_to",
-                                                              "approach_steps")}}
+                "controller": {k: getattr(args, k) for k in CONTROLLER_FIELDS}}
     job = D.Job(label="scripted", params=hold_table, goals=np.asarray(goal_ids), source=__file__)
     meta = D.collect(args.demos_out, rollout, [job], env.tasks.num_goals, args.per_goal, args.num_envs,
                      args.max_rounds, settings, seed=args.seed)
@@ -136,7 +166,8 @@ def collect_demos(args: Args, env: E.PregraspEnv, close: np.ndarray, goal_ids: n
 
 
 def policy(env: E.PregraspEnv, hold_ctrl, args: Args):
-    return controller(env, hold_ctrl, args.standoff, args.approach_steps, args.slow)
+    by_state = (args.align_pos, args.align_rot, args.close_pos) if args.phases == "state" else None
+    return controller(env, hold_ctrl, args.standoff, args.approach_steps, args.slow, by_state, args.gain)
 
 
 def main(args: Args) -> dict:
@@ -190,9 +221,8 @@ def main(args: Args) -> dict:
     rates = np.array([v["success_rate"] for v in per_goal.values()])
     if len(goal_ids) > 1:
         print(f"goals with at least one success: {int((rates > 0).sum())}/{len(goal_ids)}")
-    report = {"nominal": args.nominal, "close_to": args.close_to, "slow": args.slow,
-              "episodes": args.episodes, "standoff": args.standoff,
-              "approach_steps": args.approach_steps, "success_rate": float(success.mean()),
+    report = {**{k: getattr(args, k) for k in CONTROLLER_FIELDS}, "episodes": args.episodes,
+              "success_rate": float(success.mean()),
               "goals_with_a_success": int((rates > 0).sum()), "goals": per_goal,
               **stamp()}
     print(f"scripted controller: {success.sum()}/{n} episodes succeed")

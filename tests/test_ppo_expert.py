@@ -374,10 +374,14 @@ def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
     assert PE.select_goals(data, "all", goals="1").objects.tolist() == [data.goals["object_id"][1]]
     assert PE.default_out_dir(PE.Args(goals="1,2"), "default") == \
         pathlib.Path("runs/experts/default-g1-2-mutual-teacher-s0")
+    assert PE.default_out_dir(PE.Args(goals="640", nominal_orientation_prob=1.0), "default") == \
+        pathlib.Path("runs/experts/default-g640-mutual-teacher-s0-nom1")
     with pytest.raises(PE.UsageError, match="leave out --cluster"):
         PE.select_goals(data, "0", goals="1")
     with pytest.raises(PE.UsageError, match="has goals 0 to"):
         PE.select_goals(data, "all", goals="99999")
+    with pytest.raises(PE.UsageError, match=r"--nominal-orientation-prob 1.5 is a probability; pass one in \[0, 1\]"):
+        PE.main(PE.Args(data=str(clustered_data), nominal_orientation_prob=1.5, out_dir=str(tmp_path / "p")))
 
     # from the command line: one line on stderr, no traceback
     run = subprocess.run([sys.executable, "ppo_expert.py", "--data", str(clustered_data), "--cluster", "5",
