@@ -214,7 +214,7 @@ def resolve_mode(mode: str) -> str:
 
 
 def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (), mode: str = "scan",
-                 observe: Callable = lambda state: state.obs) -> Callable:
+                 observe: Callable = lambda state: state.obs, action_noise: float = 0.0) -> Callable:
     """rollout(params, carry, goals, key) -> Records (T = num_steps, B = len(goals), on the device).
 
     Every env slot b is reset onto goals[b] (distinct keys) and stepped num_steps times; done envs reset
@@ -231,6 +231,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         the env step is jax.jit(jax.vmap(env.step)), the same program as the test fixtures').
       observe: what `act` is given as obs, from the batched State: its observation dict (a policy), or the whole
         state (a scripted controller that reads the true object pose: benchmarks/scripted_pregrasp.py).
+      action_noise: std of Gaussian noise on the executed action (then clipped), the recorded action staying the
+        policy's own (DART, Laskey et al., CoRL 2017): the demonstrations then show the policy's corrections
+        from states a little off its own path, which a student that drifts there needs.
 
     The env's `settings` (success thresholds, observation noise: env.Settings), if it has them, enter the compiled
     reset as an argument: rollouts that differ only in them (Table V's cells) share one compilation.
@@ -247,8 +250,12 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
     device = jax.devices()[0]
 
     def policy_step(params, state, carry, first, key):
-        action, carry = act(params, observe(state), carry, first, key)
-        return jnp.clip(action, -1.0, 1.0), carry, {k: state.obs[k] for k in record}
+        k_act, k_noise = jax.random.split(key) if action_noise else (key, None)
+        action, carry = act(params, observe(state), carry, first, k_act)
+        action = jnp.clip(action, -1.0, 1.0)
+        executed = jnp.clip(action + action_noise * jax.random.normal(k_noise, action.shape), -1.0, 1.0) \
+            if action_noise else action
+        return action, executed, carry, {k: state.obs[k] for k in record}
 
     if mode == "scan":
 
@@ -259,9 +266,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
 
             def body(c, k):
                 state, carry, first = c
-                action, carry, obs = policy_step(params, state, carry, first, k)
+                action, executed, carry, obs = policy_step(params, state, carry, first, k)
                 goal = state.info["goal"]
-                state = step(state, action)
+                state = step(state, executed)
                 done = state.done > 0
                 rec = Records(obs=obs, action=action, done=done, success=state.metrics["success"] > 0, goal=goal)
                 return (state, carry, done), rec
@@ -294,9 +301,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         keys = jax.random.split(k_act, num_steps)
         recs = []
         for t in range(num_steps):
-            action, carry, obs = policy_j(params, state, carry, first, keys[t])
+            action, executed, carry, obs = policy_j(params, state, carry, first, keys[t])
             goal = state.info["goal"]
-            state = step_j(state, action)
+            state = step_j(state, executed)
             first = state.done > 0
             recs.append(Records(obs=obs, action=action, done=first, success=state.metrics["success"] > 0, goal=goal))
         return jax.tree.map(lambda *xs: jnp.stack(xs), *recs)

@@ -93,6 +93,9 @@ class Args:
     """Parallel envs of each collection round (every goal repeated over them)."""
     max_rounds: int = 10
     """Collection rounds at most (each one episode_length rollout)."""
+    action_noise: float = 0.0
+    """Std of Gaussian noise on the executed actions while collecting; the controller's own actions are recorded
+    (demos.make_rollout, DART): demonstrations of its corrections, for a student that drifts."""
 
 
 CONTROLLER_FIELDS = ("nominal", "phases", "gain", "standoff", "slow", "close_to", "approach_steps", "align_pos",
@@ -152,11 +155,11 @@ def collect_demos(args: Args, env: E.PregraspEnv, close: np.ndarray, goal_ids: n
 
     obs_keys = ["student", "bbox"]
     rollout = D.make_rollout(env, act, env.config.episode_length, obs_keys, D.resolve_mode("auto"),
-                             observe=lambda state: state)
+                             observe=lambda state: state, action_noise=args.action_noise)
     settings = {"data_root": data_root, "data_name": pathlib.Path(data_root).name, "experts_kind": "scripted",
                 "expert_dirs": {}, "obs_keys": obs_keys, "episode_length": env.config.episode_length,
                 "success_scale": 1.0, "expert_obs": "state",
-                "controller": {k: getattr(args, k) for k in CONTROLLER_FIELDS}}
+                "controller": {k: getattr(args, k) for k in CONTROLLER_FIELDS}, "action_noise": args.action_noise}
     job = D.Job(label="scripted", params=hold_table, goals=np.asarray(goal_ids), source=__file__)
     meta = D.collect(args.demos_out, rollout, [job], env.tasks.num_goals, args.per_goal, args.num_envs,
                      args.max_rounds, settings, seed=args.seed)

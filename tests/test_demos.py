@@ -154,6 +154,19 @@ def test_a_controller_on_the_state_acts_as_the_policy_on_observations(mode):
     assert by_state.success.any() and np.array_equal(by_state.success, by_obs.success)
 
 
+def test_action_noise_moves_the_env_not_the_recorded_action():
+    """DART: the env steps on the perturbed action, the record keeps the policy's own (reach's, on the
+    observation it was recorded with)."""
+    env = PE.ToyEnv(config=TOY_CONFIG)
+    goals, key = jnp.array([0, 1, 2, 0]), jax.random.PRNGKey(4)
+    recs = D.make_rollout(env, D.stateless(reach), 25, ("teacher",), "scan", action_noise=0.3)(None, None, goals, key)
+    np.testing.assert_allclose(recs.action, np.clip(reach(None, {"teacher": recs.obs["teacher"]}, None), -1, 1),
+                               atol=1e-5)
+    pos, action, done = np.asarray(recs.obs["teacher"][..., :2]), np.asarray(recs.action), np.asarray(recs.done)
+    gap = np.linalg.norm(pos[1:] - np.clip(pos[:-1] + PE.ToyEnv.step_size * action[:-1], -1.5, 1.5), axis=-1)
+    assert np.median(gap[~done[:-1]]) > 0.01  # the steps were not the recorded actions'
+
+
 def test_collect_keeps_only_successes_and_caps_per_goal(tmp_path):
     meta = toy_collect(tmp_path, per_goal=5)
     assert meta["counts"] == [5, 5, 5, 0] and meta["goals_reached"] == 3 and meta["num_goals"] == 4
