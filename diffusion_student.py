@@ -160,7 +160,7 @@ class Args:
     """Name of the evaluation report in --out-dir (one per evaluation setting, e.g. for Table V)."""
     eval_goals: tuple[int, ...] = ()
     """Evaluate on these goal ids only (each under its split of --eval-splits) instead of every goal of the splits."""
-    nominal_orientation_prob: float = 0.2
+    nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob
     """Share of evaluation resets with the object upright (the authors' 0.2; 1 for demonstrations from upright
     resets, such as benchmarks/scripted_pregrasp.py --nominal collects)."""
     episode_length: int = 300

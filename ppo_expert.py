@@ -124,7 +124,7 @@ class Args:
     """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
     episode_length: int = 300
     """Maximum control steps per episode (Sec. V-A: 300)."""
-    nominal_orientation_prob: float = 0.2
+    nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob
     """Share of resets with the object upright, in training and evaluation (the authors' code: 0.2; 1 trains on
     upright starts only, where benchmarks/scripted_pregrasp.py shows which goals a policy can reach without
     reorienting the object)."""

@@ -131,7 +131,7 @@ class Args:
     """Name of the evaluation report in --out-dir (one per evaluation setting)."""
     eval_goals: tuple[int, ...] = ()
     """Evaluate on these goal ids only (diffusion_student.py --eval-goals)."""
-    nominal_orientation_prob: float = 0.2
+    nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob
     """Share of evaluation resets with the object upright (diffusion_student.py --nominal-orientation-prob)."""
     episode_length: int = 300
     """Maximum control steps per evaluation episode (Sec. V-A: 300)."""
