@@ -411,6 +411,8 @@ class PregraspEnv:
         self._hand_qpos = np.array([m.joint(scene.HAND_PREFIX + j).qposadr[0] for j in scene.HAND_JOINTS])
         self._hand_dof = np.array([m.joint(scene.HAND_PREFIX + j).dofadr[0] for j in scene.HAND_JOINTS])
         self._finger_qpos = np.array([m.joint(scene.HAND_PREFIX + j).qposadr[0] for j in scene.FINGER_JOINTS])
+        # the joint each hand actuator drives (qpos address), in actuator order
+        self._hand_act_qpos = m.jnt_qposadr[m.actuator_trnid[6:, 0]]
         self._arm_qpos = np.array([m.joint(j).qposadr[0] for j in scene.ARM_JOINTS])
         self._arm_dof = np.array([m.joint(j).dofadr[0] for j in scene.ARM_JOINTS])
         if not (np.array_equal(self._arm_dof, np.arange(6)) and np.array_equal(self._arm_qpos, np.arange(6))):
@@ -613,13 +615,11 @@ class PregraspEnv:
         model = self.physics_model(state.info["object"], state.info["mass"])
         qvel = jnp.zeros(self.mj_model.nv) if qvel is None else qvel
         data = mjx.forward(model, state.data.replace(qpos=qpos, qvel=qvel))
-        hand_act = np.array([self.mj_model.actuator_trnid[i, 0] for i in range(6, self.mj_model.nu)])
-        act_qpos = self.mj_model.jnt_qposadr[hand_act]
-        info = dict(state.info, arm_target=qpos[:6], hand_target=qpos[act_qpos])
+        info = dict(state.info, arm_target=qpos[:6], hand_target=qpos[self._hand_act_qpos])
         obs, pose = self._observe(data, info, jax.random.fold_in(info["rng"], 1))
         dist = distances(*pose, *self._goal(info["goal"]))
         metrics = dict(state.metrics, **{"dist/pos": dist[0], "dist/ori": dist[1], "dist/joint": dist[2]})
-        return state.replace(data=data.replace(ctrl=jnp.concatenate([qpos[:6], qpos[act_qpos]])), obs=obs,
+        return state.replace(data=data.replace(ctrl=jnp.concatenate([qpos[:6], qpos[self._hand_act_qpos]])), obs=obs,
                              metrics=metrics, info=info)
 
     def _ik(self, model, data, move, turn):

@@ -179,16 +179,14 @@ def main(args: Args) -> dict:
     if goal_ids.min() < 0 or goal_ids.max() >= data.num_goals:
         raise ValueError(f"--goals must lie in [0, {data.num_goals}) for this data set")
     tasks = E.tasks_from_dataset(data)
-    env = D.make_env(tasks, nominal_orientation_prob=1.0 if args.nominal else 0.2)  # the students' evaluation env
+    env = D.make_env(tasks, nominal_orientation_prob=1.0 if args.nominal else E.EnvConfig.nominal_orientation_prob)
     episode_length = env.config.episode_length
     goals = jnp.asarray(np.repeat(goal_ids, args.episodes))
     if args.close_to == "hold":
         close = data.goals["hold_ctrl"]
     else:  # each hand actuator's joint, from the goal's hand joints (scene.HAND_JOINTS order)
-        m = env.mj_model
-        qposadr = {int(a): i for i, a in enumerate(env._hand_qpos)}
-        close = data.goals["hand_joints"][:, [qposadr[int(m.jnt_qposadr[m.actuator_trnid[i, 0]])]
-                                             for i in range(6, m.nu)]]
+        column = {int(a): i for i, a in enumerate(env._hand_qpos)}
+        close = data.goals["hand_joints"][:, [column[int(a)] for a in env._hand_act_qpos]]
     hold = jnp.asarray(close)[goals]
     n = goals.shape[0]
 
