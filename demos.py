@@ -23,7 +23,7 @@ Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
                               (the arrays below for its kept demos, and stats.json: its slots' goals, first-
                               episode attempts and successes); a killed run loses nothing written, and a rerun
                               reads the counts per goal from the shards and continues
-    obs_student.npy  (S, 69)  per step: the student observation the action was chosen from (obs["student"])
+    obs_student.npy  (S, 89)  per step: the student observation the action was chosen from (obs["student"])
     bbox.npy         (S, 6)   obs["bbox"], the object's bounding box (min, max corners, object frame)
     points.npy       (S, P, 3) with --point-cloud: obs["points"], the observed point cloud in the palm frame
     actions.npy      (S, 26)  the executed action, clipped to [-1, 1]

@@ -11,7 +11,7 @@ policy" (Chi et al.'s lowdim transformer defaults).
         --eval-file eval_noise2_x2.json                    # Table V: reruns only the evaluation of a trained student
     python diffusion_student.py --demos 20 --sampler ddim --inference-steps 10   # DDIM, 10 steps
 
-Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (69, +6 with the
+Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26), P points, K diffusion steps (100). The action executed now is index T_o - 1
 of the predicted sequence (T_a = 1: one action executed per prediction).
 
@@ -78,7 +78,7 @@ class Args:
     demos: int = 20
     """Demonstrations per goal to train on, the first ones of each goal (Table III: 5, 10, 20)."""
     geometry: Literal["pose", "pose+bbox", "pose+pointcloud"] = "pose"
-    """Student observation (Table IV): the 69-D student vector; with the object's bounding box (6); or with its
+    """Student observation (Table IV): the 89-D student vector; with the object's bounding box (6); or with its
     observed point cloud through a PointNet (needs demos.py --point-cloud)."""
     pad: bool = True
     """Pad the training windows at the trajectory start as Chi et al. (pad_before = T_o - 1); off: the paper's

@@ -52,9 +52,10 @@ ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (PAPER_NOTES.
 # The paper's 208-D teacher vector, then the 20 hand actuators' targets (scaled to [-1, 1] by their ranges). Not in
 # the paper: its PhysX hand drives (stiffness 30) keep each joint near its target, where the ShadowHand model's
 # servos (kp 1, under 1 N m) leave a gap of about 0.4 rad (L2, median over the goals' hold targets), larger than
-# the 0.2 rad success threshold, that the policy would otherwise not see: the targets are relative.
+# the 0.2 rad success threshold, that the policy would otherwise not see: the targets are relative. The student's
+# vector is the paper's 69-D one with the same 20 targets (a real robot knows the targets it commanded).
 TEACHER_OBS_DIM = 208 + 20
-STUDENT_OBS_DIM = 69
+STUDENT_OBS_DIM = 69 + 20
 NUM_FINGER_JOINTS = len(scene.FINGER_JOINTS)  # 18
 
 # Action scales of the authors' code (PAPER_NOTES.md "Action"): translation a * 1 m/s * dt, norm-clipped
@@ -647,7 +648,7 @@ class PregraspEnv:
         return (pos - palm_pos) @ rot, quat_mul(quat_conj(palm_quat), quat)
 
     def _observe(self, data, info, key):
-        """Teacher (228), student (69) and geometry observations; and the true object pose in the palm frame
+        """Teacher (228), student (89) and geometry observations; and the true object pose in the palm frame
         with the finger joints, for distances."""
         cfg, t = self.config, self.tasks
         obj, goal = info["object"], info["goal"]
@@ -683,14 +684,15 @@ class PregraspEnv:
         seen_quat_palm = quat_canonical(seen_quat_palm)
         q_base, q_tip, q_seen, q_goal = (quat_canonical(q) for q in (base_quat, tip_quat, seen_quat, goal_quat))
         q_diff = quat_canonical(quat_mul(seen_quat_palm, quat_conj(goal_quat)))
+        hand_target = to_unit_range(info["hand_target"], self._ctrl_lo, self._ctrl_hi)
         teacher = jnp.concatenate([
             base_pos, q_base, arm_q, arm_v, hand_q, hand_v,
             tip_pos.reshape(-1), q_tip.reshape(-1), tip_lin.reshape(-1), tip_ang.reshape(-1),
             seen_pos, q_seen, seen_pos_palm, seen_quat_palm, obj_lin, obj_ang, bbox,
             goal_pos, goal_pos - seen_pos_palm, q_goal, q_diff, goal_joints, goal_joints - finger_q,
-            to_unit_range(info["hand_target"], self._ctrl_lo, self._ctrl_hi)])
+            hand_target])
         student = jnp.concatenate([base_pos, q_base, arm_q, hand_q, seen_pos_palm, seen_quat_palm,
-                                   goal_pos, q_goal, goal_joints])
+                                   goal_pos, q_goal, goal_joints, hand_target])
         obs = {"teacher": jnp.clip(teacher, -OBS_CLIP, OBS_CLIP), "student": jnp.clip(student, -OBS_CLIP, OBS_CLIP),
                "bbox": bbox}
         if cfg.point_cloud:

@@ -97,7 +97,7 @@ class Args:
     """Reward: mutual (ours, Sec. III-B), sum (PPO-Sum) or authors (the early code's variant)."""
     obs: Literal["teacher", "student"] = "teacher"
     """What policy and critic see: the 228-D privileged teacher vector (the paper's 208 and the hand targets), or
-    the 69-D student vector (PPO-OS)."""
+    the 89-D student vector (the paper's 69 and the hand targets: PPO-OS)."""
     init_from: str | None = None
     """Fine-tune from another expert: its run directory or checkpoints directory (params and observation
     normaliser are taken, optimizer and step count start afresh; MoEF fine-tunes from the single expert)."""

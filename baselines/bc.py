@@ -5,7 +5,7 @@ student's demonstration windows, so that model and loss are the only difference 
     python -m baselines.bc --demos 5                 # Table III: BC with 5 (also 10, 20) demos per goal
     python -m baselines.bc --demos 20 --geometry pose+bbox
 
-Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (69, +6 with the
+Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26).
 
 What is shared with diffusion_student.py (and why): the windows (demos.windows: every length-T_p slice of every
@@ -71,7 +71,7 @@ class Args:
     demos: int = 20
     """Demonstrations per goal to train on, the first ones of each goal (Table III: 5, 10, 20)."""
     geometry: Literal["pose", "pose+bbox"] = "pose"
-    """Observation: the 69-D student vector, or with the object's bounding box (6) (Table IV's first two rows)."""
+    """Observation: the 89-D student vector, or with the object's bounding box (6) (Table IV's first two rows)."""
     pad: bool = True
     """Pad the training windows at the trajectory start as the diffusion student does (pad_before = T_o - 1);
     off: the paper's L - T_p + 1 unpadded windows per trajectory."""

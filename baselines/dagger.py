@@ -110,7 +110,7 @@ class Args:
     """bc: baselines/bc.py's MLP regressor; diffusion: diffusion_student.py's (slow to roll out: one reverse
     diffusion per step and env)."""
     geometry: Literal["pose", "pose+bbox"] = "pose"
-    """Student observation: the 69-D student vector, or with the object's bounding box (6)."""
+    """Student observation: the 89-D student vector, or with the object's bounding box (6)."""
     obs_steps: int = 2
     """T_o (the student's: 2)."""
     horizon: int = 4

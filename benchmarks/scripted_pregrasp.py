@@ -69,6 +69,9 @@ class Args:
     """Base and hand speed in phases 2 and 3, as a share of the env's limits (the object is not to be knocked)."""
     close_to: Literal["hold", "goal"] = "goal"
     """Phase 3's hand targets: the goal joints, or the goal's hold targets."""
+    slow_by: Literal["scale", "cap"] = "scale"
+    """How --slow applies: `scale` multiplies the actions by it, `cap` clips them to +-slow, so that near the goal
+    the actions keep the size --gain gives them (a student's error of a fixed size then moves the hand less)."""
     gain: float = 1.0
     """Share of the remaining pose error the base action asks for in one control step (before the speed
     limits; 1: all of it, which the lagging arm overshoots)."""
@@ -98,14 +101,19 @@ class Args:
     (demos.make_rollout, DART): demonstrations of its corrections, for a student that drifts."""
 
 
-CONTROLLER_FIELDS = ("nominal", "phases", "gain", "standoff", "slow", "close_to", "approach_steps", "align_pos",
-                     "align_rot", "close_pos")
+CONTROLLER_FIELDS = ("nominal", "phases", "gain", "standoff", "slow", "slow_by", "close_to", "approach_steps",
+                     "align_pos", "align_rot", "close_pos")
 
 
 def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: int, slow: float,
-               by_state: tuple[float, float, float] | None = None, gain: float = 1.0):
+               by_state: tuple[float, float, float] | None = None, gain: float = 1.0, cap: bool = False):
     """(state) -> action for one env: the three phases above, from the true object pose; switched at fixed
-    steps, or by the state where `by_state` = (align_pos, align_rot, close_pos)."""
+    steps, or by the state where `by_state` = (align_pos, align_rot, close_pos); slowed by scaling the actions by
+    `slow`, or by capping them at it (`cap`)."""
+
+    def limit(action, share):
+        return jnp.clip(action, -share, share) if cap else jnp.clip(action, -1.0, 1.0) * share
+
     home_hand = env._home_ctrl[6:]
     open_hand = home_hand.at[:2].set(hold_ctrl[:2])  # the goal's wrist, the fingers open
     dt = env.dt
@@ -135,10 +143,10 @@ def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: i
         # a world rotation turn of the base about its own origin also swings the palm: compensate
         move = d_pos - jnp.cross(d_rot, palm_pos - base_pos)
         base = gain * jnp.concatenate([move / (E.BASE_SPEED * dt), d_rot / (E.BASE_ANGULAR_SPEED * dt)])
-        base = jnp.clip(base, -1.0, 1.0) * jnp.where(approach, 1.0, slow)
+        base = limit(base, jnp.where(approach, 1.0, slow))
         hand = jnp.where(close, hold_ctrl, open_hand)
-        hand_action = jnp.clip((hand - info["hand_target"]) / (E.HAND_SPEED * dt), -1.0, 1.0)
-        hand_action = hand_action * jnp.where(approach & (by_state is None), 1.0, slow)
+        hand_action = limit((hand - info["hand_target"]) / (E.HAND_SPEED * dt),
+                            jnp.where(approach & (by_state is None), 1.0, slow))
         return jnp.concatenate([base, hand_action])
 
     return act
@@ -170,7 +178,8 @@ def collect_demos(args: Args, env: E.PregraspEnv, close: np.ndarray, goal_ids: n
 
 def policy(env: E.PregraspEnv, hold_ctrl, args: Args):
     by_state = (args.align_pos, args.align_rot, args.close_pos) if args.phases == "state" else None
-    return controller(env, hold_ctrl, args.standoff, args.approach_steps, args.slow, by_state, args.gain)
+    return controller(env, hold_ctrl, args.standoff, args.approach_steps, args.slow, by_state, args.gain,
+                      args.slow_by == "cap")
 
 
 def main(args: Args) -> dict:

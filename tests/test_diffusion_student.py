@@ -303,12 +303,13 @@ def test_scan_rollouts_trace_on_the_real_env(tiny_data):
     goals, key = jnp.arange(8, dtype=jnp.int32), jax.random.PRNGKey(0)
     rollout = D.make_rollout(env, D.stateless(D.expert_policy(expert)), 300, ("student", "bbox", "points"), "scan")
     recs = jax.eval_shape(rollout, (expert.actor_params, expert.obs_norm), None, goals, key)
-    assert recs.obs["points"].shape == (300, 8, 512, 3) and recs.obs["student"].shape == (300, 8, 69)
+    assert recs.obs["points"].shape == (300, 8, 512, 3) and recs.obs["student"].shape == (300, 8, E.STUDENT_OBS_DIM)
     assert recs.action.shape == (300, 8, 26) and recs.done.shape == recs.success.shape == (300, 8)
     args = S.Args(n_layer=1, n_emb=32, geometry="pose+pointcloud", sampler="ddim", inference_steps=2)
-    norm = S.Norms(S.identity_normalizer(69), S.identity_normalizer(26), S.identity_normalizer(3))
-    state = S.make_train(args, 69, 26, 512).init(key, norm)
-    history = {"obs": jnp.zeros((8, 2, 69)), "points": jnp.zeros((8, 2, 512, 3))}
+    dim = E.STUDENT_OBS_DIM
+    norm = S.Norms(S.identity_normalizer(dim), S.identity_normalizer(26), S.identity_normalizer(3))
+    state = S.make_train(args, dim, 26, 512).init(key, norm)
+    history = {"obs": jnp.zeros((8, 2, dim)), "points": jnp.zeros((8, 2, 512, 3))}
     act = S.history_act(S.make_policy(args, 26), args.geometry)
     rollout = D.make_rollout(env, act, 300, (), "scan")
     recs = jax.eval_shape(rollout, (state.ema_params, state.norm), history, goals, key)
@@ -333,10 +334,11 @@ def test_main_bad_input(tiny_data, tmp_path):
         S.main(tiny_args(tiny_data, tmp_path, demos=3))
     with pytest.raises(PE.UsageError, match="has no test goals to evaluate on; pass --eval-splits without test"):
         S.main(tiny_args(tiny_data, tmp_path, eval_splits=("train", "test")))
-    synthetic_demos(tmp_path / "wide", tiny_data, obs_dim=70)
-    with pytest.raises(PE.UsageError, match=r"holds \(70,\) student observations, this env gives \(69,\)"):
+    dim = E.STUDENT_OBS_DIM
+    synthetic_demos(tmp_path / "wide", tiny_data, obs_dim=dim + 1)
+    with pytest.raises(PE.UsageError, match=rf"holds \({dim + 1},\) student observations, this env gives \({dim},\)"):
         S.main(tiny_args(tiny_data, tmp_path, demos_dir=str(tmp_path / "wide")))
-    D.write(tmp_path / "other", {"student": np.zeros((5, 69))}, np.zeros((5, 26)), [5], [0], {"data_root": "/x"})
+    D.write(tmp_path / "other", {"student": np.zeros((5, dim))}, np.zeros((5, 26)), [5], [0], {"data_root": "/x"})
     with pytest.raises(PE.UsageError, match="holds demonstrations of the data set /x, not"):
         S.main(tiny_args(tiny_data, tmp_path, demos_dir=str(tmp_path / "other")))
     with pytest.raises(PE.UsageError, match="has no point clouds; collect it with python demos.py --point-cloud"):

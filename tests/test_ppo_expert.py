@@ -302,7 +302,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     # one update away from the expert's weights; a fresh initialisation would be about sqrt(2) of their norm away
     assert np.linalg.norm(kernel(tuned) - kernel(source)) < 0.5 * np.linalg.norm(kernel(source))
     # a student-observation run cannot fine-tune from this expert (checked before anything compiles)
-    with pytest.raises(PE.UsageError, match="228-D observations .* 69-D"):
+    with pytest.raises(PE.UsageError, match=f"228-D observations .* {E.STUDENT_OBS_DIM}-D"):
         PE.main(_tiny_args(clustered_data, tmp_path / "st", total_timesteps=32, obs="student", init_from=str(out)))
 
 
