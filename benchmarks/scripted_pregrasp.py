@@ -28,10 +28,13 @@ With `--demos-out DIR` it also collects its successful episodes as a demonstrati
 (up to `--per-goal` per goal, in the env the students are evaluated in, demos.make_env), so that the student
 and BC can be trained on a teacher that succeeds without a trained PPO expert:
 
-    python benchmarks/scripted_pregrasp.py --goals 640 --nominal --phases state --gain 0.3 \
-        --demos-out runs/demos/default-scripted640
-    python diffusion_student.py --demos-dir runs/demos/default-scripted640 --demos 20 --eval-goals 640 \
+    python benchmarks/scripted_pregrasp.py --goals 640 --nominal --phases state --gain 0.3 --slow 0.1 \
+        --slow-by cap --action-noise 0.03 --demos-out runs/demos/default-scripted640c
+    python baselines/bc.py --demos-dir runs/demos/default-scripted640c --demos 20 --eval-goals 640 \
         --nominal-orientation-prob 1
+
+(the settings a student imitates best so far, results/RESULTS.md section 4: phases it can read from what it
+sees, fine actions large enough that its error is small beside them, and DART noise to show it corrections).
 """
 
 from __future__ import annotations
