@@ -302,7 +302,7 @@ def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, fake_exp
     g = data.goals
     quat = np.asarray(E.quat_canonical(g["obj_quat"][goals]))  # observed with w >= 0
     expected_goal = np.concatenate([g["obj_pos"][goals], quat, g["finger_joints"][goals]], axis=1)
-    np.testing.assert_allclose(demos.obs["student"][:, -25:], expected_goal, atol=1e-5)
+    np.testing.assert_allclose(demos.obs["student"][:, 44:69], expected_goal, atol=1e-5)  # the paper's 69 end in it
     bbox = np.stack([data.objects[o].bbox.reshape(6) for o in g["object_id"][goals]])
     np.testing.assert_allclose(demos.obs["bbox"], bbox, atol=1e-6)
     # cluster 0's goals came from c0's shards

@@ -35,11 +35,12 @@ def test_reset_step_shapes_and_finite(env, fns):
         assert bool(jnp.all(jnp.isfinite(leaf)))
     assert state.reward.shape == (BATCH,) and state.done.shape == (BATCH,)
     assert np.all(np.asarray(state.info["step"]) == 5)
-    # the student's vector is a subset of what the teacher sees: base pose, arm and hand joints, goal
+    # the student's vector is a subset of what the teacher sees: base pose, arm and hand joints, goal, hand targets
     t, s = np.asarray(state.obs["teacher"]), np.asarray(state.obs["student"])
     np.testing.assert_allclose(s[:, :13], t[:, :13])  # base pos, base quat, arm joints
     np.testing.assert_allclose(s[:, 13:37], t[:, 19:43])  # hand joints
-    np.testing.assert_allclose(s[:, -18:], t[:, 172:190])  # goal finger joints
+    np.testing.assert_allclose(s[:, 51:69], t[:, 172:190])  # goal finger joints: the end of the paper's 69
+    np.testing.assert_allclose(s[:, 69:], t[:, 208:])  # the hand actuators' targets
     # after the paper's 208: the hand actuators' targets, scaled to [-1, 1] by the actuators' ranges
     lo, hi = (np.asarray(r) for r in env.mj_model.actuator_ctrlrange[6:].T)
     np.testing.assert_allclose(t[:, 208:], 2 * (np.asarray(state.info["hand_target"]) - lo) / (hi - lo) - 1,
