@@ -14,6 +14,7 @@ error is near the size of the fine actions cannot place the hand closer than tho
 from __future__ import annotations
 
 import dataclasses
+import types
 
 import jax
 import jax.numpy as jnp
@@ -51,10 +52,10 @@ def load(run: str) -> S.Student:
 
 
 def histories(feats: dict, start: np.ndarray, length: np.ndarray, obs_steps: int) -> dict:
-    """Each step's observation history (S, T_o, ...), oldest first, clamped to its trajectory's first step."""
-    step = np.arange(sum(length))
-    first = np.repeat(start, length)
-    idx = np.maximum(step[:, None] + np.arange(1 - obs_steps, 1)[None], first[:, None])
+    """Each step's observation history (S, T_o, ...), oldest first, clamped to its trajectory's first step: the
+    observation windows of demos.windows padded by T_o - 1 in front, one per step."""
+    table = types.SimpleNamespace(traj_start=start, traj_len=length)
+    idx = D.windows(table, obs_steps, obs_steps, pad_before=obs_steps - 1).obs
     return {k: v[idx] for k, v in feats.items()}
 
 
