@@ -623,6 +623,24 @@ class PregraspEnv:
         return state.replace(data=data.replace(ctrl=jnp.concatenate([qpos[:6], qpos[self._hand_act_qpos]])), obs=obs,
                              metrics=metrics, info=info)
 
+    def goal_grasp_in_air(self, state: State, hand_joints: jax.Array, hold_ctrl: jax.Array) -> tuple[State, mjx.Model]:
+        """`state` set to its goal's grasp, held in the air: the hand at `hand_joints` (24), the arm as it is,
+        the object where the goal puts it in the palm frame, the arm servos at their joints and the hand's at
+        `hold_ctrl` (20); and the physics model with the table (box and plane) 10 m down, out of reach (MJX
+        fixes the colliding pairs, and so the data's sizes, when it traces, so the table cannot leave the
+        model). For checks that a goal grasp holds its object under MJX (tests, benchmarks/contact_budget.py)."""
+        model = self.physics_model(state.info["object"], state.info["mass"])
+        qpos = state.data.qpos.at[self._hand_qpos].set(hand_joints)
+        # forward kinematics alone (a whole mjx.forward more would double the compile time on a CPU): the palm
+        # where the goal's wrist puts it
+        palm_pos, palm_quat = self.palm_pose(mjx.kinematics(model, state.data.replace(qpos=qpos)))
+        goal_pos, goal_quat, _ = self._goal(state.info["goal"])
+        obj_qpos = jnp.concatenate([palm_pos + quat_to_mat(palm_quat) @ goal_pos, quat_mul(palm_quat, goal_quat)])
+        placed = self.set_state(state, qpos.at[self._obj_qpos:self._obj_qpos + 7].set(obj_qpos))
+        placed = placed.replace(data=placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold_ctrl])))
+        table = np.array([self.mj_model.geom("table").id, self.mj_model.geom("table_plane").id])
+        return placed, model.replace(geom_pos=model.geom_pos.at[table, 2].add(-10.0))
+
     def _ik(self, model, data, move, turn):
         """dq = J^T (J J^T + lambda^2 I)^-1 [dx; dtheta] for the hand base, arm columns only."""
         jacp, jacr = mjx.jac(model, data, data.site_xpos[self._base_site], self._base_body)

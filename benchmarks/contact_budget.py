@@ -82,21 +82,11 @@ def make_hold(env, physics_steps, track):
     """Every goal set up exactly and held (table out of reach): per env, the velocities after the first physics
     step, the object's final pose in the palm frame and, with `track` = (contact_group, pairs, k), the most
     overlapping pairs and touching contacts."""
-    m = env.mj_model
-    table = np.array([m.geom("table").id, m.geom("table_plane").id])
-
     @jax.jit
     @jax.vmap
     def hold(key, goal, hand_joints, hold_ctrl):
-        state = env.reset(key, goal)
-        model = env.physics_model(state.info["object"], state.info["mass"])
-        qpos = state.data.qpos.at[env._hand_qpos].set(hand_joints)
-        palm_pos, palm_quat = env.palm_pose(E.mjx.kinematics(model, state.data.replace(qpos=qpos)))
-        goal_pos, goal_quat, _ = env._goal(goal)
-        obj_qpos = jnp.concatenate([palm_pos + E.quat_to_mat(palm_quat) @ goal_pos, E.quat_mul(palm_quat, goal_quat)])
-        qpos = qpos.at[env._obj_qpos:env._obj_qpos + 7].set(obj_qpos)
-        d = env.set_state(state, qpos).data.replace(ctrl=jnp.concatenate([qpos[:6], hold_ctrl]))
-        model = model.replace(geom_pos=model.geom_pos.at[table, 2].add(-10.0))
+        placed, model = env.goal_grasp_in_air(env.reset(key, goal), hand_joints, hold_ctrl)
+        d = placed.data
         k = track[2] if track else 0
 
         def body(carry, _):

@@ -205,27 +205,13 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
     obj = tiny_data.goals["object_id"][np.resize(goal_ids, BATCH)]
     mass = jnp.asarray(np.clip([tiny_data.objects[o].mass for o in obj], 0.05, 0.5), jnp.float32)
     state = fns["reset"](_keys(7), jnp.asarray(np.resize(goal_ids, BATCH) + NUM_PRIMITIVES))
-    table = np.array([env.mj_model.geom("table").id, env.mj_model.geom("table_plane").id])
 
     @jax.jit
     @jax.vmap
     def place(state, hand_joints, hold, mass):
-        state = state.replace(info=dict(state.info, mass=mass))
-        model = env.physics_model(state.info["object"], mass)
-        qpos = state.data.qpos.at[env._hand_qpos].set(hand_joints)
-        # forward kinematics alone (a whole mjx.forward more would double this program's compile time on a CPU):
-        # the palm where the goal's wrist puts it
-        palm_pos, palm_quat = env.palm_pose(E.mjx.kinematics(model, state.data.replace(qpos=qpos)))
-        goal_pos, goal_quat, _ = env._goal(state.info["goal"])
-        obj_pos = palm_pos + E.quat_to_mat(palm_quat) @ goal_pos
-        obj_qpos = jnp.concatenate([obj_pos, E.quat_mul(palm_quat, goal_quat)])
-        qpos = qpos.at[env._obj_qpos:env._obj_qpos + 7].set(obj_qpos)
-        placed = env.set_state(state, qpos)
-        # the table (box and plane) moved 10 m down: MJX fixes the colliding pairs, and so the data's sizes,
-        # when it traces, so the table is taken out of reach rather than out of the model
-        model = model.replace(geom_pos=model.geom_pos.at[table, 2].add(-10.0))
+        placed, model = env.goal_grasp_in_air(state.replace(info=dict(state.info, mass=mass)), hand_joints, hold)
         rel0 = env.to_palm(placed.data, *env.object_pose(placed.data))
-        return placed.metrics, model, placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold])), rel0
+        return placed.metrics, model, placed.data, rel0
 
     @jax.jit
     @jax.vmap
