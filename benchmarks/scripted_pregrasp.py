@@ -102,6 +102,12 @@ class Args:
     action_noise: float = 0.0
     """Std of Gaussian noise on the executed actions while collecting; the controller's own actions are recorded
     (demos.make_rollout, DART): demonstrations of its corrections, for a student that drifts."""
+    noise_sweep: tuple[float, ...] = ()
+    """Also run the episodes with Gaussian noise of each of these stds on every executed action, as a PPO policy
+    explores (ppo_expert.py's initial std is the authors' 0.8): how much noise the task tolerates before a
+    noisy policy stops meeting the success bonus."""
+    noise_on: Literal["all", "base", "hand"] = "all"
+    """Which actions --noise-sweep's noise is put on: all 26, the 6 base ones or the 20 hand ones."""
 
 
 CONTROLLER_FIELDS = ("nominal", "phases", "gain", "standoff", "slow", "slow_by", "close_to", "approach_steps",
@@ -185,6 +191,19 @@ def policy(env: E.PregraspEnv, hold_ctrl, args: Args):
                       args.slow_by == "cap")
 
 
+def noise_mask(on: str) -> jax.Array:
+    """(26,) 1 on the actions --noise-on names (base: the first 6, hand: the last 20), 0 elsewhere."""
+    dims = {"all": slice(None), "base": slice(0, 6), "hand": slice(6, None)}[on]
+    return jnp.zeros(E.ACTION_DIM).at[dims].set(1.0)
+
+
+def perturb(action, noise, mask, key):
+    """The executed (..., 26) action: `action` plus Gaussian noise of std `noise` where `mask` is 1, clipped to
+    [-1, 1]; `action` itself at noise 0."""
+    noisy = jnp.clip(action + noise * mask * jax.random.normal(key, action.shape), -1.0, 1.0)
+    return jnp.where(noise > 0, noisy, action)
+
+
 def main(args: Args) -> dict:
     data, _ = build.load(args.data)
     goal_ids = np.arange(data.num_goals) if args.all_goals else np.asarray(args.goals)
@@ -202,31 +221,35 @@ def main(args: Args) -> dict:
     hold = jnp.asarray(close)[goals]
     n = goals.shape[0]
 
-    @jax.jit
-    def run(key):
-        state = jax.vmap(env.reset)(jax.random.split(key, n), goals)
+    mask = noise_mask(args.noise_on)
 
-        def body(carry, _):
+    @jax.jit
+    def run(key, noise):
+        k_reset, k_noise = jax.random.split(key)
+        state = jax.vmap(env.reset)(jax.random.split(k_reset, n), goals)
+
+        def body(carry, k):
             state, ended, success, last = carry
             action = jax.vmap(lambda s, h: policy(env, h, args)(s))(state, hold)
-            nxt = jax.vmap(env.step)(state, action)
+            nxt = jax.vmap(env.step)(state, perturb(action, noise, mask, k))
             live = ~ended
             success = success | (live & (nxt.metrics["success"] > 0))
             last = jax.tree_util.tree_map(lambda a, b: jnp.where(live, b, a), last, nxt.metrics)
             return (nxt, ended | (nxt.done > 0), success, last), ()
 
         init = (state, jnp.zeros(n, bool), jnp.zeros(n, bool), state.metrics)
-        (_, _, success, last), _ = jax.lax.scan(body, init, None, length=episode_length)
+        (_, _, success, last), _ = jax.lax.scan(body, init, jax.random.split(k_noise, episode_length))
         return success, last
 
-    success, last = jax.device_get(run(jax.random.PRNGKey(args.seed)))
+    key = jax.random.PRNGKey(args.seed)
+    success, last = jax.device_get(run(key, jnp.float32(0.0)))
     per_goal = {}
     for i, g in enumerate(goal_ids):
         sl = slice(i * args.episodes, (i + 1) * args.episodes)
         per_goal[int(g)] = {
             "success_rate": float(success[sl].mean()),
             "fell": float(last["fell"][sl].mean()),
-            "final_dist_median": {k: float(np.median(last[f"dist/{k}"][sl])) for k in ("pos", "ori", "joint")}}
+            "final_dist_median": {k: float(np.nanmedian(last[f"dist/{k}"][sl])) for k in ("pos", "ori", "joint")}}
         d = per_goal[int(g)]["final_dist_median"]
         if len(goal_ids) <= 20:
             print(f"goal {g}: success {success[sl].sum()}/{args.episodes}; at the end (median) {d['pos'] * 100:.1f} "
@@ -239,6 +262,16 @@ def main(args: Args) -> dict:
               "goals_with_a_success": int((rates > 0).sum()), "goals": per_goal,
               **stamp()}
     print(f"scripted controller: {success.sum()}/{n} episodes succeed")
+    if args.noise_sweep:  # the same resets, each std with its own noise
+        report["noise_sweep"] = []
+        for std in args.noise_sweep:
+            ok, end = jax.device_get(run(key, jnp.float32(std)))
+            d = {k: float(np.nanmedian(end[f"dist/{k}"])) for k in ("pos", "ori", "joint")}
+            report["noise_sweep"].append({"action_noise": std, "noise_on": args.noise_on,
+                                          "success_rate": float(ok.mean()), "fell": float(end["fell"].mean()),
+                                          "final_dist_median": d})
+            print(f"action noise {std:g}: {ok.sum()}/{n} episodes succeed; at the end (median) {d['pos'] * 100:.1f} "
+                  f"cm, {d['ori']:.2f} rad, {d['joint']:.2f} rad")
     write_report(args.out, report)
     if args.demos_out:
         report["demos"] = collect_demos(args, env, close, goal_ids, str(data.root.resolve()))

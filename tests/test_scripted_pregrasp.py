@@ -36,3 +36,16 @@ def test_slow_scales_or_caps_the_slide_in_and_close_actions(env, fns):
     base = [_actions(env, state, hold, slow, nowhere, cap)[:, :6] for cap in (False, True)]
     np.testing.assert_allclose(base[0], base[1], atol=1e-6)
     assert np.abs(base[0]).max() > slow
+
+
+def test_noise_sweep_perturbs_only_the_chosen_actions():
+    action = jnp.tile(jnp.linspace(-0.9, 0.9, 26), (64, 1))
+    key = jax.random.PRNGKey(0)
+    np.testing.assert_array_equal(SP.perturb(action, 0.0, SP.noise_mask("all"), key), action)
+    for on, moved in (("all", slice(None)), ("base", slice(0, 6)), ("hand", slice(6, None))):
+        out = np.asarray(SP.perturb(action, 0.3, SP.noise_mask(on), key))
+        kept = np.ones(26, bool)
+        kept[moved] = False
+        np.testing.assert_array_equal(out[:, kept], np.asarray(action)[:, kept])
+        assert np.abs(out[:, moved] - np.asarray(action)[:, moved]).mean() > 0.1
+        assert np.abs(out).max() <= 1.0
