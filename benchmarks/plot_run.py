@@ -32,6 +32,7 @@ PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or 
     "env/dist/joint": ("finger joint distance (rad)", "joint_threshold", True),
     "success_rate": ("success rate of ended episodes", None, False),
     "episode_length": ("episode length (steps)", None, False),
+    "policy_std": ("policy std (mean over the actions)", None, False),
 }
 
 
@@ -56,8 +57,11 @@ def main(args: Args) -> None:
     labels = args.labels or [p.resolve().parent.name for p in paths]
     runs = [[json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()] for p in paths]
     config = E.EnvConfig()
-    fig, axes = plt.subplots(2, 3, figsize=(11, 5.5))
-    for ax, (key, (label, thr, log)) in zip(axes.ravel(), PANELS.items(), strict=True):
+    cols = -(-len(PANELS) // 2)
+    fig, axes = plt.subplots(2, cols, figsize=(3.7 * cols, 5.5))
+    for ax in axes.ravel()[len(PANELS):]:
+        ax.set_axis_off()
+    for ax, (key, (label, thr, log)) in zip(axes.ravel()[:len(PANELS)], PANELS.items(), strict=True):
         for rows, name in zip(runs, labels, strict=True):
             pts = [(r["global_step"], r[key]) for r in rows if r.get(key) is not None]
             if pts:
