@@ -213,6 +213,14 @@ def resolve_mode(mode: str) -> str:
     return ("loop" if jax.default_backend() == "cpu" else "scan") if mode == "auto" else mode
 
 
+def perturb(action: jax.Array, std, key: jax.Array, mask=1.0) -> jax.Array:
+    """The executed (..., 26) action: `action` plus Gaussian noise of std `std` where `mask` is 1 (all of it by
+    default), clipped to [-1, 1]; `action` itself at std 0 (DART's collection noise, and the noise sweeps of
+    benchmarks/scripted_pregrasp.py)."""
+    noisy = jnp.clip(action + std * mask * jax.random.normal(key, action.shape), -1.0, 1.0)
+    return jnp.where(std > 0, noisy, action)
+
+
 def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (), mode: str = "scan",
                  observe: Callable = lambda state: state.obs, action_noise: float = 0.0) -> Callable:
     """rollout(params, carry, goals, key) -> Records (T = num_steps, B = len(goals), on the device).
@@ -253,8 +261,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         k_act, k_noise = jax.random.split(key) if action_noise else (key, None)
         action, carry = act(params, observe(state), carry, first, k_act)
         action = jnp.clip(action, -1.0, 1.0)
-        executed = jnp.clip(action + action_noise * jax.random.normal(k_noise, action.shape), -1.0, 1.0) \
-            if action_noise else action
+        executed = perturb(action, action_noise, k_noise) if action_noise else action
         return action, executed, carry, {k: state.obs[k] for k in record}
 
     if mode == "scan":

@@ -197,13 +197,6 @@ def noise_mask(on: str) -> jax.Array:
     return jnp.zeros(E.ACTION_DIM).at[dims].set(1.0)
 
 
-def perturb(action, noise, mask, key):
-    """The executed (..., 26) action: `action` plus Gaussian noise of std `noise` where `mask` is 1, clipped to
-    [-1, 1]; `action` itself at noise 0."""
-    noisy = jnp.clip(action + noise * mask * jax.random.normal(key, action.shape), -1.0, 1.0)
-    return jnp.where(noise > 0, noisy, action)
-
-
 def main(args: Args) -> dict:
     data, _ = build.load(args.data)
     goal_ids = np.arange(data.num_goals) if args.all_goals else np.asarray(args.goals)
@@ -231,7 +224,7 @@ def main(args: Args) -> dict:
         def body(carry, k):
             state, ended, success, last = carry
             action = jax.vmap(lambda s, h: policy(env, h, args)(s))(state, hold)
-            nxt = jax.vmap(env.step)(state, perturb(action, noise, mask, k))
+            nxt = jax.vmap(env.step)(state, D.perturb(action, noise, k, mask))
             live = ~ended
             success = success | (live & (nxt.metrics["success"] > 0))
             last = jax.tree_util.tree_map(lambda a, b: jnp.where(live, b, a), last, nxt.metrics)

@@ -13,6 +13,8 @@ from conftest import BATCH
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))  # its `record` import
 import scripted_pregrasp as SP  # noqa: E402
 
+import demos as D  # noqa: E402
+
 
 def _actions(env, state, hold, slow, by_state, cap):
     act = lambda s, h: SP.controller(env, h, 0.08, 90, slow, by_state, 0.3, cap)(s)  # noqa: E731
@@ -41,9 +43,9 @@ def test_slow_scales_or_caps_the_slide_in_and_close_actions(env, fns):
 def test_noise_sweep_perturbs_only_the_chosen_actions():
     action = jnp.tile(jnp.linspace(-0.9, 0.9, 26), (64, 1))
     key = jax.random.PRNGKey(0)
-    np.testing.assert_array_equal(SP.perturb(action, 0.0, SP.noise_mask("all"), key), action)
+    np.testing.assert_array_equal(D.perturb(action, 0.0, key, SP.noise_mask("all")), action)
     for on, moved in (("all", slice(None)), ("base", slice(0, 6)), ("hand", slice(6, None))):
-        out = np.asarray(SP.perturb(action, 0.3, SP.noise_mask(on), key))
+        out = np.asarray(D.perturb(action, 0.3, key, SP.noise_mask(on)))
         kept = np.ones(26, bool)
         kept[moved] = False
         np.testing.assert_array_equal(out[:, kept], np.asarray(action)[:, kept])
