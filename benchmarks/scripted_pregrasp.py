@@ -103,9 +103,9 @@ class Args:
     """Std of Gaussian noise on the executed actions while collecting; the controller's own actions are recorded
     (demos.make_rollout, DART): demonstrations of its corrections, for a student that drifts."""
     noise_sweep: tuple[float, ...] = ()
-    """Also run the episodes with Gaussian noise of each of these stds on every executed action, as a PPO policy
-    explores (ppo_expert.py's initial std is the authors' 0.8): how much noise the task tolerates before a
-    noisy policy stops meeting the success bonus."""
+    """Also run the episodes with Gaussian noise of each of these stds on the executed actions that --noise-on
+    names, as a PPO policy explores (ppo_expert.py's initial std is the authors' 0.8): how much noise the task
+    tolerates before a noisy policy stops meeting the success bonus."""
     noise_on: Literal["all", "base", "hand"] = "all"
     """Which actions --noise-sweep's noise is put on: all 26, the 6 base ones or the 20 hand ones."""
 
