@@ -115,7 +115,8 @@ CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # hand, object and table; MuJoCo
 # touching or not, so this cap is the solver's size; it changes nothing while no more contacts touch at once.
 # benchmarks/contact_budget.py on the default data set: every goal grasp held 0.5 s touches at most 20 at once
 # (24 in float64), random-action rollouts at most 17, and the per-function maxima of both together sum to 55
-# (results/contact_budget.json). 0 turns the cap off.
+# (results/contact_budget.json); on the paper data set's 11633 grasps at most 30 (26 in float64), rollouts 18
+# (results/contact_budget_paper*.json). 0 turns the cap off.
 MAX_CONTACT_POINTS = 64
 
 # Object template: slots for a compound of primitives (env.py fills them per env).
