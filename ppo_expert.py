@@ -559,14 +559,19 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             lr = adapt_learning_rate(train.lr, info.kl, args.target_kl)
             updates, opt_state = tx.update(grads, train.opt_state)
             params = optax.apply_updates(train.params, jax.tree.map(lambda u: -lr * u, updates))
-            return train.replace(params=params, opt_state=opt_state, lr=lr), info
+            # one global norm clips actor and critic together (as the authors' PPO): a large value error
+            # shrinks the actor's step too, so both norms are logged
+            norms = (optax.global_norm(grads["actor"]), optax.global_norm(grads["critic"]))
+            return train.replace(params=params, opt_state=opt_state, lr=lr), (info, norms)
 
         def epoch(train: TrainState, k):
             perm = jax.random.permutation(k, batch_per_device)
             minibatches = jax.tree.map(lambda x: x[perm].reshape(args.num_minibatches, -1, *x.shape[1:]), batch)
             return jax.lax.scan(minibatch_step, train, minibatches)
 
-        train, info = jax.lax.scan(epoch, train, jax.random.split(k_epochs, args.num_epochs))  # info: (E, M)
+        train, (info, (actor_norm, critic_norm)) = jax.lax.scan(  # each (E, M)
+            epoch, train, jax.random.split(k_epochs, args.num_epochs))
+        clip_scale = jnp.minimum(1.0, args.max_grad_norm / jnp.maximum(jnp.hypot(actor_norm, critic_norm), 1e-12))
 
         # UPDATE OBSERVATION NORMALISER (for the next rollout)
         obs_norm = update_normalizer(train.obs_norm, traj.obs.reshape(batch_per_device, -1), AXIS)
@@ -591,6 +596,8 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
                    "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
                    "loss/policy": jnp.mean(info.policy), "loss/value": jnp.mean(info.value),
                    "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
+                   "grad_norm/actor": jnp.mean(actor_norm), "grad_norm/critic": jnp.mean(critic_norm),
+                   "grad_clip_scale": jnp.mean(clip_scale),
                    "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"]))}
         return runner.replace(train=train, env_state=env_state, episode=episode), metrics
 

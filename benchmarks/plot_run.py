@@ -33,6 +33,7 @@ PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or 
     "success_rate": ("success rate of ended episodes", None, False),
     "episode_length": ("episode length (steps)", None, False),
     "policy_std": ("policy std (mean over the actions)", None, False),
+    "grad_clip_scale": ("gradient clip scale (actor and critic, one global norm)", None, True),
 }
 
 

@@ -252,8 +252,11 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     rows = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
     assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64)]
     for key in ("success_rate", "episode_return", "episode_length", "env/reward/total", "env/reward/action",
-                "env/dist/pos", "sps", "lr", "kl", "loss/policy", "loss/value", "policy_std"):
+                "env/dist/pos", "sps", "lr", "kl", "loss/policy", "loss/value", "policy_std", "grad_norm/actor",
+                "grad_norm/critic", "grad_clip_scale"):
         assert key in rows[0], key
+    for r in rows:  # the scale optax's global-norm clip applied, from the two networks' gradient norms
+        assert r["grad_norm/actor"] > 0 and r["grad_norm/critic"] > 0 and 0 < r["grad_clip_scale"] <= 1
     assert all(r["episodes"] == 4 for r in rows)  # every env timed out once per rollout
     assert rows[0]["episode_length"] < 8.0 and rows[1]["episode_length"] == 8.0  # staggered first episodes
     assert rows[-1]["sps"] > 0 and all(math.isfinite(r["loss/value"]) for r in rows)
