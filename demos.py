@@ -4,9 +4,12 @@ diffusion policy": successful rollouts only, up to 20 per goal, student observat
     python demos.py --data default --per-goal 20             # MoE: each cluster's expert on its training goals
     python demos.py --data default --experts single          # the single expert (SE, --cluster all) on every one
     python demos.py --per-goal 20 --point-cloud              # also record the observed object point cloud
+    python demos.py --expert-run runs/experts/default-g640-mutual-teacher-s0-nom1   # one run, e.g. a --goals one
 
 The experts are found by ppo_expert.py's out-dir naming: runs/experts/{dataset}-c{k}-mutual-teacher-s{seed} for
-cluster k (clusters.npz of the data set, python cluster_ae.py), -call- for the single expert. Each expert runs on
+cluster k (clusters.npz of the data set, python cluster_ae.py), -call- for the single expert; --expert-run names
+one run directory instead (an expert of any goal subset, such as ppo_expert.py --goals), which collects on the
+training goals of its config.json from resets like its training's (its --nominal-orientation-prob). Each expert runs on
 its cluster's training goals in one batched env: every env slot holds one goal (EnvConfig(resample_goal=False)),
 reset afresh at a random object placement and mass; the action is the policy's mean, clipped to [-1, 1]. A
 rollout is episode_length steps, so every slot's first episode ends inside it; every episode that ends inside
@@ -75,6 +78,9 @@ class Args:
     """Where the experts' run directories are (ppo_expert.py's default --out-dir's parent)."""
     expert_seed: int = 0
     """The experts' --seed, part of their directory names."""
+    expert_run: str | None = None
+    """One expert run directory (ppo_expert.py's --out-dir) to collect from instead of --experts: it runs on the
+    training goals in its config.json, with the object upright in its --nominal-orientation-prob of the resets."""
     per_goal: int = 20
     """Successful demonstrations to keep per goal (paper: up to 5 / 10 / 20; the authors' code: 20)."""
     num_envs: int = 4096
@@ -90,7 +96,8 @@ class Args:
     """Multiplies the success thresholds (1 cm, 0.1 rad, 0.2 rad; Sec. V-B). The paper's is 1; a larger one
     accepts looser final grasps as demonstrations (smoke tests)."""
     out_dir: str | None = None
-    """Output directory (default runs/demos/{dataset}-{moe|single}); rerunning it continues the collection."""
+    """Output directory (default runs/demos/{dataset}-{moe|single}, or runs/demos/{dataset}-{run directory name}
+    with --expert-run); rerunning it continues the collection."""
     seed: int = 0
     """Seed of the resets; each rollout folds in its expert and round."""
     rollout: Literal["auto", "scan", "loop"] = "auto"
@@ -648,8 +655,28 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
 # MAIN
 
 
-def default_out_dir(data_name: str, experts: str) -> pathlib.Path:
-    return pathlib.Path("runs") / "demos" / f"{data_name}-{experts}"
+def default_out_dir(data_name: str, experts: str, expert_run: str | None = None) -> pathlib.Path:
+    which = pathlib.Path(expert_run).resolve().name if expert_run else experts
+    return pathlib.Path("runs") / "demos" / f"{data_name}-{which}"
+
+
+def expert_run_job(data: dataset.Dataset, run_dir) -> tuple[tuple[str, np.ndarray, pathlib.Path], float]:
+    """(label, training goal ids, run directory) of --expert-run, and the share of upright resets it trained on,
+    from its config.json."""
+    run = pathlib.Path(run_dir)
+    config_path = run / "config.json"
+    if not config_path.exists():
+        raise UsageError(f"--expert-run {run}: no config.json there; give a run directory of python ppo_expert.py")
+    config = json.loads(config_path.read_text())
+    if config.get("data_root") not in (None, str(data.root.resolve())):
+        raise UsageError(f"--expert-run {run} was trained on the data set {config['data_root']}, not "
+                         f"{data.root.resolve()}; pass that data set with --data")
+    goals = np.asarray(config.get("train_goals", []), np.int64)
+    if not len(goals) or goals.min() < 0 or goals.max() >= data.num_goals:
+        raise UsageError(f"--expert-run {run}: its config.json lists no training goals of {data.root} "
+                         f"({len(goals)} goals); train it with this data set's python ppo_expert.py")
+    nominal = float(config["args"].get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob))
+    return ("run", goals, run), nominal
 
 
 def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir, expert_seed: int = 0,
@@ -690,9 +717,15 @@ def main(args: Args) -> dict:
     if args.per_goal < 1 or args.num_envs < 1 or args.episode_length < 1:
         raise UsageError("--per-goal, --num-envs and --episode-length must be positive")
     data, data_name = PE.load_data(args.data)
-    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(data_name, args.experts)
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(data_name, args.experts,
+                                                                                 args.expert_run)
     check_data_root(out_dir, str(data.root.resolve()))
-    found = expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
+    nominal = E.EnvConfig.nominal_orientation_prob
+    if args.expert_run:
+        job, nominal = expert_run_job(data, args.expert_run)
+        found = [job]
+    else:
+        found = expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
     experts = [PE.load_expert(run) for _, _, run in found]
     template = experts[0]
     for (_, _, run), ex in zip(found, experts, strict=True):
@@ -701,14 +734,15 @@ def main(args: Args) -> dict:
                              f"{found[0][2]} {template.obs} with {template.args['hidden_sizes']}; one collection "
                              "runs experts of one architecture")
     env = make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, args.point_cloud,
-                   impl=args.impl)
+                   impl=args.impl, nominal_orientation_prob=nominal)
     obs_shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
     obs_dim = template.obs_norm.mean.shape[-1]
     if obs_shapes[template.obs].shape[-1] != obs_dim:
         raise UsageError(f"the experts read {obs_dim}-D {template.obs} observations, this env gives "
                          f"{obs_shapes[template.obs].shape[-1]}-D; retrain them with this version of env.py")
     obs_keys = ["student", "bbox"] + (["points"] if args.point_cloud else [])
-    settings = {"data_root": str(data.root.resolve()), "data_name": data_name, "experts_kind": args.experts,
+    settings = {"data_root": str(data.root.resolve()), "data_name": data_name,
+                "experts_kind": "run" if args.expert_run else args.experts, "nominal_orientation_prob": nominal,
                 "expert_dirs": {label: str(run) for label, _, run in found}, "obs_keys": obs_keys,
                 "episode_length": args.episode_length, "success_scale": args.success_scale,
                 "expert_obs": template.obs}

@@ -160,9 +160,10 @@ class Args:
     """Name of the evaluation report in --out-dir (one per evaluation setting, e.g. for Table V)."""
     eval_goals: tuple[int, ...] = ()
     """Evaluate on these goal ids only (each under its split of --eval-splits) instead of every goal of the splits."""
-    nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob
-    """Share of evaluation resets with the object upright (the authors' 0.2; 1 for demonstrations from upright
-    resets, such as benchmarks/scripted_pregrasp.py --nominal collects)."""
+    nominal_orientation_prob: float | None = None
+    """Share of evaluation resets with the object upright (default: the demonstrations' collection's, recorded in
+    their meta.json by demos.py, else the authors' 0.2; 1 for demonstrations from upright resets, such as
+    benchmarks/scripted_pregrasp.py --nominal collects)."""
     episode_length: int = 300
     """Maximum control steps per evaluation episode (Sec. V-A: 300)."""
     obs_noise_pos_cm: float = 0.0
@@ -786,11 +787,15 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
 
 
-def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int, only=()) -> dict[str, np.ndarray]:
+def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int, only=(), demo_goals=None,
+                  ) -> dict[str, np.ndarray]:
     """{split: goal ids} of --eval-splits (train and/or test), refusing an unknown split or, when evaluating, an
     empty one; with `only` (--eval-goals), just those goal ids, each under its split (a split none of them is in
-    is left out)."""
+    is left out). The train split is the training goals the demonstrations were collected on (`demo_goals`,
+    their meta.json's goals) if given: a student of one expert is evaluated on that expert's goals."""
     split = data.goal_split()
+    if demo_goals is not None:
+        split = np.where((split == "train") & ~np.isin(np.arange(data.num_goals), demo_goals), "", split)
     only = np.asarray(only, np.int64)
     if len(only) and (only.min() < 0 or only.max() >= data.num_goals):
         raise UsageError(f"--eval-goals must lie in [0, {data.num_goals}) for {data.root}")
@@ -858,6 +863,16 @@ def load_student(run_dir) -> Student:
 # MAIN
 
 
+def eval_nominal_prob(args, demo_set: D.Demos) -> float:
+    """--nominal-orientation-prob, by default the demonstrations' (demos.py records it) or the authors' 0.2."""
+    if args.nominal_orientation_prob is not None:
+        if not 0.0 <= args.nominal_orientation_prob <= 1.0:
+            raise UsageError(f"--nominal-orientation-prob {args.nominal_orientation_prob} is a probability; pass "
+                             "one in [0, 1]")
+        return args.nominal_orientation_prob
+    return float(demo_set.meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob))
+
+
 def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
     return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}-s{args.seed}"
 
@@ -880,10 +895,11 @@ def main(args: Args) -> dict | None:
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
-    eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals)
+    eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
+                               demo_set.meta.get("goals"))
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale,
                      args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
-                     nominal_orientation_prob=args.nominal_orientation_prob)
+                     nominal_orientation_prob=eval_nominal_prob(args, demo_set))
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
     for key in ("student", "bbox") if args.geometry == "pose+bbox" else ("student",):
         if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:

@@ -131,8 +131,9 @@ class Args:
     """Name of the evaluation report in --out-dir (one per evaluation setting)."""
     eval_goals: tuple[int, ...] = ()
     """Evaluate on these goal ids only (diffusion_student.py --eval-goals)."""
-    nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob
-    """Share of evaluation resets with the object upright (diffusion_student.py --nominal-orientation-prob)."""
+    nominal_orientation_prob: float | None = None
+    """Share of evaluation resets with the object upright (diffusion_student.py --nominal-orientation-prob; default:
+    the demonstrations')."""
     episode_length: int = 300
     """Maximum control steps per evaluation episode (Sec. V-A: 300)."""
     obs_noise_pos_cm: float = 0.0
@@ -381,10 +382,11 @@ def main(args: Args) -> dict | None:
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
-    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals)
+    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
+                                 demo_set.meta.get("goals"))
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
-                     nominal_orientation_prob=args.nominal_orientation_prob)
+                     nominal_orientation_prob=S.eval_nominal_prob(args, demo_set))
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
     for key in S.GEOMETRY_KEYS[args.geometry]:
         if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:

@@ -311,6 +311,27 @@ def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, fake_exp
         assert set(labels[np.load(shard / "traj_goal.npy")].tolist()) == {int(shard.name[1])}
 
 
+def test_expert_run_collects_on_its_own_goals(tiny_data, tmp_path, fake_expert):
+    """--expert-run: one run directory (here an untrained expert said to be trained on goals 1 and 5, as
+    ppo_expert.py --goals 1,5 writes it) collects on its goals alone; the collection records its resets' share of
+    upright objects, which the students evaluate with by default."""
+    run = fake_expert(tmp_path / "experts", "all")
+    config = json.loads((run / "config.json").read_text())
+    config["args"]["nominal_orientation_prob"] = E.EnvConfig.nominal_orientation_prob  # the fixtures' compiled env
+    dataset.write_json(run / "config.json", dict(config, data_root=str(tiny_data.root.resolve()), train_goals=[1, 5]))
+    meta = D.main(tiny_args(tiny_data.root, tmp_path, expert_run=str(run)))
+    assert meta["goals"] == [1, 5] and meta["counts"] == [2, 2] and set(meta["experts"]) == {"run"}
+    assert meta["experts_kind"] == "run" and meta["nominal_orientation_prob"] == E.EnvConfig.nominal_orientation_prob
+    assert sorted(D.load(tmp_path / "demos").traj_goal.tolist()) == [1, 1, 5, 5]
+    assert D.default_out_dir("tiny", "moe", str(run)).as_posix() == f"runs/demos/tiny-{run.name}"
+    # bad input: not a run directory; a run of another data set
+    with pytest.raises(PE.UsageError, match=r"--expert-run .*nowhere: no config.json there; give a run directory"):
+        D.main(tiny_args(tiny_data.root, tmp_path, expert_run=str(tmp_path / "nowhere")))
+    dataset.write_json(run / "config.json", dict(config, data_root="/elsewhere", train_goals=[1, 5]))
+    with pytest.raises(PE.UsageError, match="was trained on the data set /elsewhere, not .*; pass that data set"):
+        D.main(tiny_args(tiny_data.root, tmp_path, expert_run=str(run)))
+
+
 def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):
     fake_expert(tmp_path / "experts", "0")
     with pytest.raises(PE.UsageError, match=r"no expert for cluster 2 \(.*tiny-c2-mutual-teacher-s0 holds no "

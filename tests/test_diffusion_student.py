@@ -324,6 +324,9 @@ def test_eval_goals_pick_goal_ids_under_their_split(tiny_data):
         S.eval_goal_ids(tiny_data, ("train",), 1, only=[tiny_data.num_goals])
     with pytest.raises(PE.UsageError, match="none of --eval-goals is a goal of --eval-splits test"):
         S.eval_goal_ids(tiny_data, ("test",), 1, only=train[:1])
+    # the train split of a student of one expert's demonstrations is that expert's goals
+    picked = S.eval_goal_ids(tiny_data, ("train",), 1, demo_goals=train[1:3].tolist())
+    assert picked["train"].tolist() == train[1:3].tolist()
 
 
 def test_main_bad_input(tiny_data, tmp_path):
