@@ -384,9 +384,10 @@ def main(args: Args) -> dict | None:
                          "index T_o - 1 of the predicted sequence")
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_set.meta.get("goals"))
+    nominal = S.eval_nominal_prob(args, demo_set)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
-                     nominal_orientation_prob=S.eval_nominal_prob(args, demo_set))
+                     nominal_orientation_prob=nominal)
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
     for key in S.GEOMETRY_KEYS[args.geometry]:
         if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
@@ -403,7 +404,8 @@ def main(args: Args) -> dict | None:
     policy = make_policy(args, action_dim)
     report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "model": "bc",
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
-              "success_scale": args.success_scale, "demos_per_goal": args.demos}
+              "success_scale": args.success_scale, "demos_per_goal": args.demos,
+              "nominal_orientation_prob": nominal}
     report.update(S.evaluate_splits(args, env, state, data, eval_goals, jax.random.PRNGKey(args.seed + 1),
                                     action_dim, policy=policy))
     print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(

@@ -136,6 +136,7 @@ def test_bc_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path):
     out = tmp_path / "bc"
     ev = json.loads((out / "eval.json").read_text())
     assert ev == json.loads(json.dumps(report)) and ev["step"] == 4 and ev["test"] is None and ev["model"] == "bc"
+    assert ev["nominal_orientation_prob"] == E.EnvConfig.nominal_orientation_prob  # the demos record none
     train = np.flatnonzero(tiny_data.goal_split() == "train")
     assert [g["goal"] for g in ev["train"]["per_goal"]] == train.tolist()
     assert ev["train"]["success"] == 1.0  # every first step succeeds at these thresholds: the plumbing counts it

@@ -276,6 +276,7 @@ def test_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path):
     out = tmp_path / "student"
     ev = json.loads((out / "eval.json").read_text())
     assert ev == json.loads(json.dumps(report)) and ev["step"] == 4 and ev["test"] is None
+    assert ev["nominal_orientation_prob"] == E.EnvConfig.nominal_orientation_prob  # the demos record none
     train = np.flatnonzero(tiny_data.goal_split() == "train")
     assert [g["goal"] for g in ev["train"]["per_goal"]] == train.tolist()
     assert set(ev["train"]["per_category"]) == {o.category for o in tiny_data.objects}
