@@ -4,10 +4,13 @@ rolls out, the experts relabel every state it visits, the student is retrained o
     python -m baselines.dagger --iterations 5                      # DAgger-MoE: each goal's cluster expert labels
     python -m baselines.dagger --iterations 5 --experts single     # DAgger-SE: the single expert labels
     python -m baselines.dagger --student diffusion --sampler ddim --inference-steps 10   # a diffusion student
+    python -m baselines.dagger --expert-run runs/g640-expert        # one expert run labels its own goals
 
 The teacher is found as demos.py finds it (demos.expert_jobs: ppo_expert.py's out-dir naming,
 runs/experts/{dataset}-c{k}-mutual-teacher-s{seed} per cluster k, -call- for the single expert); each expert runs
 on its cluster's training goals and labels only them, so a goal is always labelled by the expert of its cluster.
+--expert-run DIR instead takes one run directory (demos.py --expert-run): it labels the training goals of its
+config.json, from resets like its training's, and the last student is evaluated on those goals.
 
 Iteration i = 0, 1, ..., --iterations - 1:
 
@@ -32,7 +35,7 @@ At the end the last student is evaluated on the training and test goals (--eval-
 Evaluation follows diffusion_student.evaluate's protocol: one slot per episode, episode_length steps, only each
 slot's first episode counts, the last T_o observations with the first repeated at an episode's start.
 
-Output, in --out-dir (default runs/baselines/dagger-{dataset}-{moe|single}-{student}-s{seed}):
+Output, in --out-dir (default runs/baselines/dagger-{dataset}-{moe|single|run dir name}-{student}-s{seed}):
 
     config.json       every argument and the teacher; a rerun with other settings is refused
     data/             the aggregated data set (demos.py's format) and its shards, one per rollout batch
@@ -87,6 +90,9 @@ class Args:
     """Where the experts' run directories are (ppo_expert.py's default --out-dir's parent)."""
     expert_seed: int = 0
     """The experts' --seed, part of their directory names."""
+    expert_run: str = ""
+    """One expert run directory (python ppo_expert.py's --out-dir) that labels the training goals of its
+    config.json instead of --experts, from resets with its --nominal-orientation-prob (demos.py --expert-run)."""
 
     # DAGGER (Ross et al. 2011; the schedule is the issue's, the data budget ours)
     iterations: int = 5
@@ -142,8 +148,8 @@ class Args:
     seed: int = 0
     """Seed of rollouts, students and evaluation."""
     out_dir: str | None = None
-    """Output directory (default runs/baselines/dagger-{dataset}-{moe|single}-{student}-s{seed}); rerunning
-    resumes it."""
+    """Output directory (default runs/baselines/dagger-{dataset}-{moe|single|run dir name}-{student}-s{seed});
+    rerunning resumes it."""
     rollout: Literal["auto", "scan", "loop"] = "auto"
     """Rollouts: one compiled scan, or policy and env step dispatched per step (demos.py --rollout)."""
     impl: Literal["jax", "warp"] = "jax"
@@ -454,7 +460,8 @@ def run(args: Args, env, jobs: Sequence[D.Job], expert: Callable, out_dir, num_g
 
 
 def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
-    return pathlib.Path("runs") / "baselines" / f"dagger-{data_name}-{args.experts}-{args.student}-s{args.seed}"
+    teacher = pathlib.Path(args.expert_run).name if args.expert_run else args.experts
+    return pathlib.Path("runs") / "baselines" / f"dagger-{data_name}-{teacher}-{args.student}-s{args.seed}"
 
 
 def main(args: Args) -> dict | None:
@@ -467,8 +474,14 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
     data, data_name = PE.load_data(args.data)
-    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes)
-    found = D.expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
+    nominal = E.EnvConfig.nominal_orientation_prob
+    if args.expert_run:
+        job, nominal = D.expert_run_job(data, args.expert_run)
+        found = [job]
+    else:
+        found = D.expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
+    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes,
+                                 demo_goals=found[0][1] if args.expert_run else None)
     experts = [PE.load_expert(run) for _, _, run in found]
     template = experts[0]
     for (_, _, run_dir), ex in zip(found, experts, strict=True):
@@ -476,13 +489,15 @@ def main(args: Args) -> dict | None:
             raise UsageError(f"the experts differ: {run_dir} reads {ex.obs} with hidden sizes "
                              f"{ex.args['hidden_sizes']}, {found[0][2]} {template.obs} with "
                              f"{template.args['hidden_sizes']}; DAgger runs experts of one architecture")
-    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl)
+    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
+                     nominal_orientation_prob=nominal)
     obs_shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
     if obs_shapes[template.obs].shape[-1] != template.obs_norm.mean.shape[-1]:
         raise UsageError(f"the experts read {template.obs_norm.mean.shape[-1]}-D {template.obs} observations, this "
                          f"env gives {obs_shapes[template.obs].shape[-1]}-D; retrain them with this version of env.py")
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
-    settings = {"data_root": str(data.root.resolve()), "data_name": data_name, "experts_kind": args.experts,
+    settings = {"data_root": str(data.root.resolve()), "data_name": data_name,
+                "experts_kind": "run" if args.expert_run else args.experts, "nominal_orientation_prob": nominal,
                 "expert_dirs": {label: str(run_dir) for label, _, run_dir in found},
                 # the experts' checkpoints: an expert trained further since would label the rest of the data
                 "expert_updates": {label: ex.step for (label, _, _), ex in zip(found, experts, strict=True)},
@@ -502,7 +517,8 @@ def main(args: Args) -> dict | None:
     t0 = time.time()
     last = result.summaries[-1]
     ev = {"iterations": len(result.summaries), "episodes_per_goal": args.eval_episodes, "student": args.student,
-          "experts": args.experts, "beta_decay": args.beta_decay, "mixing": args.mixing,
+          "experts": settings["experts_kind"], "beta_decay": args.beta_decay, "mixing": args.mixing,
+          "nominal_orientation_prob": nominal,
           "num_trajectories": last["num_trajectories"], "num_steps": last["num_steps"],
           "success_scale": args.success_scale}
     key = jax.random.PRNGKey(args.seed + 2)

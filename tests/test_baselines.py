@@ -315,6 +315,29 @@ def test_dagger_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, f
     assert run.stderr.strip().splitlines()[-1].startswith("baselines/dagger.py: no expert for cluster 0")
 
 
+def test_dagger_expert_run_labels_its_own_goals(tiny_data, tmp_path, fake_expert):
+    """--expert-run: one run directory (an untrained expert said to be trained on goals 1 and 5) labels those goals
+    alone, and the last student is evaluated on them."""
+    run = fake_expert(tmp_path / "experts", "all")
+    config = json.loads((run / "config.json").read_text())
+    config["args"]["nominal_orientation_prob"] = E.EnvConfig.nominal_orientation_prob  # the fixtures' compiled env
+    dataset.write_json(run / "config.json", dict(config, data_root=str(tiny_data.root.resolve()), train_goals=[1, 5]))
+    args = DG.Args(data=str(tiny_data.root), expert_run=str(run), iterations=1, episodes_per_goal=1, num_envs=4,
+                   episode_length=3, success_scale=RELAXED, obs_steps=2, horizon=2, hidden_sizes=(32,),
+                   train_steps=2, steps_per_call=2, warmup_steps=1, checkpoint_every=2, rollout="loop",
+                   iteration_eval_episodes=0, eval_episodes=1, eval_splits=("train",),
+                   out_dir=str(tmp_path / "dagger"), progress=False)
+    report = DG.main(args)
+    assert [g["goal"] for g in report["train"]["per_goal"]] == [1, 5] and report["experts"] == "run"
+    assert sorted(D.load(tmp_path / "dagger" / "data").traj_goal.tolist()) == [1, 5]
+    settings = json.loads((tmp_path / "dagger" / "config.json").read_text())["settings"]
+    assert settings["expert_dirs"] == {"run": str(run)}
+    nominal = E.EnvConfig.nominal_orientation_prob  # the run's, recorded
+    assert settings["nominal_orientation_prob"] == report["nominal_orientation_prob"] == nominal
+    assert DG.default_out_dir(DG.Args(expert_run=str(run)), "tiny").as_posix() == \
+        f"runs/baselines/dagger-tiny-{run.name}-bc-s0"
+
+
 def test_dagger_scan_rollout_traces_on_the_real_env(tiny_data):
     """The accelerators' rollout, one lax.scan over the episode (too slow to compile on a CPU), traces on the real
     env with the mixture of an expert and a BC student: the records and the labels have their (T, B, ...) shapes."""
