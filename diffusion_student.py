@@ -866,10 +866,7 @@ def load_student(run_dir) -> Student:
 def eval_nominal_prob(args, demo_set: D.Demos) -> float:
     """--nominal-orientation-prob, by default the demonstrations' (demos.py records it) or the authors' 0.2."""
     if args.nominal_orientation_prob is not None:
-        if not 0.0 <= args.nominal_orientation_prob <= 1.0:
-            raise UsageError(f"--nominal-orientation-prob {args.nominal_orientation_prob} is a probability; pass "
-                             "one in [0, 1]")
-        return args.nominal_orientation_prob
+        return PE.check_nominal_prob(args.nominal_orientation_prob)
     return float(demo_set.meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob))
 
 

@@ -191,6 +191,13 @@ class UsageError(ValueError):
     """A flag or input file the user can fix; main reports it as one sentence."""
 
 
+def check_nominal_prob(p: float) -> float:
+    """--nominal-orientation-prob, refused outside [0, 1] (ppo_expert.py's and the students')."""
+    if not 0.0 <= p <= 1.0:
+        raise UsageError(f"--nominal-orientation-prob {p} is a probability; pass one in [0, 1]")
+    return p
+
+
 # ----------------------------------------------------------------------------------------------------------
 # NETWORKS
 
@@ -1047,11 +1054,8 @@ def main(args: Args) -> dict | None:
     ckpt_dir = out_dir / "checkpoints"
     logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
     tasks = E.tasks_from_dataset(data)
-    if not 0.0 <= args.nominal_orientation_prob <= 1.0:
-        raise UsageError(f"--nominal-orientation-prob {args.nominal_orientation_prob} is a probability; pass one "
-                         "in [0, 1]")
     config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
-                         nominal_orientation_prob=args.nominal_orientation_prob)
+                         nominal_orientation_prob=check_nominal_prob(args.nominal_orientation_prob))
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     programs = program_key(args, env, mesh)
     trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
