@@ -12,12 +12,14 @@ one run directory instead (an expert of any goal subset, such as ppo_expert.py -
 training goals of its config.json from resets like its training's (its --nominal-orientation-prob). Each expert runs on
 its cluster's training goals in one batched env: every env slot holds one goal (EnvConfig(resample_goal=False)),
 reset afresh at a random object placement and mass; the action is the policy's mean, clipped to [-1, 1]. A
-rollout is episode_length steps, so every slot's first episode ends inside it; every episode that ends inside
-the rollout and ends in success is a demonstration (a slot's later episodes too: a quick success leaves room
-for more), kept in rollout order until its goal has --per-goal. Rollouts repeat, each on the goals still
-short of demos (those tried least first), until every goal has them or an expert has had --max-rounds.
-The experts' success rate reported is over each slot's first episode (as ppo_expert.evaluate counts it): the
-later episodes of a rollout are biased towards quick ones.
+rollout is episode_length steps, so every slot's first episode ends inside it. With --episodes first (the
+default) each slot's first episode is a demonstration if it ends in success; with --episodes all every
+successful episode that ends inside the rollout is one (a slot's later episodes too: a quick success leaves room
+for more), which is cheaper but biased: an episode that must end inside what is left of the rollout is more
+often a quick one, from an easy start. Demonstrations are kept in rollout order until their goal has
+--per-goal. Rollouts repeat, each on the goals still short of demos (those tried least first), until every goal
+has them or an expert has had --max-rounds. The experts' success rate reported is over each slot's first episode
+(as ppo_expert.evaluate counts it).
 
 Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
 
@@ -83,6 +85,9 @@ class Args:
     training goals in its config.json, with the object upright in its --nominal-orientation-prob of the resets."""
     per_goal: int = 20
     """Successful demonstrations to keep per goal (paper: up to 5 / 10 / 20; the authors' code: 20)."""
+    episodes: Literal["first", "all"] = "first"
+    """Which successful episodes are demonstrations: each slot's first (from a fresh reset, as evaluation counts
+    them), or also a slot's later ones that end inside the rollout (more per rollout, biased to quick ones)."""
     num_envs: int = 4096
     """Parallel envs per rollout; every env slot holds one goal."""
     max_rounds: int = 10
@@ -561,7 +566,7 @@ def _check_settings(root: pathlib.Path, settings: dict) -> None:
 
 def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_goal: int, num_envs: int,
             max_rounds: int, settings: dict, seed: int = 0, carry=None, progress: bool = True,
-            on_shard: Callable[[pathlib.Path], None] | None = None) -> dict:
+            on_shard: Callable[[pathlib.Path], None] | None = None, first_only: bool = False) -> dict:
     """Collects demonstrations into `root` until every job's goals have per_goal or each job has had max_rounds
     rollouts, then assembles the set. Resumable: what the shards hold counts.
 
@@ -573,6 +578,7 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
       settings: what the collection was made with (data_root, obs_keys, ...): collection.json and meta.json.
       carry: the policy's initial memory for a batch of num_envs (None for a stateless policy).
       on_shard: called with each new shard's path (tests use it to interrupt a run).
+      first_only: keep only each slot's first episode (--episodes first); else every successful one.
     Returns:
       meta.json's contents.
     """
@@ -600,7 +606,7 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
             # KEEP the successful episodes, in slot then time order, until each goal has per_goal
             ep = episodes(recs.done, recs.success, recs.goal)
             kept, room = [], {}
-            for i in np.flatnonzero(ep.success):
+            for i in np.flatnonzero(ep.success & (ep.first | (not first_only))):
                 g = int(ep.goal[i])
                 room.setdefault(g, per_goal - int(demos[g]))
                 if room[g] > 0:
@@ -745,14 +751,14 @@ def main(args: Args) -> dict:
                 "experts_kind": "run" if args.expert_run else args.experts, "nominal_orientation_prob": nominal,
                 "expert_dirs": {label: str(run) for label, _, run in found}, "obs_keys": obs_keys,
                 "episode_length": args.episode_length, "success_scale": args.success_scale,
-                "expert_obs": template.obs}
+                "expert_obs": template.obs, "episodes": args.episodes}
     jobs = [Job(label=label, params=(ex.actor_params, ex.obs_norm), goals=goals, source=str(run))
             for (label, goals, run), ex in zip(found, experts, strict=True)]
     rollout = make_rollout(env, stateless(expert_policy(template)), args.episode_length, obs_keys, args.rollout)
     print(f"collecting up to {args.per_goal} demos on each of {sum(len(j.goals) for j in jobs)} training goals from "
           f"{len(jobs)} expert(s), {args.num_envs} envs; writing {out_dir}")
     meta = collect(out_dir, rollout, jobs, data.num_goals, args.per_goal, args.num_envs, args.max_rounds, settings,
-                   seed=args.seed, progress=args.progress)
+                   seed=args.seed, progress=args.progress, first_only=args.episodes == "first")
     rate = meta["expert_success_rate"]
     print(f"{meta['goals_reached']} of {meta['num_goals']} goals have {args.per_goal} demos "
           f"({meta['num_trajectories']} trajectories, {meta['num_steps']} steps); the experts succeeded in "

@@ -206,6 +206,15 @@ def test_collect_keeps_only_successes_and_caps_per_goal(tmp_path):
     assert np.bincount(few.traj_goal).tolist() == [2, 2, 2] and few.actions is demos.actions
 
 
+def test_collect_first_only_keeps_one_episode_per_slot(tmp_path):
+    """first_only (demos.py --episodes first): a slot gives at most its first episode, so c0's 4 slots per goal
+    need two rounds for 5 demos per goal, where every episode (the 25-step rollout holds many) needs one."""
+    meta = toy_collect(tmp_path, per_goal=5, first_only=True)
+    assert meta["counts"] == [5, 5, 5, 0] and meta["experts"]["c0"]["rounds"] == 2
+    kept = [json.loads((tmp_path / "shards" / f"c0-r{r:04d}" / "stats.json").read_text())["kept"] for r in (0, 1)]
+    assert kept == [8, 2]  # round 0: one from each of its 8 slots; round 1: the 2 still missing
+
+
 def test_interrupted_collection_resumes_to_the_same_set(tmp_path):
     full = toy_collect(tmp_path / "full")
 
@@ -277,10 +286,11 @@ def clustered_data(tiny_data, tmp_path_factory) -> pathlib.Path:
 
 
 def tiny_args(data, tmp_path, **kw) -> D.Args:
-    """4 envs and 3-step rollouts (as test_diffusion_student's evaluation: one compiled env step serves both)."""
-    return D.Args(data=str(data), experts_dir=str(tmp_path / "experts"), per_goal=2, num_envs=4, max_rounds=3,
-                  episode_length=3, success_scale=RELAXED, out_dir=str(tmp_path / "demos"), rollout="loop",
-                  progress=False, **kw)
+    """4 envs and 3-step rollouts (as test_diffusion_student's evaluation: one compiled env step serves both),
+    every successful episode kept (a slot's three 1-step episodes) unless told otherwise."""
+    return D.Args(**{**dict(data=str(data), experts_dir=str(tmp_path / "experts"), per_goal=2, num_envs=4,
+                            max_rounds=3, episode_length=3, success_scale=RELAXED, out_dir=str(tmp_path / "demos"),
+                            rollout="loop", progress=False, episodes="all"), **kw})
 
 
 def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, fake_expert):
@@ -319,8 +329,9 @@ def test_expert_run_collects_on_its_own_goals(tiny_data, tmp_path, fake_expert):
     config = json.loads((run / "config.json").read_text())
     config["args"]["nominal_orientation_prob"] = E.EnvConfig.nominal_orientation_prob  # the fixtures' compiled env
     dataset.write_json(run / "config.json", dict(config, data_root=str(tiny_data.root.resolve()), train_goals=[1, 5]))
-    meta = D.main(tiny_args(tiny_data.root, tmp_path, expert_run=str(run)))
+    meta = D.main(tiny_args(tiny_data.root, tmp_path, expert_run=str(run), episodes="first"))
     assert meta["goals"] == [1, 5] and meta["counts"] == [2, 2] and set(meta["experts"]) == {"run"}
+    assert meta["episodes"] == "first" and len(D.load(tmp_path / "demos").traj_goal) == 4  # 2 slots per goal
     assert meta["experts_kind"] == "run" and meta["nominal_orientation_prob"] == E.EnvConfig.nominal_orientation_prob
     assert sorted(D.load(tmp_path / "demos").traj_goal.tolist()) == [1, 1, 5, 5]
     assert D.default_out_dir("tiny", "moe", str(run)).as_posix() == f"runs/demos/tiny-{run.name}"
