@@ -16,10 +16,10 @@ rollout is episode_length steps, so every slot's first episode ends inside it. W
 default) each slot's first episode is a demonstration if it ends in success; with --episodes all every
 successful episode that ends inside the rollout is one (a slot's later episodes too: a quick success leaves room
 for more), which is cheaper but biased: an episode that must end inside what is left of the rollout is more
-often a quick one, from an easy start. Demonstrations are kept in rollout order until their goal has
---per-goal. Rollouts repeat, each on the goals still short of demos (those tried least first), until every goal
-has them or an expert has had --max-rounds. The experts' success rate reported is over each slot's first episode
-(as ppo_expert.evaluate counts it).
+often a quick one (on goal 640 the lengths came out alike: results/RESULTS.md section 4). Demonstrations are
+kept in rollout order until their goal has --per-goal. Rollouts repeat, each on the goals still short of demos
+(those tried least first), until every goal has them or an expert has had --max-rounds. The experts' success
+rate reported is over each slot's first episode (as ppo_expert.evaluate counts it).
 
 Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
 
