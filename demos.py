@@ -606,7 +606,7 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
             # KEEP the successful episodes, in slot then time order, until each goal has per_goal
             ep = episodes(recs.done, recs.success, recs.goal)
             kept, room = [], {}
-            for i in np.flatnonzero(ep.success & (ep.first | (not first_only))):
+            for i in np.flatnonzero(ep.success & ep.first if first_only else ep.success):
                 g = int(ep.goal[i])
                 room.setdefault(g, per_goal - int(demos[g]))
                 if room[g] > 0:
