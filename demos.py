@@ -718,14 +718,11 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
     return jobs
 
 
-def main(args: Args) -> dict:
-    """Collects (or continues collecting) the demonstrations; returns meta.json's contents."""
-    if args.per_goal < 1 or args.num_envs < 1 or args.episode_length < 1:
-        raise UsageError("--per-goal, --num-envs and --episode-length must be positive")
-    data, data_name = PE.load_data(args.data)
-    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(data_name, args.experts,
-                                                                                 args.expert_run)
-    check_data_root(out_dir, str(data.root.resolve()))
+def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
+                 ) -> tuple[list[tuple[str, np.ndarray, pathlib.Path]], list, float]:
+    """The teacher of `args` (demos.py's or DAgger's: --expert-run, else --experts by ppo_expert.py's out-dir
+    naming), loaded: ([(label, training goal ids, run directory)], [PE.Expert], the share of upright resets to run
+    them with). `user` names the caller in the message when the experts differ in architecture."""
     nominal = E.EnvConfig.nominal_orientation_prob
     if args.expert_run:
         job, nominal = expert_run_job(data, args.expert_run)
@@ -737,15 +734,33 @@ def main(args: Args) -> dict:
     for (_, _, run), ex in zip(found, experts, strict=True):
         if ex.obs != template.obs or list(ex.args["hidden_sizes"]) != list(template.args["hidden_sizes"]):
             raise UsageError(f"the experts differ: {run} reads {ex.obs} with hidden sizes {ex.args['hidden_sizes']}, "
-                             f"{found[0][2]} {template.obs} with {template.args['hidden_sizes']}; one collection "
-                             "runs experts of one architecture")
+                             f"{found[0][2]} {template.obs} with {template.args['hidden_sizes']}; {user} runs "
+                             "experts of one architecture")
+    return found, experts, nominal
+
+
+def check_expert_obs(env, expert) -> None:
+    """Refuses experts whose observation size is not this env's."""
+    obs_shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    obs_dim = expert.obs_norm.mean.shape[-1]
+    if obs_shapes[expert.obs].shape[-1] != obs_dim:
+        raise UsageError(f"the experts read {obs_dim}-D {expert.obs} observations, this env gives "
+                         f"{obs_shapes[expert.obs].shape[-1]}-D; retrain them with this version of env.py")
+
+
+def main(args: Args) -> dict:
+    """Collects (or continues collecting) the demonstrations; returns meta.json's contents."""
+    if args.per_goal < 1 or args.num_envs < 1 or args.episode_length < 1:
+        raise UsageError("--per-goal, --num-envs and --episode-length must be positive")
+    data, data_name = PE.load_data(args.data)
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(data_name, args.experts,
+                                                                                 args.expert_run)
+    check_data_root(out_dir, str(data.root.resolve()))
+    found, experts, nominal = find_experts(data, data_name, args, "one collection")
+    template = experts[0]
     env = make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, args.point_cloud,
                    impl=args.impl, nominal_orientation_prob=nominal)
-    obs_shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    obs_dim = template.obs_norm.mean.shape[-1]
-    if obs_shapes[template.obs].shape[-1] != obs_dim:
-        raise UsageError(f"the experts read {obs_dim}-D {template.obs} observations, this env gives "
-                         f"{obs_shapes[template.obs].shape[-1]}-D; retrain them with this version of env.py")
+    check_expert_obs(env, template)
     obs_keys = ["student", "bbox"] + (["points"] if args.point_cloud else [])
     settings = {"data_root": str(data.root.resolve()), "data_name": data_name,
                 "experts_kind": "run" if args.expert_run else args.experts, "nominal_orientation_prob": nominal,

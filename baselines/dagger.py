@@ -474,27 +474,13 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
     data, data_name = PE.load_data(args.data)
-    nominal = E.EnvConfig.nominal_orientation_prob
-    if args.expert_run:
-        job, nominal = D.expert_run_job(data, args.expert_run)
-        found = [job]
-    else:
-        found = D.expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
+    found, experts, nominal = D.find_experts(data, data_name, args, "DAgger")
+    template = experts[0]
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes,
                                  demo_goals=found[0][1] if args.expert_run else None)
-    experts = [PE.load_expert(run) for _, _, run in found]
-    template = experts[0]
-    for (_, _, run_dir), ex in zip(found, experts, strict=True):
-        if ex.obs != template.obs or list(ex.args["hidden_sizes"]) != list(template.args["hidden_sizes"]):
-            raise UsageError(f"the experts differ: {run_dir} reads {ex.obs} with hidden sizes "
-                             f"{ex.args['hidden_sizes']}, {found[0][2]} {template.obs} with "
-                             f"{template.args['hidden_sizes']}; DAgger runs experts of one architecture")
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
                      nominal_orientation_prob=nominal)
-    obs_shapes = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    if obs_shapes[template.obs].shape[-1] != template.obs_norm.mean.shape[-1]:
-        raise UsageError(f"the experts read {template.obs_norm.mean.shape[-1]}-D {template.obs} observations, this "
-                         f"env gives {obs_shapes[template.obs].shape[-1]}-D; retrain them with this version of env.py")
+    D.check_expert_obs(env, template)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
     settings = {"data_root": str(data.root.resolve()), "data_name": data_name,
                 "experts_kind": "run" if args.expert_run else args.experts, "nominal_orientation_prob": nominal,
