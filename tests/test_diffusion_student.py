@@ -291,6 +291,11 @@ def test_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path):
     history = {"obs": jnp.zeros((3, 2, E.STUDENT_OBS_DIM + 6))}
     action = jax.jit(student.policy)(student.params, student.norm, history, jax.random.PRNGKey(0))
     assert action.shape == (3, E.ACTION_DIM) and np.all(np.isfinite(np.asarray(action)))
+    # an evaluation-only rerun with another sampler writes its own report and keeps the training's config.json
+    S.main(tiny_args(tiny_data, tmp_path, sampler="ddpm", inference_steps=0,
+                     eval_file="eval_ddpm.json"))
+    assert json.loads((out / "config.json").read_text()) == config
+    assert json.loads((out / "eval_ddpm.json").read_text())["sampler"] == "ddpm"
 
 
 def test_scan_rollouts_trace_on_the_real_env(tiny_data):
