@@ -656,6 +656,15 @@ def check_resumable(ckpt_dir, meta: dict, check: dict) -> None:
                              "pass the same options or another --out-dir")
 
 
+def write_config(out_dir: pathlib.Path, args, check: dict, num_steps: int, step: int) -> None:
+    """config.json: every argument, the settings a resumed run must share, the devices. An evaluation-only rerun
+    of a finished run (with another --eval-file or sampler) keeps its training's."""
+    path = out_dir / "config.json"
+    if step < args.train_steps or not path.exists():
+        dataset.write_json(path, {"args": dataclasses.asdict(args), **check, "num_steps": num_steps,
+                                  "devices": [str(d) for d in jax.devices()]})
+
+
 def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
     Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
@@ -689,10 +698,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
         print(f"resuming from step {int(state.step)}")
     step = int(state.step)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if step < args.train_steps or not (out_dir / "config.json").exists():  # an eval-only rerun keeps the training's
-        dataset.write_json(out_dir / "config.json", {"args": dataclasses.asdict(args), **check,
-                                                     "num_steps": len(actions),
-                                                     "devices": [str(d) for d in jax.devices()]})
+    write_config(out_dir, args, check, len(actions), step)
     metrics_path = out_dir / "metrics.jsonl"
     dataset.trim_jsonl(metrics_path, "step", step)
 

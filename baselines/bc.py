@@ -284,10 +284,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
         print(f"resuming from step {int(state.step)}")
     step = int(state.step)
     out_dir.mkdir(parents=True, exist_ok=True)
-    if step < args.train_steps or not (out_dir / "config.json").exists():  # an eval-only rerun keeps the training's
-        dataset.write_json(out_dir / "config.json", {"args": dataclasses.asdict(args), **check,
-                                                     "num_steps": len(actions),
-                                                     "devices": [str(d) for d in jax.devices()]})
+    S.write_config(out_dir, args, check, len(actions), step)
     metrics_path = out_dir / "metrics.jsonl"
     dataset.trim_jsonl(metrics_path, "step", step)
 
