@@ -113,6 +113,9 @@ class Args:
     """Denoising steps at inference, evenly spaced over the K training steps (0: K, Chi's 100)."""
     clip_sample: bool = True
     """Clip the predicted x_0 to [-1, 1] at every denoising step (Chi: True)."""
+    action_samples: int = 1
+    """Sequences sampled per control step, their executed actions averaged (1: the paper's). More estimates the
+    policy's mean action, what BC regresses: an evaluation-time diagnostic for jittery demonstrations."""
 
     # OPTIMISATION (Chi et al.'s lowdim transformer workspace)
     batch_size: int = 256
@@ -545,7 +548,15 @@ def make_policy(args: Args, action_dim: int) -> Callable:
     """policy(params, norm, obs_history, key) -> (B, D_a): the action to execute now, index T_o - 1 of a sampled
     sequence (params: the EMA parameters; obs_history as make_sampler's)."""
     sample_actions = make_sampler(args, action_dim)
-    return lambda params, norm, obs_history, key: sample_actions(params, norm, obs_history, key)[:, args.obs_steps - 1]
+
+    def policy(params, norm, obs_history, key):
+        if args.action_samples == 1:
+            return sample_actions(params, norm, obs_history, key)[:, args.obs_steps - 1]
+        keys = jax.random.split(key, args.action_samples)
+        now = jax.vmap(lambda k: sample_actions(params, norm, obs_history, k)[:, args.obs_steps - 1])(keys)
+        return now.mean(axis=0)
+
+    return policy
 
 
 def history_act(policy: Callable, geometry: str) -> Callable:
@@ -897,6 +908,9 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--demos {args.demos}: {demos_dir} holds at most {demo_set.meta['per_goal']} per goal; "
                          f"choose 1 to {demo_set.meta['per_goal']} or collect more with python demos.py --per-goal "
                          f"{args.demos}")
+    if args.action_samples < 1:
+        raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
+                         "pass 1 (the paper's) or more")
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
@@ -921,6 +935,7 @@ def main(args: Args) -> dict | None:
     t0 = time.time()
     report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "sampler": args.sampler,
               "inference_steps": args.inference_steps or args.num_train_timesteps,
+              "action_samples": args.action_samples,
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos,
               "nominal_orientation_prob": nominal}

@@ -173,7 +173,8 @@ def test_point_cloud_geometry_trains_and_acts(tmp_path):
 
 def test_student_fits_a_bimodal_action_distribution(tmp_path):
     """1-D actions at +0.8 or -0.8 (half the trajectories each, whatever the observation): the student's samples
-    fall into both modes, 30-70% each, and fewer than 5% near the mean 0 (within 0.2), where least squares lands."""
+    fall into both modes, 30-70% each, and fewer than 5% near the mean 0 (within 0.2), where least squares lands;
+    the mean of 128 samples per step (--action-samples) lands there too."""
     rng = np.random.default_rng(0)
     K, L = 64, 8
     sign = np.where(np.arange(K) % 2 == 0, 1.0, -1.0)
@@ -193,6 +194,11 @@ def test_student_fits_a_bimodal_action_distribution(tmp_path):
     coef = np.linalg.lstsq(X, actions, rcond=None)[0]
     regressed = np.c_[np.asarray(history["obs"][:, -1]), np.ones(1000)] @ coef
     assert np.mean(np.abs(regressed) <= 0.2) > 0.95
+    # --action-samples averages the sampled actions into (about) that mean too
+    mean_args = dataclasses.replace(args, action_samples=128, sampler="ddim", inference_steps=10)
+    m = np.asarray(jax.jit(S.make_policy(mean_args, action_dim=1))(
+        state.ema_params, state.norm, {"obs": history["obs"][:100]}, jax.random.PRNGKey(2)))[:, 0]
+    assert np.mean(np.abs(m) <= 0.2) > 0.9
 
 
 def bimodal_reach(params, obs, key):
@@ -343,6 +349,8 @@ def test_main_bad_input(tiny_data, tmp_path):
         S.main(tiny_args(tiny_data, tmp_path, demos=3))
     with pytest.raises(PE.UsageError, match="has no test goals to evaluate on; pass --eval-splits without test"):
         S.main(tiny_args(tiny_data, tmp_path, eval_splits=("train", "test")))
+    with pytest.raises(PE.UsageError, match="--action-samples 0: at least one sequence must be sampled per step"):
+        S.main(tiny_args(tiny_data, tmp_path, action_samples=0))
     dim = E.STUDENT_OBS_DIM
     synthetic_demos(tmp_path / "wide", tiny_data, obs_dim=dim + 1)
     with pytest.raises(PE.UsageError, match=rf"holds \({dim + 1},\) student observations, this env gives \({dim},\)"):
