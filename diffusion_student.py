@@ -550,7 +550,7 @@ def make_policy(args: Args, action_dim: int) -> Callable:
     sample_actions = make_sampler(args, action_dim)
 
     def policy(params, norm, obs_history, key):
-        if args.action_samples == 1:
+        if args.action_samples == 1:  # the key itself, not a split of it: the paper's policy draws as it always has
             return sample_actions(params, norm, obs_history, key)[:, args.obs_steps - 1]
         keys = jax.random.split(key, args.action_samples)
         now = jax.vmap(lambda k: sample_actions(params, norm, obs_history, k)[:, args.obs_steps - 1])(keys)
