@@ -35,7 +35,8 @@ history the policy sees at an episode's start: the first observation repeated; p
 L - T_p + T_o windows per trajectory of length L; --no-pad gives the paper's unpadded L - T_p + 1.
 
 `make_policy(args, action_dim)` gives the pure `policy(params, norm, obs_history, key) -> action` for the
-baselines and the video renderer; `load_student(run_dir)` restores one.
+baselines and the video renderer, `make_plan` the next T_a actions (--action-steps) that the evaluation's
+`chunk_act` executes one per step; `load_student(run_dir)` restores one.
 """
 
 from __future__ import annotations
@@ -116,6 +117,10 @@ class Args:
     action_samples: int = 1
     """Sequences sampled per control step, their executed actions averaged (1: the paper's). More estimates the
     policy's mean action, what BC regresses: an evaluation-time diagnostic for jittery demonstrations."""
+    action_steps: int = 1
+    """T_a: actions executed from each sampled sequence, indices T_o - 1 to T_o + T_a - 2, before the next is
+    sampled (paper: 1; Chi et al.: 8 of T_p = 16); at most T_p - T_o + 1. An evaluation option: the training
+    windows are the same for every T_a (Chi et al. also pad them after by T_a - 1; we do not)."""
 
     # OPTIMISATION (Chi et al.'s lowdim transformer workspace)
     batch_size: int = 256
@@ -544,19 +549,27 @@ def make_sampler(args: Args, action_dim: int) -> Callable:
     return sample_actions
 
 
+def make_plan(args: Args, action_dim: int) -> Callable:
+    """plan(params, norm, obs_history, key) -> (B, T_a, D_a): the actions to execute from now on, indices T_o - 1
+    to T_o + T_a - 2 of a sampled sequence, averaged over --action-samples sequences (params: the EMA parameters;
+    obs_history as make_sampler's)."""
+    sample_actions = make_sampler(args, action_dim)
+    executed = slice(args.obs_steps - 1, args.obs_steps - 1 + args.action_steps)
+
+    def plan(params, norm, obs_history, key):
+        if args.action_samples == 1:  # the key itself, not a split of it: the paper's policy draws as it always has
+            return sample_actions(params, norm, obs_history, key)[:, executed]
+        keys = jax.random.split(key, args.action_samples)
+        return jax.vmap(lambda k: sample_actions(params, norm, obs_history, k)[:, executed])(keys).mean(axis=0)
+
+    return plan
+
+
 def make_policy(args: Args, action_dim: int) -> Callable:
     """policy(params, norm, obs_history, key) -> (B, D_a): the action to execute now, index T_o - 1 of a sampled
-    sequence (params: the EMA parameters; obs_history as make_sampler's)."""
-    sample_actions = make_sampler(args, action_dim)
-
-    def policy(params, norm, obs_history, key):
-        if args.action_samples == 1:  # the key itself, not a split of it: the paper's policy draws as it always has
-            return sample_actions(params, norm, obs_history, key)[:, args.obs_steps - 1]
-        keys = jax.random.split(key, args.action_samples)
-        now = jax.vmap(lambda k: sample_actions(params, norm, obs_history, k)[:, args.obs_steps - 1])(keys)
-        return now.mean(axis=0)
-
-    return policy
+    sequence (make_plan's first action; T_a = 1 whatever --action-steps says)."""
+    plan = make_plan(dataclasses.replace(args, action_steps=1), action_dim)
+    return lambda params, norm, obs_history, key: plan(params, norm, obs_history, key)[:, 0]
 
 
 def history_act(policy: Callable, geometry: str) -> Callable:
@@ -567,6 +580,34 @@ def history_act(policy: Callable, geometry: str) -> Callable:
         return policy(params[0], params[1], history, key), history
 
     return act
+
+
+def chunk_act(plan: Callable, geometry: str) -> Callable:
+    """demos.make_rollout's act for a student that executes T_a actions per sampled sequence, as Chi et al.'s
+    MultiStepWrapper: carry = (history, queue (B, T_a, D_a), left (B,) actions of the queue not yet executed).
+    A slot plans afresh when its queue is spent or its episode starts; the plan is sampled only on steps where
+    some slot needs one (every T_a steps when the slots' episodes start together). T_a = 1 runs the policy of
+    history_act with the same draws."""
+
+    def act(params, obs, carry, first, key):
+        history, queue, left = carry
+        history = push_history(history, observe(obs, geometry), first)
+        need = first | (left <= 0)
+        queue, left = jax.lax.cond(
+            jnp.any(need),
+            lambda: (jnp.where(need[:, None, None], plan(params[0], params[1], history, key), queue),
+                     jnp.where(need, queue.shape[1], left)),
+            lambda: (queue, left))
+        now = jnp.take_along_axis(queue, (queue.shape[1] - left)[:, None, None], axis=1)[:, 0]
+        return now, (history, queue, left - 1)
+
+    return act
+
+
+def init_chunk_carry(history: dict, action_steps: int, action_dim: int):
+    """chunk_act's carry at the start of a rollout, around an observation history: an empty queue."""
+    batch = jax.tree.leaves(history)[0].shape[0]
+    return history, jnp.zeros((batch, action_steps, action_dim)), jnp.zeros((batch,), jnp.int32)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -777,10 +818,11 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot, reset onto its goal and stepped
     env.config.episode_length times; only each slot's first episode counts. The slot keeps its last T_o
-    observations (the first one repeated at the episode start) and executes index T_o - 1 of each sampled
-    sequence. `env` should keep its goal at auto-reset (demos.make_env). `policy`: another
+    observations (the first one repeated at the episode start) and executes indices T_o - 1 to T_o + T_a - 2 of
+    each sampled sequence (chunk_act; T_a = --action-steps, the paper's 1). `env` should keep its goal at
+    auto-reset (demos.make_env). `policy`: another
     policy(params, norm, obs_history, key) -> action run on state.ema_params and state.norm (the baselines' BC
-    regressor), evaluated the same way; default: this student's, make_policy(args, action_dim).
+    regressor), evaluated the same way (T_a = 1); default: this student's, make_plan(args, action_dim).
 
     Returns:
       (len(goal_ids),) success rates, in goal_ids' order.
@@ -794,10 +836,19 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     # rollout, and on a CPU its env step is the demonstrations' (demos.make_rollout shares it at equal batch sizes)
     batch = args.eval_envs
     padded = np.resize(slots, -(-len(slots) // batch) * batch)
-    act = history_act(make_policy(args, action_dim) if policy is None else policy, args.geometry)
+    if policy is None:
+        plan, action_steps = make_plan(args, action_dim), args.action_steps
+    else:  # one action per call
+
+        def plan(params, norm, obs_history, key):
+            return policy(params, norm, obs_history, key)[:, None]
+
+        action_steps = 1
+    act = chunk_act(plan, args.geometry)
     rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
     shapes = jax.eval_shape(lambda k: observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
     history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
+    history = init_chunk_carry(history, action_steps, action_dim)
     success = []
     for i in tqdm(range(0, len(padded), batch), desc="evaluating", disable=not args.progress or len(padded) == batch):
         goals = jnp.asarray(padded[i:i + batch])
@@ -914,6 +965,10 @@ def main(args: Args) -> dict | None:
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
+    if not 1 <= args.action_steps <= args.horizon - args.obs_steps + 1:
+        raise UsageError(f"--action-steps {args.action_steps}: the executed actions are indices T_o - 1 onwards of "
+                         f"the {args.horizon} predicted, so choose 1 (the paper's) to "
+                         f"{args.horizon - args.obs_steps + 1}, or raise --horizon")
     eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                demo_set.meta.get("goals"))
     nominal = eval_nominal_prob(args, demo_set)
@@ -935,7 +990,7 @@ def main(args: Args) -> dict | None:
     t0 = time.time()
     report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "sampler": args.sampler,
               "inference_steps": args.inference_steps or args.num_train_timesteps,
-              "action_samples": args.action_samples,
+              "action_samples": args.action_samples, "action_steps": args.action_steps,
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos,
               "nominal_orientation_prob": nominal}

@@ -132,6 +132,24 @@ def test_push_history():
     assert out["obs"][..., 0].tolist() == [[1.0, 10.0], [20.0, 20.0]]
 
 
+def test_chunk_act_executes_a_plan_then_plans_again():
+    """T_a = 3: a slot executes its plan's three actions in order, then plans afresh; a slot whose episode starts
+    plans at once. The plan here reads the newest observation o: [10 o, 10 o + 1, 10 o + 2]."""
+
+    def plan(params, norm, history, key):
+        return history["obs"][:, -1, :1, None] * 10 + jnp.arange(3.0)[None, :, None]
+
+    act = jax.jit(S.chunk_act(plan, "pose"))
+    carry = S.init_chunk_carry({"obs": jnp.zeros((2, 2, 1))}, 3, 1)
+    executed = []
+    for t in range(5):
+        first = jnp.array([t == 0, t in (0, 2)])
+        action, carry = act((None, None), {"student": jnp.full((2, 1), t + 1.0)}, carry, first, jax.random.PRNGKey(t))
+        executed.append(action[:, 0].tolist())
+    # slot 0 plans at t = 0 and t = 3; slot 1 at t = 0 and at its new episode at t = 2
+    assert executed == [[10, 10], [11, 11], [12, 30], [40, 31], [41, 32]]
+
+
 def test_noise_predictor_shapes_and_masks():
     """(B, T_p, D_a) out; action token t depends on noisy actions <= t and on observations <= t only (Chi's
     causal masks: action 0 sees the first observation, action 1 both)."""
@@ -199,6 +217,12 @@ def test_student_fits_a_bimodal_action_distribution(tmp_path):
     m = np.asarray(jax.jit(S.make_policy(mean_args, action_dim=1))(
         state.ema_params, state.norm, {"obs": history["obs"][:100]}, jax.random.PRNGKey(2)))[:, 0]
     assert np.mean(np.abs(m) <= 0.2) > 0.9
+    # --action-steps: a plan's first action is the one-step policy's, drawn with the same key
+    plan_args = dataclasses.replace(args, action_steps=3, sampler="ddim", inference_steps=10)
+    one = jax.jit(S.make_policy(plan_args, action_dim=1))(state.ema_params, state.norm, history, jax.random.PRNGKey(3))
+    plan = jax.jit(S.make_plan(plan_args, action_dim=1))(state.ema_params, state.norm, history, jax.random.PRNGKey(3))
+    assert plan.shape == (1000, 3, 1)
+    np.testing.assert_allclose(np.asarray(plan[:, 0]), np.asarray(one), atol=1e-6)
 
 
 def bimodal_reach(params, obs, key):
@@ -231,8 +255,9 @@ def test_student_reaches_toy_targets_closed_loop_and_resumes(tmp_path):
     trained = S.evaluate(args, env, state, goals, jax.random.PRNGKey(3))
     untrained = S.evaluate(args, env, S.make_train(args, 4, 2).init(jax.random.PRNGKey(0), state.norm), goals,
                            jax.random.PRNGKey(3))
-    print("toy success per goal, untrained:", untrained, "trained:", trained)
-    assert trained.mean() >= 0.8 and untrained.mean() < 0.3
+    chunked = S.evaluate(dataclasses.replace(args, action_steps=3), env, state, goals, jax.random.PRNGKey(3))
+    print("toy success per goal, untrained:", untrained, "trained:", trained, "three actions per plan:", chunked)
+    assert trained.mean() >= 0.8 and untrained.mean() < 0.3 and chunked.mean() >= 0.8
 
     # RESUME: a copy of the run without its last checkpoint (killed between steps 400 and 600) catches up
     cut = tmp_path / "cut"
@@ -351,6 +376,8 @@ def test_main_bad_input(tiny_data, tmp_path):
         S.main(tiny_args(tiny_data, tmp_path, eval_splits=("train", "test")))
     with pytest.raises(PE.UsageError, match="--action-samples 0: at least one sequence must be sampled per step"):
         S.main(tiny_args(tiny_data, tmp_path, action_samples=0))
+    with pytest.raises(PE.UsageError, match=r"--action-steps 4: .* choose 1 \(the paper's\) to 3, or raise --horizon"):
+        S.main(tiny_args(tiny_data, tmp_path, action_steps=4))
     dim = E.STUDENT_OBS_DIM
     synthetic_demos(tmp_path / "wide", tiny_data, obs_dim=dim + 1)
     with pytest.raises(PE.UsageError, match=rf"holds \({dim + 1},\) student observations, this env gives \({dim},\)"):
