@@ -822,7 +822,7 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     each sampled sequence (chunk_act; T_a = --action-steps, the paper's 1). `env` should keep its goal at
     auto-reset (demos.make_env). `policy`: another
     policy(params, norm, obs_history, key) -> action run on state.ema_params and state.norm (the baselines' BC
-    regressor), evaluated the same way (T_a = 1); default: this student's, make_policy(args, action_dim).
+    regressor), evaluated the same way (T_a = 1); default: this student's, make_plan(args, action_dim).
 
     Returns:
       (len(goal_ids),) success rates, in goal_ids' order.
@@ -836,14 +836,19 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     # rollout, and on a CPU its env step is the demonstrations' (demos.make_rollout shares it at equal batch sizes)
     batch = args.eval_envs
     padded = np.resize(slots, -(-len(slots) // batch) * batch)
+    if policy is None:
+        plan, action_steps = make_plan(args, action_dim), args.action_steps
+    else:  # one action per call
+
+        def plan(params, norm, obs_history, key):
+            return policy(params, norm, obs_history, key)[:, None]
+
+        action_steps = 1
+    act = chunk_act(plan, args.geometry)
+    rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
     shapes = jax.eval_shape(lambda k: observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
     history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
-    if policy is None and args.action_steps > 1:
-        act = chunk_act(make_plan(args, action_dim), args.geometry)
-        history = init_chunk_carry(history, args.action_steps, action_dim)
-    else:  # one action per sample (the BC regressor: one per call); the same draws as chunk_act's at T_a = 1
-        act = history_act(make_policy(args, action_dim) if policy is None else policy, args.geometry)
-    rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
+    history = init_chunk_carry(history, action_steps, action_dim)
     success = []
     for i in tqdm(range(0, len(padded), batch), desc="evaluating", disable=not args.progress or len(padded) == batch):
         goals = jnp.asarray(padded[i:i + batch])
