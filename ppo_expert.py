@@ -683,10 +683,12 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
 
     The steps are dispatched from Python, one compiled step for any episode length: XLA:CPU compiled this
     loop of MJX steps as one program about 3x slower than one step (226 s vs 63-78 s, 300 steps, on this
-    scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator.
+    scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator. The policy
+    and the env step are two programs, so that every policy evaluated on one env (teacher or student
+    observations, any network) runs the same compiled env step.
 
-    With `share`, the compiled reset and step are those of an earlier evaluation in this process with the same
-    program_key (env.PregraspEnv envs only).
+    With `share`, the compiled programs are those of an earlier evaluation in this process with the same env
+    (PregraspEnv.program_key) and batch (env.PregraspEnv envs only); the policy's also needs the same network.
 
     Returns:
       (len(goal_ids),) success rates, in goal_ids' order; with `distances` also the (len(goal_ids),
@@ -707,9 +709,11 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
         return EvalCarry(state=jax.vmap(lambda k, g: _reset(env, k, g, None, settings))(keys, goals), finished=no,
                          success=no, distance=jnp.full(goals.shape + (3,), jnp.nan))
 
-    def step_local(actor_params, obs_norm, carry: EvalCarry) -> EvalCarry:
-        mean, _ = actor.apply(actor_params, normalize(obs_norm, carry.state.obs[args.obs]))
-        state = jax.vmap(env.step)(carry.state, mean)
+    def policy_local(actor_params, obs_norm, obs):
+        return actor.apply(actor_params, normalize(obs_norm, obs))[0]  # the Gaussian's mean
+
+    def step_local(carry: EvalCarry, action) -> EvalCarry:
+        state = jax.vmap(env.step)(carry.state, action)
         ended = state.done > 0
         first = ended & ~carry.finished  # only each slot's first episode counts
         dist = jnp.stack([state.metrics.get(f"dist/{k}", jnp.full(ended.shape, jnp.nan))
@@ -718,21 +722,27 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
                          success=jnp.where(first, state.metrics["success"] > 0, carry.success),
                          distance=jnp.where(first[:, None], dist, carry.distance))
 
-    def build():
+    def build_env():
         return (jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS))),
-                jax.jit(shard_map(step_local, mesh, (P(), P(), P(AXIS)), P(AXIS)), donate_argnums=2))
+                jax.jit(shard_map(step_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)), donate_argnums=0))
+
+    def build_policy():
+        return jax.jit(shard_map(policy_local, mesh, (P(), P(), P(AXIS)), P(AXIS)))
 
     if share:
         # with the env's goal pool: the step closes over it (unused while resample_goal is off)
-        (reset, step), _ = shared(("evaluate", program_key(args, env, mesh, pool_as_data=False), batch), build)
+        where = (env.program_key(pool_as_data=False), batch, tuple(d.id for d in mesh.devices.flat))
+        (reset, step), _ = shared(("evaluate/env",) + where, build_env)
+        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std) + where,
+                           build_policy)
     else:
-        reset, step = build()
+        (reset, step), policy = build_env(), build_policy()
     keys = jax.random.split(key, len(padded))
     success, dist = [], []
     for i in range(0, len(padded), batch):
         carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), getattr(env, "settings", None))
         for _ in range(env.config.episode_length):
-            carry = step(train.params["actor"], train.obs_norm, carry)
+            carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs]))
         success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
         dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
     shape = (len(goal_ids), args.eval_episodes)

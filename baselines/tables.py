@@ -92,22 +92,24 @@ class Scale:
     clusters: dict = dataclasses.field(default_factory=dict)  # cluster_ae.Args, where the data set has no clusters
 
 
-_TINY_EVAL = {"episode_length": 3, "success_scale": 1e4, "eval_episodes": 1, "eval_envs": 16, "progress": False}
+_TINY_EVAL = {"episode_length": 3, "success_scale": 1e4, "eval_episodes": 1, "eval_envs": 4, "progress": False}
 # horizon 2: a relaxed episode succeeds at its first step, so a demo is one step long (windows padded by T_o - 1)
 _TINY_FIT = {"train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10, "checkpoint_every": 10,
              "horizon": 2}
 SCALES = {
-    # the plumbing on one CPU: a few updates, 3-step student episodes, every first step a success (success_scale)
+    # the plumbing on one CPU: a few updates, 3-step student episodes, every first step a success (success_scale);
+    # 4 envs everywhere, the end-to-end tests' sizes (tests/test_ppo_expert.py, test_demos.py, ...), so that the
+    # env programs those tests compile serve this scale's runs from the persistent compilation cache
     "tiny": Scale(
         ppo={"num_envs": 4, "updates_per_call": 1, "episode_length": 8, "hidden_sizes": (32, 32),
              "total_timesteps": 64, "eval_episodes": 1, "checkpoint_every": 1, "progress": False},
         os_objects=(1, 2, 0),
-        demos={"per_goal": 3, "num_envs": 16, "max_rounds": 2, "episode_length": 3, "success_scale": 1e4,
+        demos={"per_goal": 3, "num_envs": 4, "max_rounds": 2, "episode_length": 3, "success_scale": 1e4,
                "progress": False},
         student={**_TINY_EVAL, **_TINY_FIT, "n_layer": 1, "n_emb": 16, "num_train_timesteps": 4,
                  "point_features": 8},
         bc={**_TINY_EVAL, **_TINY_FIT, "hidden_sizes": (32, 32)},
-        dagger={"iterations": 2, "episodes_per_goal": 1, "num_envs": 16, "episode_length": 3, "success_scale": 1e4,
+        dagger={"iterations": 2, "episodes_per_goal": 1, "num_envs": 4, "episode_length": 3, "success_scale": 1e4,
                 "hidden_sizes": (32, 32), "train_steps": 20, "batch_size": 8, "warmup_steps": 1, "steps_per_call": 10,
                 "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
                 "progress": False},
