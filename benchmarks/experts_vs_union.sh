@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Table I's SE vs MoE at a small scale (results/RESULTS.md, finding 3): an expert on each of two clusters of the
+# default data set against one expert on their union, at an equal total step budget (each cluster expert
+# STEPS env steps on 256 envs, the union's expert 2 x STEPS on 512 envs: the same number of updates), all three
+# side by side on one GPU, upright resets (as section 1's single-goal runs), deterministic evaluation on every
+# training and test goal of the clusters at the end (64 episodes per goal).
+#
+#   bash benchmarks/experts_vs_union.sh                 # clusters 7 and 10, 3821568 steps each
+#   CLUSTERS="3 5" STEPS=2048000 LIMIT=460 bash benchmarks/experts_vs_union.sh
+#
+# LIMIT (seconds) stops every run at a checkpoint after that much wall time (ppo_expert.py --time-limit); the
+# same command continues them. PYTHON names the interpreter (default: python). Runs and logs:
+# runs/experts_vs_union/{cA,cB,union}.
+set -u
+read -r A B <<< "${CLUSTERS:-7 10}"
+STEPS=${STEPS:-3821568}
+LIMIT=${LIMIT:-0}
+PY=${PYTHON:-python}
+ROOT=runs/experts_vs_union
+mkdir -p "$ROOT"
+common=(--data data/default --nominal-orientation-prob 1 --eval-episodes 64 --eval-envs 1024 --max-to-keep 1
+        --no-progress)
+[ "$LIMIT" != 0 ] && common+=(--time-limit "$LIMIT")
+train() {  # name, then ppo_expert.py's arguments
+  local name=$1; shift
+  "$PY" ppo_expert.py "$@" "${common[@]}" --out-dir "$ROOT/$name" >> "$ROOT/$name.log" 2>&1
+  echo "$name: exit $?" >> "$ROOT/$name.log"
+}
+train "c$A" --cluster "$A" --num-envs 256 --total-timesteps "$STEPS" &
+train "c$B" --cluster "$B" --num-envs 256 --total-timesteps "$STEPS" &
+train union --cluster "$A,$B" --num-envs 512 --total-timesteps $((2 * STEPS)) &
+wait
+for name in "c$A" "c$B" union; do
+  echo "== $name: $(tail -1 "$ROOT/$name.log")"
+  [ -f "$ROOT/$name/metrics.jsonl" ] && tail -1 "$ROOT/$name/metrics.jsonl" | cut -c1-300
+  [ -f "$ROOT/$name/eval.json" ] && "$PY" -c "import json, sys; r = json.load(open(sys.argv[1]))
+print({s: (r[s] or {}).get('success') for s in ('train', 'test')})" "$ROOT/$name/eval.json"
+done
