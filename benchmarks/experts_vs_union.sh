@@ -33,6 +33,16 @@ wait
 for name in "c$A" "c$B" union; do
   echo "== $name: $(tail -1 "$ROOT/$name.log")"
   [ -f "$ROOT/$name/metrics.jsonl" ] && tail -1 "$ROOT/$name/metrics.jsonl" | cut -c1-300
-  [ -f "$ROOT/$name/eval.json" ] && "$PY" -c "import json, sys; r = json.load(open(sys.argv[1]))
-print({s: (r[s] or {}).get('success') for s in ('train', 'test')})" "$ROOT/$name/eval.json"
 done
+# success over each split's goals: every cluster expert's, the mixture's (each goal by its cluster's expert, so
+# weighted by goal count) and the union's
+"$PY" - "$ROOT" "c$A" "c$B" <<'PYEOF'
+import json, pathlib, sys
+runs = {n: pathlib.Path(sys.argv[1]) / n / "eval.json" for n in sys.argv[2:] + ["union"]}
+reports = {n: json.loads(p.read_text()) for n, p in runs.items() if p.exists()}
+for split in ("train", "test"):
+    rows = {n: [g["success"] for g in (r.get(split) or {}).get("per_goal", [])] for n, r in reports.items()}
+    if len(reports) == 3:
+        rows["mixture"] = rows[sys.argv[2]] + rows[sys.argv[3]]
+    print(split, {n: f"{100 * sum(v) / len(v):.1f}% of {len(v)} goals" for n, v in rows.items() if v})
+PYEOF
