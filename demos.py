@@ -39,8 +39,9 @@ Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
 
 `load(path) -> Demos` reads them memory-mapped; `windows(demos, T_o, T_p)` gives the training slices.
 
-Collection is generic over the env (reset/step/State as env.PregraspEnv and ppo_expert.ToyEnv) and the policy
-(`act(params, obs, carry, first, key) -> (action, carry)`, see make_rollout), so the tests drive it with ToyEnv.
+Collection is generic over the env (reset/step/observations/State as env.PregraspEnv and ppo_expert.ToyEnv) and
+the policy (`act(params, obs, carry, first, key) -> (action, carry)`, see make_rollout), so the tests drive it with
+ToyEnv.
 """
 
 from __future__ import annotations
@@ -234,14 +235,15 @@ def perturb(action: jax.Array, std, key: jax.Array, mask=1.0) -> jax.Array:
 
 
 def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (), mode: str = "scan",
-                 observe: Callable = lambda state: state.obs, action_noise: float = 0.0) -> Callable:
+                 observe: Callable | None = None, action_noise: float = 0.0) -> Callable:
     """rollout(params, carry, goals, key) -> Records (T = num_steps, B = len(goals), on the device).
 
     Every env slot b is reset onto goals[b] (distinct keys) and stepped num_steps times; done envs reset
     themselves (keeping their goal if env.config.resample_goal is off).
 
     Args:
-      env: reset(key, goal) / step(state, action) for one env (env.PregraspEnv, ppo_expert.ToyEnv).
+      env: reset(key, goal) / step(state, action) for one env and observations(state) (env.PregraspEnv,
+        ppo_expert.ToyEnv).
       act: act(params, obs, carry, first, key) -> (action (B, A), carry), on the batch: obs is the env's batched
         observation dict, carry the policy's memory (any pytree, e.g. an observation history), first (B,) bool
         marks slots whose observation starts an episode.
@@ -249,7 +251,8 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
       record: observation keys to record per step.
       mode: "scan" (one compiled lax.scan) or "loop" (jitted policy and jitted env step, dispatched per step;
         the env step is jax.jit(jax.vmap(env.step)), the same program as the test fixtures').
-      observe: what `act` is given as obs, from the batched State: its observation dict (a policy), or the whole
+      observe: what `act` is given as obs, from the batched State: by default env.observations(state), its
+        observation dict with the point cloud if the env adds one (a policy), or for example the whole
         state (a scripted controller that reads the true object pose: benchmarks/scripted_pregrasp.py).
       action_noise: std of Gaussian noise on the executed action (then clipped), the recorded action staying the
         policy's own (DART, Laskey et al., CoRL 2017): the demonstrations then show the policy's corrections
@@ -271,10 +274,11 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
 
     def policy_step(params, state, carry, first, key):
         k_act, k_noise = jax.random.split(key) if action_noise else (key, None)
-        action, carry = act(params, observe(state), carry, first, k_act)
+        obs = env.observations(state)
+        action, carry = act(params, obs if observe is None else observe(state), carry, first, k_act)
         action = jnp.clip(action, -1.0, 1.0)
         executed = perturb(action, action_noise, k_noise) if action_noise else action
-        return action, executed, carry, {k: state.obs[k] for k in record}
+        return action, executed, carry, {k: obs[k] for k in record}
 
     if mode == "scan":
 

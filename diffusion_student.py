@@ -846,7 +846,7 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
         action_steps = 1
     act = chunk_act(plan, args.geometry)
     rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
-    shapes = jax.eval_shape(lambda k: observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
+    shapes = jax.eval_shape(lambda k: observe(env.observations(env.reset(k)), args.geometry), jax.random.PRNGKey(0))
     history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
     history = init_chunk_carry(history, action_steps, action_dim)
     success = []

@@ -56,6 +56,7 @@ ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (PAPER_NOTES.
 # vector is the paper's 69-D one with the same 20 targets (a real robot knows the targets it commanded).
 TEACHER_OBS_DIM = 208 + 20
 STUDENT_OBS_DIM = 69 + 20
+STUDENT_SEEN_POSE = slice(37, 44)  # the observed object pose in the palm frame in the student vector (position, quat)
 NUM_FINGER_JOINTS = len(scene.FINGER_JOINTS)  # 18
 
 # Action scales of the authors' code (PAPER_NOTES.md "Action"): translation a * 1 m/s * dt, norm-clipped
@@ -103,7 +104,8 @@ class EnvConfig:
     resample_goal: bool = True
     """At auto-reset, draw a new goal from the env's goal set (else keep the env's goal: evaluation)."""
     point_cloud: bool = False
-    """Add the object's point cloud, placed by its observed pose in the palm frame, to the observations."""
+    """Add the object's point cloud, placed by its observed pose in the palm frame, to the observations that
+    PregraspEnv.observations gives (not to State.obs: the step is the same program with or without it)."""
     num_substeps: int = scene.N_SUBSTEPS
     """Physics steps per 1/30 s control step."""
     impl: str = "jax"
@@ -507,7 +509,8 @@ class PregraspEnv:
         if self._program_key is None:
             model = np.zeros(mujoco.mj_sizeModel(self.mj_model), np.uint8)
             mujoco.mj_saveModel(self.mj_model, None, model)
-            config = dataclasses.replace(self.config, **{f: getattr(EnvConfig(), f) for f in SETTINGS_FIELDS})
+            config = dataclasses.replace(self.config, **{f: getattr(EnvConfig(), f)
+                                                         for f in (*SETTINGS_FIELDS, "point_cloud")})
             self._program_key = (digest(self.tasks), hashlib.sha1(model).hexdigest(), config)
         return self._program_key + (() if pool_as_data else (digest(self.goal_pool),))
 
@@ -668,7 +671,7 @@ class PregraspEnv:
     def _observe(self, data, info, key):
         """Teacher (228), student (89) and geometry observations; and the true object pose in the palm frame
         with the finger joints, for distances."""
-        cfg, t = self.config, self.tasks
+        t = self.tasks
         obj, goal = info["object"], info["goal"]
         obj_pos, obj_quat = self.object_pose(data)
         pose_palm = self.to_palm(data, obj_pos, obj_quat)
@@ -713,10 +716,21 @@ class PregraspEnv:
                                    goal_pos, q_goal, goal_joints, hand_target])
         obs = {"teacher": jnp.clip(teacher, -OBS_CLIP, OBS_CLIP), "student": jnp.clip(student, -OBS_CLIP, OBS_CLIP),
                "bbox": bbox}
-        if cfg.point_cloud:
-            points = t.points[obj] @ quat_to_mat(seen_quat_palm).T + seen_pos_palm  # (P, 3) in the palm frame
-            obs["points"] = points
         return obs, (pose_palm[0], pose_palm[1], finger_q)
+
+    def observations(self, state: State) -> dict:
+        """state.obs and, with EnvConfig.point_cloud, "points" (..., P, 3): the object's surface points placed by
+        its observed pose in the palm frame (the student's, noise included). Computed from the state outside
+        step, so that envs with and without the cloud compile one step program; any batch shape."""
+        if not self.config.point_cloud:
+            return state.obs
+        seen = state.obs["student"][..., STUDENT_SEEN_POSE]
+
+        def place(obj, pose):
+            return self.tasks.points[obj] @ quat_to_mat(pose[3:]).T + pose[:3]
+
+        points = jnp.vectorize(place, signature="(),(n)->(p,d)")(state.info["object"], seen)
+        return dict(state.obs, points=points)
 
     @staticmethod
     def _metrics(dist, reward, base_action, success, fell):

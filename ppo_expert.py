@@ -1039,6 +1039,9 @@ class ToyEnv:
         info = dict(out.info, truncation=(timeout & ~success).astype(jnp.float32), final_obs=obs)
         return out.replace(reward=stepped.reward, done=stepped.done, metrics=stepped.metrics, info=info)
 
+    def observations(self, state: E.State) -> dict:
+        return state.obs
+
 
 # ----------------------------------------------------------------------------------------------------------
 # MAIN

@@ -125,7 +125,7 @@ def rollout(env: E.PregraspEnv, policy: Policy, goals: np.ndarray, key) -> dict[
     """Runs every slot until its first episode ends; (T, B, ...) joint positions, done and success (the state
     after the step that ended an episode is the reset one, so its last frame is the one before)."""
     reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
-    act = jax.jit(lambda p, obs, c, first, k: policy.act(p, obs, c, first, k))
+    act = jax.jit(lambda p, state, c, first, k: policy.act(p, env.observations(state), c, first, k))
     # every input committed to one device, as demos.make_rollout does: the same compiled step serves both
     device = jax.devices()[0]
     params, carry, goals, key = jax.device_put((policy.params, policy.carry(env, len(goals)),
@@ -136,7 +136,7 @@ def rollout(env: E.PregraspEnv, policy: Policy, goals: np.ndarray, key) -> dict[
     qpos, done, success = [np.asarray(state.data.qpos)], [], []
     finished = np.zeros(len(goals), bool)
     for t in range(env.config.episode_length):
-        action, carry = act(params, state.obs, carry, first, jax.random.fold_in(k_act, t))
+        action, carry = act(params, state, carry, first, jax.random.fold_in(k_act, t))
         state = step(state, jnp.clip(action, -1.0, 1.0))
         first = state.done > 0
         done.append(np.asarray(state.done) > 0)

@@ -49,6 +49,22 @@ def test_reset_step_shapes_and_finite(env, fns):
     assert np.all(s[:, [3, 40, 47]] >= 0) and np.all(t[:, 3] >= 0) and np.all(t[:, 82:102:4] >= 0)
 
 
+def test_point_cloud_is_placed_by_the_observed_pose(env, tasks, fns):
+    """EnvConfig.point_cloud adds, through env.observations, the object's points placed by its observed pose in
+    the palm frame (without noise, the true pose); it leaves the step's program as it is."""
+    import dataclasses
+
+    cloud = E.PregraspEnv(tasks, dataclasses.replace(env.config, point_cloud=True), mj_model=env.mj_model)
+    assert cloud.program_key() == env.program_key()
+    state = fns["reset"](_keys(0))
+    assert env.observations(state) is state.obs and "points" not in state.obs
+    points = np.asarray(cloud.observations(state)["points"])
+    pos, quat = jax.vmap(lambda d: env.to_palm(d, *env.object_pose(d)))(state.data)
+    rot = np.asarray(jax.vmap(E.quat_to_mat)(quat))
+    expected = np.einsum("bpj,bij->bpi", np.asarray(tasks.points)[np.asarray(state.info["object"])], rot)
+    np.testing.assert_allclose(points, expected + np.asarray(pos)[:, None], atol=1e-5)
+
+
 def test_objects_differ_per_env_and_come_to_rest(env, fns):
     """Block, ball, knife and bar in one batch: each comes to rest on the table at the height its own
     geometry gives (so the batched sizes are honoured), and the four heights differ."""
