@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import jax
@@ -52,8 +53,6 @@ def test_reset_step_shapes_and_finite(env, fns):
 def test_point_cloud_is_placed_by_the_observed_pose(env, tasks, fns):
     """EnvConfig.point_cloud adds, through env.observations, the object's points placed by its observed pose in
     the palm frame (without noise, the true pose); it leaves the step's program as it is."""
-    import dataclasses
-
     cloud = E.PregraspEnv(tasks, dataclasses.replace(env.config, point_cloud=True), mj_model=env.mj_model)
     assert cloud.program_key() == env.program_key()
     state = fns["reset"](_keys(0))
