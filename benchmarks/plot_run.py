@@ -2,8 +2,10 @@
 overlaid (each labelled by its run directory), with the success thresholds (env.EnvConfig) drawn on the distance
 panels.
 
-    python benchmarks/plot_run.py results/ppo_single_goal/metrics.jsonl --out results/ppo_single_goal/curves.png
+    python benchmarks/plot_run.py results/ppo_single_goal/metrics.jsonl.gz --out results/ppo_single_goal/curves.png
     python benchmarks/plot_run.py runs/mutual-s0/metrics.jsonl runs/sum-s0/metrics.jsonl --out mutual_vs_sum.png
+
+A gzipped metrics.jsonl.gz (as some runs under results/ are kept) is read the same way.
 
 The reward panel is each run's own reward (the mutual and the sum reward differ in scale); the distances,
 success rate and episode length compare across rewards.
@@ -12,6 +14,7 @@ success rate and episode length compare across rewards.
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import pathlib
 from typing import Annotated
@@ -40,12 +43,18 @@ PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or 
 @dataclasses.dataclass
 class Args:
     metrics: Annotated[tuple[str, ...], tyro.conf.Positional]
-    """One or more runs' metrics.jsonl (ppo_expert.py writes it in its out-dir)."""
+    """One or more runs' metrics.jsonl (ppo_expert.py writes it in its out-dir), or metrics.jsonl.gz."""
     out: str = "curves.png"
     """PNG to write."""
     labels: tuple[str, ...] = ()
     """A legend label per run (default: the name of the folder holding its metrics.jsonl)."""
     title: str = ""
+
+
+def read_metrics(path: pathlib.Path) -> list[dict]:
+    """The rows of a metrics.jsonl, or of a gzipped metrics.jsonl.gz."""
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    return [json.loads(ln) for ln in text.splitlines() if ln.strip()]
 
 
 def main(args: Args) -> None:
@@ -56,7 +65,7 @@ def main(args: Args) -> None:
     if args.labels and len(args.labels) != len(paths):
         raise SystemExit(f"plot_run.py: {len(args.labels)} --labels for {len(paths)} runs; give one per run")
     labels = args.labels or [p.resolve().parent.name for p in paths]
-    runs = [[json.loads(ln) for ln in p.read_text().splitlines() if ln.strip()] for p in paths]
+    runs = [read_metrics(p) for p in paths]
     config = E.EnvConfig()
     cols = -(-len(PANELS) // 2)
     fig, axes = plt.subplots(2, cols, figsize=(3.7 * cols, 5.5))

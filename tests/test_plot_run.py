@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import importlib.util
 import json
 import pathlib
@@ -37,3 +38,12 @@ def test_one_or_several_runs_and_bad_input(tmp_path):
         plot_run.main(plot_run.Args(metrics=(mutual,), labels=("a", "b"), out=str(out)))
     with pytest.raises(SystemExit, match="does not exist"):
         plot_run.main(plot_run.Args(metrics=(str(tmp_path / "nope.jsonl"),), out=str(out)))
+
+
+def test_a_gzipped_run_reads_as_its_plain_file(tmp_path):
+    plain = pathlib.Path(_metrics(tmp_path / "run" / "metrics.jsonl", 2.0))
+    packed = plain.with_suffix(".jsonl.gz")
+    packed.write_bytes(gzip.compress(plain.read_bytes()))
+    rows = plot_run.read_metrics(packed)
+    assert rows == plot_run.read_metrics(plain) and [r["global_step"] for r in rows] == [32, 64, 96, 128, 160]
+    plot_run.main(plot_run.Args(metrics=(str(packed),), out=str(tmp_path / "packed.png")))
