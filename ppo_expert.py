@@ -19,7 +19,8 @@ by this name):
     config.json     every argument, the goals and objects trained on, the devices
     checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
                     RNG; env steps in the JSON part), every --checkpoint-every updates and at the end
-    metrics.jsonl   one JSON line per PPO update; TensorBoard events beside it
+    metrics.jsonl   one JSON line per PPO update (with goal/<id>/success_rate and goal/<id>/episodes for
+                    each training goal when there are at most GOAL_SLOTS); TensorBoard events beside it
     eval.json       success of the deterministic policy per goal and per category, train and test goals
 
 Running again with the same --out-dir resumes from its last checkpoint (envs are reset afresh).
@@ -185,6 +186,7 @@ LR_MIN, LR_MAX = 1e-5, 1e-2
 NORM_CLIP = 5.0  # normalised observations are clipped to +-5 (rl_games)
 AXIS = "data"  # the mesh axis the envs are split along
 CLUSTERS_FILE = "clusters.npz"
+GOAL_SLOTS = 16  # metrics.jsonl splits episodes and successes by goal for goal pools of at most this many goals
 
 
 class UsageError(ValueError):
@@ -521,6 +523,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         # COLLECT TRAJECTORIES
         def env_step(carry, k):
             env_state, episode = carry
+            goal = env_state.info["goal"]  # the goal of the episode this step acts in (a reset may draw another)
             obs_raw = env_state.obs[args.obs]
             obs = normalize(train.obs_norm, obs_raw)
             mean, log_std = actor.apply(train.params["actor"], obs)
@@ -531,8 +534,12 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             bootstrap_value = critic.apply(train.params["critic"], final_obs)
             done = env_state.done
             ret, length = episode.ret + env_state.reward, episode.length + 1
+            # (envs, GOAL_SLOTS): which of the pool's first slots each env's goal is; all zero past its count
+            slot = ((goal[:, None] == runner.pool.ids[None, :GOAL_SLOTS])
+                    & (jnp.arange(min(GOAL_SLOTS, runner.pool.ids.shape[0])) < runner.pool.count))
             log = {"done": done, "return": done * ret, "length": done * length,
-                   "success": done * env_state.metrics["success"],
+                   "success": done * env_state.metrics["success"], "goal_done": done[:, None] * slot,
+                   "goal_success": (done * env_state.metrics["success"])[:, None] * slot,
                    **{f"env/{name}": x for name, x in env_state.metrics.items()}}
             transition = Transition(obs=obs_raw, action=action, log_prob=gaussian_log_prob(action, mean, log_std),
                                     value=value, reward=env_state.reward, done=done,
@@ -598,6 +605,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), AXIS) / jnp.maximum(episodes, 1), jnp.nan)
 
         metrics = {"update": train.update, "episodes": episodes, "success_rate": per_episode(log["success"]),
+                   # per pool slot (GOAL_SLOTS,): episodes that ended and those that succeeded
+                   "goal/episodes": jax.lax.psum(jnp.sum(log["goal_done"], (0, 1)), AXIS),
+                   "goal/successes": jax.lax.psum(jnp.sum(log["goal_success"], (0, 1)), AXIS),
                    "episode_return": per_episode(log["return"]), "episode_length": per_episode(log["length"]),
                    **{name: finite_mean(x) for name, x in log.items() if name.startswith("env/")},
                    "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
@@ -909,12 +919,21 @@ def check_same_run(config_path: pathlib.Path, args: Args) -> None:
                          "pass the same arguments to resume it, or another --out-dir")
 
 
-def scalars(metrics: dict, i: int) -> dict:
-    """Update i's metrics as JSON numbers (NaN, e.g. a success rate with no finished episode, as null)."""
+def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
+    """Update i's metrics as JSON numbers (NaN, e.g. a success rate with no finished episode, as null). The
+    per-slot goal counts become "goal/<id>/episodes" and "goal/<id>/success_rate" for each of `pool_goals`
+    (the pool's goal ids, in slot order) if there are at most GOAL_SLOTS of them, and are left out otherwise."""
     out = {}
     for name, x in metrics.items():
+        if name in ("goal/episodes", "goal/successes"):
+            continue
         v = np.asarray(x[i]).item()
         out[name] = None if isinstance(v, float) and not math.isfinite(v) else v
+    if pool_goals is not None and 0 < len(pool_goals) <= GOAL_SLOTS and "goal/episodes" in metrics:
+        for k, goal in enumerate(pool_goals):
+            n, won = float(metrics["goal/episodes"][i][k]), float(metrics["goal/successes"][i][k])
+            out[f"goal/{int(goal)}/episodes"] = n
+            out[f"goal/{int(goal)}/success_rate"] = won / n if n else None
     return out
 
 
@@ -1134,7 +1153,7 @@ def main(args: Args) -> dict | None:
             rows = []
             for i in range(args.updates_per_call):
                 env_steps += trainer.steps_per_update
-                rows.append({"global_step": env_steps, **scalars(metrics, i), "sps": sps})
+                rows.append({"global_step": env_steps, **scalars(metrics, i, goals.train), "sps": sps})
             if logs:
                 with open(metrics_path, "a") as f:
                     f.write("".join(json.dumps(row) + "\n" for row in rows))

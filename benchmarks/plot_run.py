@@ -7,6 +7,9 @@ panels.
 
 A gzipped metrics.jsonl.gz (as some runs under results/ are kept) is read the same way.
 
+For a single run trained on at most ppo_expert.GOAL_SLOTS goals, the success panel also draws each goal's
+success rate over a window of WINDOW updates (its goal/<id>/ columns).
+
 The reward panel is each run's own reward (the mutual and the sum reward differ in scale); the distances,
 success rate and episode length compare across rewards.
 """
@@ -38,6 +41,25 @@ PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or 
     "policy_std": ("policy std (mean over the actions)", None, False),
     "grad_clip_scale": ("gradient clip scale (actor and critic, one global norm)", None, True),
 }
+WINDOW = 20  # updates per point of a goal's success rate
+
+
+def goal_success_curves(rows: list[dict], window: int = WINDOW) -> dict[int, tuple[list, list]]:
+    """goal id -> (env steps, success rate over the last `window` updates' ended episodes of that goal), from
+    the goal/<id>/episodes and goal/<id>/success_rate columns of a run's rows (empty if it has none)."""
+    goals = sorted({int(k.split("/")[1]) for r in rows for k in r if k.startswith("goal/") and k.endswith("/episodes")})
+    curves = {}
+    for g in goals:
+        n = [r.get(f"goal/{g}/episodes") or 0.0 for r in rows]
+        won = [n_i * (r.get(f"goal/{g}/success_rate") or 0.0) for n_i, r in zip(n, rows, strict=True)]
+        steps, rates = [], []
+        for i in range(window - 1, len(rows)):
+            total = sum(n[i - window + 1:i + 1])
+            if total:
+                steps.append(rows[i]["global_step"])
+                rates.append(sum(won[i - window + 1:i + 1]) / total)
+        curves[g] = (steps, rates)
+    return curves
 
 
 @dataclasses.dataclass
@@ -76,6 +98,9 @@ def main(args: Args) -> None:
             pts = [(r["global_step"], r[key]) for r in rows if r.get(key) is not None]
             if pts:
                 ax.plot(*zip(*pts, strict=True), lw=0.8, label=name if len(runs) > 1 else None)
+        if key == "success_rate" and len(runs) == 1:
+            for g, (steps, rates) in goal_success_curves(runs[0]).items():
+                ax.plot(steps, rates, lw=0.8, ls="--", label=f"goal {g} ({WINDOW}-update window)")
         if thr is not None:
             ax.axhline(getattr(config, thr), color="tab:red", ls="--", lw=0.8, label="success threshold")
         if ax.get_legend_handles_labels()[0]:

@@ -47,3 +47,15 @@ def test_a_gzipped_run_reads_as_its_plain_file(tmp_path):
     rows = plot_run.read_metrics(packed)
     assert rows == plot_run.read_metrics(plain) and [r["global_step"] for r in rows] == [32, 64, 96, 128, 160]
     plot_run.main(plot_run.Args(metrics=(str(packed),), out=str(tmp_path / "packed.png")))
+
+
+def test_goal_success_curves_pool_each_goals_episodes_over_the_window():
+    """Goal 5 ends 2 episodes an update and wins one from update 3 on; goal 9 ends none until update 4."""
+    rows = [{"global_step": 10 * (i + 1), "goal/5/episodes": 2.0, "goal/5/success_rate": 0.5 if i >= 2 else 0.0,
+             "goal/9/episodes": 1.0 if i >= 3 else 0.0, "goal/9/success_rate": 1.0 if i >= 3 else None}
+            for i in range(5)]
+    curves = plot_run.goal_success_curves(rows, window=2)
+    assert sorted(curves) == [5, 9]
+    assert curves[5] == ([20, 30, 40, 50], [0.0, 0.25, 0.5, 0.5])
+    assert curves[9] == ([40, 50], [1.0, 1.0])
+    assert plot_run.goal_success_curves([{"global_step": 1, "success_rate": 0.0}]) == {}

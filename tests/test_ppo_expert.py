@@ -134,6 +134,16 @@ def test_ppo_learns_toy_task():
     assert np.all(np.isfinite(np.asarray(metrics["loss/total"])))
     lr = np.asarray(metrics["lr"])
     assert np.all((lr >= PE.LR_MIN * 0.999) & (lr <= PE.LR_MAX * 1.001)) and len(np.unique(lr)) > 1  # adapted
+    # the episodes and successes split by goal add up to the totals
+    by_goal, won = np.asarray(metrics["goal/episodes"]), np.asarray(metrics["goal/successes"])
+    assert by_goal.shape == won.shape == (40, 4) and np.all(won <= by_goal)
+    np.testing.assert_array_equal(by_goal.sum(1), np.asarray(metrics["episodes"]))
+    rate, episodes = np.asarray(metrics["success_rate"]), np.asarray(metrics["episodes"])
+    np.testing.assert_allclose(won.sum(1), np.where(episodes > 0, rate, 0) * episodes, atol=1e-3)
+    assert won[-10:].sum() > 0 and np.all(by_goal[-10:].sum(0) > 0)  # every goal drawn, some succeed
+    row = PE.scalars(metrics, 39, pool_goals=[0, 1, 2, 3])
+    assert "goal/episodes" not in row and row["goal/2/episodes"] == by_goal[39, 2]
+    assert "goal/0/episodes" not in PE.scalars(metrics, 39, pool_goals=np.arange(PE.GOAL_SLOTS + 1))
     eval_env = PE.ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
     goals = np.arange(4)
     untrained = PE.evaluate(TOY, eval_env, trainer.init(jax.random.PRNGKey(0)).train, goals, jax.random.PRNGKey(1))
@@ -258,6 +268,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     for r in rows:  # the scale optax's global-norm clip applied, from the two networks' gradient norms
         assert r["grad_norm/actor"] > 0 and r["grad_norm/critic"] > 0 and 0 < r["grad_clip_scale"] <= 1
     assert all(r["episodes"] == 4 for r in rows)  # every env timed out once per rollout
+    assert all(sum(r[f"goal/{g}/episodes"] for g in cluster0) == 4 for r in rows)  # split by goal
     assert rows[0]["episode_length"] < 8.0 and rows[1]["episode_length"] == 8.0  # staggered first episodes
     assert rows[-1]["sps"] > 0 and all(math.isfinite(r["loss/value"]) for r in rows)
 
