@@ -17,6 +17,8 @@ STEPS=${STEPS:-3821568}
 LIMIT=${LIMIT:-0}
 PY=${PYTHON:-python}
 ROOT=runs/experts_vs_union
+# three processes on one GPU: each takes memory as it needs it instead of JAX's default 75% of the card at start
+export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
 mkdir -p "$ROOT"
 common=(--data data/default --nominal-orientation-prob 1 --eval-episodes 64 --eval-envs 1024 --max-to-keep 1
         --no-progress)
