@@ -19,8 +19,9 @@ by this name):
     config.json     every argument, the goals and objects trained on, the devices
     checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
                     RNG; env steps in the JSON part), every --checkpoint-every updates and at the end
-    metrics.jsonl   one JSON line per PPO update (with goal/<id>/success_rate and goal/<id>/episodes for
-                    each training goal when there are at most GOAL_SLOTS); TensorBoard events beside it
+    metrics.jsonl   one JSON line per PPO update (with goal/<id>/success_rate, goal/<id>/episodes and the
+                    mean distances at the episodes' ends, goal/<id>/final/{pos,ori,joint}, for each training
+                    goal when there are at most GOAL_SLOTS); TensorBoard events beside it
     eval.json       success of the deterministic policy per goal and per category, train and test goals
 
 Running again with the same --out-dir resumes from its last checkpoint (envs are reset afresh).
@@ -537,9 +538,14 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             # (envs, GOAL_SLOTS): which of the pool's first slots each env's goal is; all zero past its count
             slot = ((goal[:, None] == runner.pool.ids[None, :GOAL_SLOTS])
                     & (jnp.arange(min(GOAL_SLOTS, runner.pool.ids.shape[0])) < runner.pool.count))
+            ended = done[:, None] * slot
+            # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
+            kept = ended * (1 - env_state.metrics.get("nan_reset", jnp.zeros_like(done)))[:, None]
             log = {"done": done, "return": done * ret, "length": done * length,
-                   "success": done * env_state.metrics["success"], "goal_done": done[:, None] * slot,
-                   "goal_success": (done * env_state.metrics["success"])[:, None] * slot,
+                   "success": done * env_state.metrics["success"], "goal/episodes": ended,
+                   "goal/successes": env_state.metrics["success"][:, None] * ended, "goal/kept": kept,
+                   **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_state.metrics[name][:, None], 0.0)
+                      for name in env_state.metrics if name.startswith("dist/")},
                    **{f"env/{name}": x for name, x in env_state.metrics.items()}}
             transition = Transition(obs=obs_raw, action=action, log_prob=gaussian_log_prob(action, mean, log_std),
                                     value=value, reward=env_state.reward, done=done,
@@ -604,10 +610,15 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         def per_episode(x):  # NaN if no episode ended
             return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), AXIS) / jnp.maximum(episodes, 1), jnp.nan)
 
+        def per_goal(log):
+            sums = {k: jax.lax.psum(jnp.sum(x, (0, 1)), AXIS) for k, x in log.items() if k.startswith("goal/")}
+            kept = sums.pop("goal/kept")
+            return {k: x / jnp.maximum(kept, 1) if k.startswith("goal/final/") else x for k, x in sums.items()}
+
         metrics = {"update": train.update, "episodes": episodes, "success_rate": per_episode(log["success"]),
-                   # per pool slot (GOAL_SLOTS,): episodes that ended and those that succeeded
-                   "goal/episodes": jax.lax.psum(jnp.sum(log["goal_done"], (0, 1)), AXIS),
-                   "goal/successes": jax.lax.psum(jnp.sum(log["goal_success"], (0, 1)), AXIS),
+                   # per pool slot (GOAL_SLOTS,): episodes that ended, those that succeeded, and the mean
+                   # distances at their ends
+                   **per_goal(log),
                    "episode_return": per_episode(log["return"]), "episode_length": per_episode(log["length"]),
                    **{name: finite_mean(x) for name, x in log.items() if name.startswith("env/")},
                    "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
@@ -921,11 +932,12 @@ def check_same_run(config_path: pathlib.Path, args: Args) -> None:
 
 def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
     """Update i's metrics as JSON numbers (NaN, e.g. a success rate with no finished episode, as null). The
-    per-slot goal counts become "goal/<id>/episodes" and "goal/<id>/success_rate" for each of `pool_goals`
-    (the pool's goal ids, in slot order) if there are at most GOAL_SLOTS of them, and are left out otherwise."""
+    per-slot goal metrics become "goal/<id>/episodes", "goal/<id>/success_rate" and "goal/<id>/final/<dist>"
+    (mean distances at the ends of that goal's episodes) for each of `pool_goals` (the pool's goal ids, in
+    slot order) if there are at most GOAL_SLOTS of them, and are left out otherwise."""
     out = {}
     for name, x in metrics.items():
-        if name in ("goal/episodes", "goal/successes"):
+        if name.startswith("goal/"):
             continue
         v = np.asarray(x[i]).item()
         out[name] = None if isinstance(v, float) and not math.isfinite(v) else v
@@ -934,6 +946,10 @@ def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
             n, won = float(metrics["goal/episodes"][i][k]), float(metrics["goal/successes"][i][k])
             out[f"goal/{int(goal)}/episodes"] = n
             out[f"goal/{int(goal)}/success_rate"] = won / n if n else None
+            for name in metrics:
+                if name.startswith("goal/final/"):
+                    v = float(metrics[name][i][k])
+                    out[f"goal/{int(goal)}/{name[5:]}"] = v if n and math.isfinite(v) else None
     return out
 
 

@@ -269,6 +269,10 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
         assert r["grad_norm/actor"] > 0 and r["grad_norm/critic"] > 0 and 0 < r["grad_clip_scale"] <= 1
     assert all(r["episodes"] == 4 for r in rows)  # every env timed out once per rollout
     assert all(sum(r[f"goal/{g}/episodes"] for g in cluster0) == 4 for r in rows)  # split by goal
+    for r in rows:  # each goal's mean distances at its episodes' ends, where it had any
+        for g in cluster0:
+            final = [r[f"goal/{g}/final/{d}"] for d in ("pos", "ori", "joint")]
+            assert all(v is None for v in final) if not r[f"goal/{g}/episodes"] else all(v >= 0 for v in final)
     assert rows[0]["episode_length"] < 8.0 and rows[1]["episode_length"] == 8.0  # staggered first episodes
     assert rows[-1]["sps"] > 0 and all(math.isfinite(r["loss/value"]) for r in rows)
 
