@@ -541,11 +541,14 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             ended = done[:, None] * slot
             # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
             kept = ended * (1 - env_state.metrics.get("nan_reset", jnp.zeros_like(done)))[:, None]
+            # summed over this device's envs here, so the rollout stacks (GOAL_SLOTS,) per step, not (envs, ..)
+            by_goal = {"goal/episodes": ended, "goal/successes": env_state.metrics["success"][:, None] * ended,
+                       "goal/kept": kept,
+                       **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_state.metrics[name][:, None], 0.0)
+                          for name in env_state.metrics if name.startswith("dist/")}}
             log = {"done": done, "return": done * ret, "length": done * length,
-                   "success": done * env_state.metrics["success"], "goal/episodes": ended,
-                   "goal/successes": env_state.metrics["success"][:, None] * ended, "goal/kept": kept,
-                   **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_state.metrics[name][:, None], 0.0)
-                      for name in env_state.metrics if name.startswith("dist/")},
+                   "success": done * env_state.metrics["success"],
+                   **{k: jnp.sum(x, 0) for k, x in by_goal.items()},
                    **{f"env/{name}": x for name, x in env_state.metrics.items()}}
             transition = Transition(obs=obs_raw, action=action, log_prob=gaussian_log_prob(action, mean, log_std),
                                     value=value, reward=env_state.reward, done=done,
@@ -611,7 +614,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), AXIS) / jnp.maximum(episodes, 1), jnp.nan)
 
         def per_goal(log):
-            sums = {k: jax.lax.psum(jnp.sum(x, (0, 1)), AXIS) for k, x in log.items() if k.startswith("goal/")}
+            sums = {k: jax.lax.psum(jnp.sum(x, 0), AXIS) for k, x in log.items() if k.startswith("goal/")}
             kept = sums.pop("goal/kept")
             return {k: x / jnp.maximum(kept, 1) if k.startswith("goal/final/") else x for k, x in sums.items()}
 
