@@ -38,6 +38,7 @@ curves_experts.png, curves_students.png.
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import math
 import pathlib
@@ -559,7 +560,7 @@ def plot_curves(runs: dict[str, pathlib.Path], x: str, y: str, path: pathlib.Pat
         path_m = run_dir / "metrics.jsonl"
         if not path_m.exists():
             continue
-        rows = [json.loads(ln) for ln in path_m.read_text().splitlines() if ln.strip()]
+        rows = read_metrics(path_m)
         pts = [(r[x], r[y]) for r in rows if r.get(x) is not None and r.get(y) is not None]
         if pts:
             ax.plot(*zip(*pts, strict=True), label=name)
@@ -576,6 +577,12 @@ def plot_curves(runs: dict[str, pathlib.Path], x: str, y: str, path: pathlib.Pat
         save_figure(fig, path)
     plt.close(fig)
     return bool(drawn)
+
+
+def read_metrics(path: pathlib.Path) -> list[dict]:
+    """The rows of a run's metrics.jsonl, or of a gzipped metrics.jsonl.gz."""
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    return [json.loads(ln) for ln in text.splitlines() if ln.strip()]
 
 
 def save_figure(fig, path: pathlib.Path) -> None:

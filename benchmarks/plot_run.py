@@ -17,8 +17,6 @@ success rate and episode length compare across rewards.
 from __future__ import annotations
 
 import dataclasses
-import gzip
-import json
 import pathlib
 from typing import Annotated
 
@@ -29,7 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import env as E  # noqa: E402
-from baselines.tables import save_figure  # noqa: E402
+from baselines.tables import read_metrics, save_figure  # noqa: E402
 
 PANELS = {  # metric -> (label, the EnvConfig field of its success threshold or None, log scale)
     "env/reward/total": ("reward per step (each run's own)", None, False),
@@ -71,12 +69,6 @@ class Args:
     labels: tuple[str, ...] = ()
     """A legend label per run (default: the name of the folder holding its metrics.jsonl)."""
     title: str = ""
-
-
-def read_metrics(path: pathlib.Path) -> list[dict]:
-    """The rows of a metrics.jsonl, or of a gzipped metrics.jsonl.gz."""
-    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
-    return [json.loads(ln) for ln in text.splitlines() if ln.strip()]
 
 
 def main(args: Args) -> None:
