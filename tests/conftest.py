@@ -7,6 +7,7 @@ between runs.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import pathlib
 
@@ -30,8 +31,11 @@ NUM_PRIMITIVES = len(objects.primitive_objects())  # goals 0..5: placeholders on
 def tiny_data() -> dataset.Dataset:
     """The `tiny` preset, built once per version of the code that makes it (cached under .test_cache/)."""
     root = ROOT / ".test_cache" / f"tiny-{build.source_digest()}"
-    if not (root / "meta.json").exists():
-        build.build("tiny", root, workers=2, progress=False)
+    root.parent.mkdir(exist_ok=True)
+    with open(root.parent / f"{root.name}.lock", "w") as lock:  # pytest-xdist workers: one builds, the rest wait
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / "meta.json").exists():
+            build.build("tiny", root, workers=2, progress=False)
     return dataset.load(root)
 
 
