@@ -5,11 +5,12 @@
 # side by side on one GPU, upright resets (as section 1's single-goal runs), deterministic evaluation on every
 # training and test goal of the clusters at the end (64 episodes per goal).
 #
-#   CLUSTERS="7 10" bash benchmarks/experts_vs_union.sh                   # 3821568 steps each
+#   CLUSTERS="8 9" bash benchmarks/experts_vs_union.sh                    # 3821568 steps each
 #   CLUSTERS="3 5" STEPS=2048000 LIMIT=460 bash benchmarks/experts_vs_union.sh
 #
 # CLUSTERS has no default: cluster_ae.py's ids differ between installs (results/cluster_ae_default.md), so read
-# the clusters from runs/cluster_ae/default/cluster_table.md, and with upright resets pick clusters whose
+# the clusters from runs/cluster_ae/default/cluster_table.md (or copy in the clusters.npz of the results you
+# follow: results/clusters_default_2026-12-21/ has finding 3's), and with upright resets pick clusters whose
 # training goals clear the table with the object upright (results/RESULTS.md, section 3).
 #
 # LIMIT (seconds) stops every run at a checkpoint after that much wall time (ppo_expert.py --time-limit); the
@@ -17,7 +18,7 @@
 # runs/experts_vs_union/{cA,cB,union}.
 set -u
 if [ -z "${CLUSTERS:-}" ]; then
-  echo "set CLUSTERS to two cluster ids of data/default/clusters.npz, for example CLUSTERS='7 10'" \
+  echo "set CLUSTERS to two cluster ids of data/default/clusters.npz, for example CLUSTERS='8 9'" \
        "(runs/cluster_ae/default/cluster_table.md lists them)" >&2
   exit 2
 fi
