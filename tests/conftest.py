@@ -1,8 +1,9 @@
-"""Shared fixtures: one tiny task set and one compiled env for the whole test session.
+"""Shared fixtures: one tiny task set and one compiled env for the whole test session (for each worker process
+where pytest-xdist runs the modules in parallel: `-n 2 --dist loadfile`, as README and .ci/run do).
 
 Compiling MJX programs for the arm + hand scene takes about a minute on a CPU, so every test reuses the
 same jitted reset/step (one batch size, one config) and JAX's persistent compilation cache keeps them
-between runs.
+between workers and runs.
 """
 
 from __future__ import annotations
