@@ -6,7 +6,7 @@
 # training and test goal of the clusters at the end (64 episodes per goal).
 #
 #   CLUSTERS="8 9" bash benchmarks/experts_vs_union.sh                    # 3821568 steps each
-#   CLUSTERS="3 5" STEPS=2048000 LIMIT=460 bash benchmarks/experts_vs_union.sh
+#   CLUSTERS="8 9" STEPS=2048000 LIMIT=460 bash benchmarks/experts_vs_union.sh   # fewer steps, in 460 s pieces
 #
 # CLUSTERS has no default: cluster_ae.py's ids differ between installs (results/cluster_ae_default.md), so read
 # the clusters from runs/cluster_ae/default/cluster_table.md (or copy in the clusters.npz of the results you
