@@ -777,13 +777,18 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
 def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict:
     """Overall, per-category (goal-weighted) and per-goal success for eval.json; with `distance` (goals,
     episodes, 3) also the median position (m), orientation (rad) and finger-joint (rad) distance at the end of
-    the episodes, overall and per goal."""
+    the episodes, overall and per goal, over the episodes whose end distances are finite (their number is
+    "final_distance_episodes"): an episode whose physics went non-finite ends unsuccessful and with NaN
+    distances, and is left out of the median, not allowed to turn it into NaN."""
     goal_ids = np.asarray(goal_ids)
     objs = data.goals["object_id"][goal_ids]
     categories = np.array([data.objects[o].category for o in objs])
 
     def median(d):
-        return dict(zip(("pos", "ori", "joint"), np.median(d.reshape(-1, 3), axis=0).round(4).tolist(), strict=True))
+        d = d.reshape(-1, 3)
+        d = d[np.all(np.isfinite(d), axis=1)]
+        values = np.median(d, axis=0).round(4) if len(d) else np.full(3, np.nan)
+        return dict(zip(("pos", "ori", "joint"), values.tolist(), strict=True))
 
     per_goal = [{"goal": int(g), "object": data.objects[o].name, "category": str(c),
                  "intent": dataset.INTENTS[int(data.goals["intent"][g])], "success": float(s)}
@@ -792,9 +797,10 @@ def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict
               "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
               "per_goal": per_goal}
     if distance is not None:
-        report["final_distance_median"] = median(distance)
+        finite = lambda d: int(np.all(np.isfinite(d.reshape(-1, 3)), axis=1).sum())  # noqa: E731
+        report.update(final_distance_median=median(distance), final_distance_episodes=finite(distance))
         for row, d in zip(per_goal, distance, strict=True):
-            row["final_distance_median"] = median(d)
+            row.update(final_distance_median=median(d), final_distance_episodes=finite(d))
     return report
 
 

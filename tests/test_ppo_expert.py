@@ -324,6 +324,19 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
         PE.main(_tiny_args(clustered_data, tmp_path / "st", total_timesteps=32, obs="student", init_from=str(out)))
 
 
+def test_eval_report_leaves_non_finite_episodes_out_of_the_distance_medians(tiny_data):
+    # goal 0: an episode whose physics went non-finite (NaN distances, unsuccessful) beside two measured ones;
+    # goal 1: none measured
+    distance = np.array([[[0.01, 0.1, 0.2], [np.nan] * 3, [0.03, 0.3, 0.4]], [[np.nan] * 3] * 3])
+    report = PE.eval_report(tiny_data, [0, 1], np.array([2 / 3, 0.0]), distance)
+    first, second = report["per_goal"]
+    assert first["final_distance_median"] == {"pos": 0.02, "ori": 0.2, "joint": 0.3}
+    assert first["final_distance_episodes"] == 2 and second["final_distance_episodes"] == 0
+    assert all(math.isnan(v) for v in second["final_distance_median"].values())
+    assert report["final_distance_median"] == first["final_distance_median"]
+    assert report["final_distance_episodes"] == 2 and report["success"] == pytest.approx(1 / 3)
+
+
 def test_experts_of_different_clusters_share_one_compiled_chunk(clustered_data):
     """The goal pool is data of the update chunk, not a constant: envs on different goal subsets of one data set
     lower to the same program (one compilation serves every cluster's expert), and each draws only its goals."""
