@@ -69,6 +69,10 @@ IK_DAMPING = 0.05
 ARM_MAX_LAG = 0.1  # rad: arm targets stay this close to the joints, so a blocked arm winds up no further
 VELOCITY_SCALE = 0.2  # joint velocities in observations (authors' code)
 OBS_CLIP = 5.0
+# m/s or rad/s: a speed above this is a diverged simulation, reset as a non-finite one. The arm, hand and a
+# flung object move at a few per second; MJX blow-ups pass through finite nonsense (the object 10^6-10^10 m away,
+# joints at 10^6 rad) for a step or two before they turn NaN (results/RESULTS.md, section 1)
+MAX_SPEED = 1e3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -587,7 +591,8 @@ class PregraspEnv:
         reward = jax.lax.switch(info["settings"].reward,
                                 [functools.partial(mutual_reward.total_reward, kind=k) for k in mutual_reward.KINDS],
                                 *dist, action[:6], success)
-        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+                  & jnp.all(jnp.abs(data.qvel) <= MAX_SPEED))  # NaN fails the comparison too
         timeout = info["step"] >= cfg.episode_length
         done = success | fell | timeout | ~finite
         reward = jnp.where(finite, reward, 0.0)
@@ -596,7 +601,7 @@ class PregraspEnv:
         metrics = self._metrics(dist, reward, action[:6], success, fell)
         metrics["timeout"] = (timeout & ~success & ~fell).astype(jnp.float32)
 
-        # AUTO-RESET: done envs start over; NaN envs too, counted, never passed on
+        # AUTO-RESET: done envs start over; non-finite or diverged envs too, counted, never passed on
         info["truncation"] = ((timeout | ~finite) & ~success & ~fell).astype(jnp.float32)
         info["nan_resets"] = info["nan_resets"] + (~finite).astype(jnp.int32)
         info["final_obs"] = obs

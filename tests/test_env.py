@@ -151,16 +151,16 @@ def test_distances_and_success_match_numpy():
     assert np.all(c[:, 0] >= 0) and np.allclose(np.abs(np.sum(c * q1, axis=1)), 1.0, atol=1e-6)
 
 
-def test_nan_state_is_reset_and_counted(fns):
+def test_nan_or_diverged_state_is_reset_and_counted(fns):
     state = fns["reset"](_keys(3))
-    bad = state.data.qvel.at[1, 0].set(jnp.nan)
+    bad = state.data.qvel.at[1, 0].set(jnp.nan).at[2, 7].set(1e6)  # env 2: diverged, still finite
     state = state.replace(data=state.data.replace(qvel=bad))
     last_obs = state.obs["teacher"][1]
     state = fns["step"](state, _zeros())
-    assert np.asarray(state.metrics["nan_reset"]).tolist() == [0, 1, 0, 0]
+    assert np.asarray(state.metrics["nan_reset"]).tolist() == [0, 1, 1, 0]
     # its time-out bootstraps from the observation it acted on, not from a made-up one
     np.testing.assert_array_equal(np.asarray(state.info["final_obs"]["teacher"][1]), np.asarray(last_obs))
-    assert np.asarray(state.info["nan_resets"]).tolist() == [0, 1, 0, 0]
+    assert np.asarray(state.info["nan_resets"]).tolist() == [0, 1, 1, 0]
     assert float(state.done[1]) == 1.0 and float(state.info["truncation"][1]) == 1.0
     assert bool(jnp.all(jnp.isfinite(state.data.qvel))) and bool(jnp.all(jnp.isfinite(state.obs["teacher"])))
     assert int(state.info["step"][1]) == 0  # that env starts over
