@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # Table I's SE vs MoE at a small scale (results/RESULTS.md, finding 3): an expert on each of two clusters of the
 # default data set against one expert on their union, at an equal total step budget (each cluster expert
-# STEPS env steps on 256 envs, the union's expert 2 x STEPS on 512 envs: the same number of updates), all three
-# side by side on one GPU, upright resets (as section 1's single-goal runs), deterministic evaluation on every
-# training and test goal of the clusters at the end (64 episodes per goal).
+# STEPS env steps on ENVS envs, the union's expert 2 x STEPS on 2 x ENVS envs: the same number of updates), all
+# three side by side on one GPU, upright resets by default (NOMINAL=1, as section 1's single-goal runs; NOMINAL=0.2
+# is the paper's), deterministic evaluation on every training and test goal of the clusters at the end (64
+# episodes per goal).
 #
-#   CLUSTERS="8 9" bash benchmarks/experts_vs_union.sh                    # 3821568 steps each
+#   CLUSTERS="8 9" bash benchmarks/experts_vs_union.sh                    # 3821568 steps each, 256 envs
 #   CLUSTERS="8 9" STEPS=2048000 LIMIT=460 bash benchmarks/experts_vs_union.sh   # fewer steps, in 460 s pieces
+#   CLUSTERS="8 9" ENVS=4096 STEPS=40000000 LIMIT=400 bash benchmarks/experts_vs_union.sh  # 16384 envs in all
 #
 # CLUSTERS has no default: cluster_ae.py's ids differ between installs (results/cluster_ae_default.md), so read
 # the clusters from runs/cluster_ae/default/cluster_table.md (or copy in the clusters.npz of the results you
@@ -24,13 +26,15 @@ if [ -z "${CLUSTERS:-}" ]; then
 fi
 read -r A B <<< "$CLUSTERS"
 STEPS=${STEPS:-3821568}
+ENVS=${ENVS:-256}
+NOMINAL=${NOMINAL:-1}
 LIMIT=${LIMIT:-0}
 PY=${PYTHON:-python}
 ROOT=runs/experts_vs_union
 # three processes on one GPU: each takes memory as it needs it instead of JAX's default 75% of the card at start
 export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
 mkdir -p "$ROOT"
-common=(--data data/default --nominal-orientation-prob 1 --eval-episodes 64 --eval-envs 1024 --max-to-keep 1
+common=(--data data/default --nominal-orientation-prob "$NOMINAL" --eval-episodes 64 --eval-envs 1024 --max-to-keep 1
         --no-progress)
 [ "$LIMIT" != 0 ] && common+=(--time-limit "$LIMIT")
 train() {  # name, then ppo_expert.py's arguments
@@ -38,9 +42,9 @@ train() {  # name, then ppo_expert.py's arguments
   "$PY" ppo_expert.py "$@" "${common[@]}" --out-dir "$ROOT/$name" >> "$ROOT/$name.log" 2>&1
   echo "$name: exit $?" >> "$ROOT/$name.log"
 }
-train "c$A" --cluster "$A" --num-envs 256 --total-timesteps "$STEPS" &
-train "c$B" --cluster "$B" --num-envs 256 --total-timesteps "$STEPS" &
-train union --cluster "$A,$B" --num-envs 512 --total-timesteps $((2 * STEPS)) &
+train "c$A" --cluster "$A" --num-envs "$ENVS" --total-timesteps "$STEPS" &
+train "c$B" --cluster "$B" --num-envs "$ENVS" --total-timesteps "$STEPS" &
+train union --cluster "$A,$B" --num-envs $((2 * ENVS)) --total-timesteps $((2 * STEPS)) &
 wait
 for name in "c$A" "c$B" union; do
   echo "== $name: $(tail -1 "$ROOT/$name.log")"
