@@ -591,8 +591,8 @@ class PregraspEnv:
         reward = jax.lax.switch(info["settings"].reward,
                                 [functools.partial(mutual_reward.total_reward, kind=k) for k in mutual_reward.KINDS],
                                 *dist, action[:6], success)
-        finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-                  & jnp.all(jnp.abs(data.qvel) <= MAX_SPEED))  # NaN fails the comparison too
+        # non-finite or diverged (a NaN speed fails the comparison too)
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.abs(data.qvel) <= MAX_SPEED)
         timeout = info["step"] >= cfg.episode_length
         done = success | fell | timeout | ~finite
         reward = jnp.where(finite, reward, 0.0)

@@ -784,9 +784,12 @@ def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict
     objs = data.goals["object_id"][goal_ids]
     categories = np.array([data.objects[o].category for o in objs])
 
-    def median(d):
+    def measured(d):  # the episodes with finite end distances
         d = d.reshape(-1, 3)
-        d = d[np.all(np.isfinite(d), axis=1)]
+        return d[np.all(np.isfinite(d), axis=1)]
+
+    def median(d):
+        d = measured(d)
         values = np.median(d, axis=0).round(4) if len(d) else np.full(3, np.nan)
         return dict(zip(("pos", "ori", "joint"), values.tolist(), strict=True))
 
@@ -797,10 +800,9 @@ def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict
               "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
               "per_goal": per_goal}
     if distance is not None:
-        finite = lambda d: int(np.all(np.isfinite(d.reshape(-1, 3)), axis=1).sum())  # noqa: E731
-        report.update(final_distance_median=median(distance), final_distance_episodes=finite(distance))
+        report.update(final_distance_median=median(distance), final_distance_episodes=len(measured(distance)))
         for row, d in zip(per_goal, distance, strict=True):
-            row.update(final_distance_median=median(d), final_distance_episodes=finite(d))
+            row.update(final_distance_median=median(d), final_distance_episodes=len(measured(d)))
     return report
 
 
