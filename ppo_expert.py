@@ -784,14 +784,12 @@ def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict
     objs = data.goals["object_id"][goal_ids]
     categories = np.array([data.objects[o].category for o in objs])
 
-    def measured(d):  # the episodes with finite end distances
+    def final_distances(d):  # the medians over the episodes with finite end distances, and their number
         d = d.reshape(-1, 3)
-        return d[np.all(np.isfinite(d), axis=1)]
-
-    def median(d):
-        d = measured(d)
+        d = d[np.all(np.isfinite(d), axis=1)]
         values = np.median(d, axis=0).round(4) if len(d) else np.full(3, np.nan)
-        return dict(zip(("pos", "ori", "joint"), values.tolist(), strict=True))
+        return {"final_distance_median": dict(zip(("pos", "ori", "joint"), values.tolist(), strict=True)),
+                "final_distance_episodes": len(d)}
 
     per_goal = [{"goal": int(g), "object": data.objects[o].name, "category": str(c),
                  "intent": dataset.INTENTS[int(data.goals["intent"][g])], "success": float(s)}
@@ -800,9 +798,9 @@ def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict
               "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
               "per_goal": per_goal}
     if distance is not None:
-        report.update(final_distance_median=median(distance), final_distance_episodes=len(measured(distance)))
+        report.update(final_distances(distance))
         for row, d in zip(per_goal, distance, strict=True):
-            row.update(final_distance_median=median(d), final_distance_episodes=len(measured(d)))
+            row.update(final_distances(d))
     return report
 
 
