@@ -113,7 +113,10 @@ class EnvConfig:
     num_substeps: int = scene.N_SUBSTEPS
     """Physics steps per 1/30 s control step."""
     impl: str = "jax"
-    """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
+    """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs; it also runs, slowly, on a CPU)."""
+    warp_envs: int = 16384
+    """impl="warp" only: the most envs one vmapped call steps (per device). MuJoCo Warp holds the contacts of all
+    the envs of a call in one buffer, sized from this and the scene's contact cap (warp_buffer_sizes)."""
 
 
 @struct.dataclass
@@ -229,6 +232,31 @@ class Settings(NamedTuple):
 
 SETTINGS_FIELDS = ("pos_threshold", "ori_threshold", "joint_threshold", "obs_noise_pos_cm", "obs_noise_rot_deg",
                    "reward")  # the EnvConfig fields that make_settings turns into data
+
+
+def select(pred: jax.Array, on_true, on_false):
+    """Leaf by leaf, `on_true` where `pred` else `on_false`; a leaf that is the same array in both passes as it is
+    (MJX-Warp's contact buffers are one per batch, not one per env, and must stay unbatched under vmap)."""
+    return jax.tree_util.tree_map(lambda a, b: a if a is b else jnp.where(pred, a, b), on_true, on_false)
+
+
+# contacts per env that MuJoCo Warp makes room for in a scene without a contact cap (the scene's candidate pairs
+# emit up to 222: assets/scene.py)
+UNCAPPED_CONTACTS = 256
+
+
+def warp_buffer_sizes(m: mujoco.MjModel, num_envs: int) -> dict:
+    """MuJoCo Warp's buffer sizes (mjx.put_data's naconmax and njmax) for `num_envs` envs stepped in one vmapped
+    call. It allocates the contacts of all the envs together and, by default, room for 48 of them in all, so a
+    batch would lose contacts; here each env gets the scene's contact cap (MJX's max_contact_points numeric) and
+    the constraint rows those contacts, the joint and tendon limits, friction losses and equalities can take."""
+    numeric = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "max_contact_points")
+    contacts = int(m.numeric_data[m.numeric_adr[numeric]]) if numeric >= 0 else UNCAPPED_CONTACTS
+    condim = int(m.geom_condim.max())
+    rows = condim if m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else 2 * (condim - 1)
+    other = (int(m.jnt_limited.sum()) + int(m.tendon_limited.sum()) + int(np.count_nonzero(m.dof_frictionloss))
+             + int(np.count_nonzero(m.tendon_frictionloss)) + 6 * m.neq)
+    return {"naconmax": contacts * num_envs, "njmax": contacts * rows + other}
 
 
 def make_settings(config: EnvConfig) -> Settings:
@@ -386,6 +414,8 @@ class PregraspEnv:
         """
         if config.impl not in ("jax", "warp"):
             raise ValueError(f"unknown MJX backend {config.impl!r}; use 'jax' or 'warp'")
+        if config.impl == "warp" and config.warp_envs < 1:
+            raise ValueError(f"warp_envs must be the number of envs stepped at once (>= 1), got {config.warp_envs}")
         if config.reward not in mutual_reward.KINDS:
             raise ValueError(f"unknown reward {config.reward!r}; use one of {', '.join(mutual_reward.KINDS)}")
         goal_ids = np.arange(tasks.num_goals) if goal_ids is None else np.asarray(goal_ids, np.int32).reshape(-1)
@@ -446,7 +476,8 @@ class PregraspEnv:
         home = mujoco.MjData(m)
         mujoco.mj_resetDataKeyframe(m, home, key.id)
         mujoco.mj_forward(m, home)
-        self._home_data = mjx.put_data(m, home, impl=config.impl)
+        sizes = warp_buffer_sizes(m, config.warp_envs) if config.impl == "warp" else {}
+        self._home_data = mjx.put_data(m, home, impl=config.impl, **sizes)
         self._tmpl_mass = float(m.body_mass[self._obj_body])
         self._tmpl_inertia = float(np.mean(m.body_inertia[self._obj_body]))
         self._tmpl_body_invweight = jnp.asarray(m.body_invweight0[self._obj_body])
@@ -469,7 +500,8 @@ class PregraspEnv:
         quat = jnp.concatenate([t.box_quat[obj], t.capsule_quat[obj]])
         rbound = jnp.concatenate([jnp.linalg.norm(bs, axis=-1), cs[:, 0] + cs[:, 1]])
         half = jnp.concatenate([bs, jnp.stack([cs[:, 0], cs[:, 0], cs[:, 0] + cs[:, 1]], -1)])
-        aabb = jnp.concatenate([jnp.zeros_like(half), half], axis=-1)
+        # the box around each geom, (centre, half-size): MJX-JAX keeps it as 6 numbers a geom, MJX-Warp as 2 x 3
+        aabb = jnp.stack([jnp.zeros_like(half), half], axis=-2).reshape((-1, *mx.geom_aabb.shape[1:]))
         inertia = t.inertia[obj] * (mass / t.mass[obj])
         inv_mass_ratio = self._tmpl_mass / mass
         inv_inertia_ratio = self._tmpl_inertia / jnp.mean(inertia)
@@ -513,8 +545,9 @@ class PregraspEnv:
         if self._program_key is None:
             model = np.zeros(mujoco.mj_sizeModel(self.mj_model), np.uint8)
             mujoco.mj_saveModel(self.mj_model, None, model)
+            unused = ("warp_envs",) if self.config.impl != "warp" else ()
             config = dataclasses.replace(self.config, **{f: getattr(EnvConfig(), f)
-                                                         for f in (*SETTINGS_FIELDS, "point_cloud")})
+                                                         for f in (*SETTINGS_FIELDS, "point_cloud", *unused)})
             self._program_key = (digest(self.tasks), hashlib.sha1(model).hexdigest(), config)
         return self._program_key + (() if pool_as_data else (digest(self.goal_pool),))
 
@@ -611,7 +644,7 @@ class PregraspEnv:
         fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, info["settings"], data=data)
         fresh.info.update(nan_resets=info["nan_resets"], truncation=info["truncation"], final_obs=obs)
         stepped = State(data=data, obs=obs, reward=reward, done=done.astype(jnp.float32), metrics=metrics, info=info)
-        out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
+        out = select(done, fresh, stepped)
         metrics["nan_reset"] = (~finite).astype(jnp.float32)
         return out.replace(reward=reward, done=done.astype(jnp.float32), metrics=metrics)
 

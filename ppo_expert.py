@@ -1112,7 +1112,8 @@ def main(args: Args) -> dict | None:
     logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
     tasks = E.tasks_from_dataset(data)
     config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
-                         nominal_orientation_prob=check_nominal_prob(args.nominal_orientation_prob))
+                         nominal_orientation_prob=check_nominal_prob(args.nominal_orientation_prob),
+                         warp_envs=max(args.num_envs, args.eval_envs))
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     programs = program_key(args, env, mesh)
     trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))

@@ -33,7 +33,7 @@ class Args:
     repeats: int = 3
     """Timed calls per batch size."""
     impl: str = "jax"
-    """MJX backend: jax or warp."""
+    """MJX backend: jax or warp (MuJoCo Warp: pip install -e ".[warp]")."""
     substeps: int = E.scene.N_SUBSTEPS
     """Physics steps per control step."""
     out: str = "results/env_speed.jsonl"
@@ -61,7 +61,8 @@ def main(args: Args) -> None:
     model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1], args.max_contact_points)
     cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
     model.opt.cone = cones[args.cone]
-    env = E.PregraspEnv(tasks, E.EnvConfig(impl=args.impl, num_substeps=args.substeps), mj_model=model)
+    config = E.EnvConfig(impl=args.impl, num_substeps=args.substeps, warp_envs=max(args.batch))
+    env = E.PregraspEnv(tasks, config, mj_model=model)
     rows = []
     for batch in args.batch:
         @jax.jit
