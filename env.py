@@ -513,6 +513,9 @@ class PregraspEnv:
             "geom_rbound": jnp.asarray(mx.geom_rbound).at[geoms].set(rbound),
             "geom_aabb": jnp.asarray(mx.geom_aabb).at[geoms].set(aabb),
             "body_mass": jnp.asarray(mx.body_mass).at[b].set(mass),
+            # the object's subtree is itself, the world's all bodies: MuJoCo Warp divides by these (subtree_com)
+            # where MJX-JAX sums body_mass
+            "body_subtreemass": jnp.asarray(mx.body_subtreemass).at[b].set(mass).at[0].add(mass - self._tmpl_mass),
             "body_inertia": jnp.asarray(mx.body_inertia).at[b].set(inertia),
             "body_iquat": jnp.asarray(mx.body_iquat).at[b].set(t.iquat[obj]),
             "body_ipos": jnp.asarray(mx.body_ipos).at[b].set(jnp.zeros(3)),
