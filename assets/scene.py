@@ -263,8 +263,15 @@ def _add_table_and_object(spec: mujoco.MjSpec, num_boxes: int, num_capsules: int
     _add_object(world, [TABLE_CENTER[0], TABLE_CENTER[1], TABLE_TOP_Z + 0.05], num_boxes, num_capsules)
 
 
+# The template object's principal axes: any rotation but the identity. Its inertia is isotropic, so the rotation
+# changes nothing physical, but with the identity MuJoCo marks the body "simple" and stores its block of the mass
+# matrix as a diagonal; env.py's per-env inertias are anisotropic and rotated, and MuJoCo Warp, which lays M out
+# from the model's sparsity, would drop their off-diagonal terms (non-finite accelerations on elongated objects).
+TEMPLATE_IQUAT = (0.9689124, 0.1428387, 0.1428387, 0.1428387)  # 0.5 rad about (1, 1, 1)
+
+
 def _add_object(parent: mujoco.MjsBody, pos, num_boxes: int, num_capsules: int, parts=None, mass=0.1,
-                inertia=(1e-4, 1e-4, 1e-4), iquat=(1, 0, 0, 0)) -> mujoco.MjsBody:
+                inertia=(1e-4, 1e-4, 1e-4), iquat=TEMPLATE_IQUAT) -> mujoco.MjsBody:
     """The free object body: a template of slots (num_boxes boxes, then num_capsules capsules) that env.py
     fills per env, or, when `parts` (assets.objects.Part, centre-of-mass frame) are given, exactly those
     primitives (CPU models for grasp validation and rendering)."""

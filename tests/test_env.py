@@ -206,6 +206,15 @@ def test_the_solver_gets_at_most_the_scenes_contact_cap(env):
     assert capped == scene.MAX_CONTACT_POINTS < every
 
 
+def test_the_object_template_keeps_a_full_mass_matrix_block(env):
+    """The per-env inertias are anisotropic about rotated axes, so the object's 6 x 6 block of M must not be
+    stored as a diagonal (what MuJoCo does for a "simple" body; MuJoCo Warp lays M out from that sparsity)."""
+    m = env.mj_model
+    dofs = slice(env._obj_dof, env._obj_dof + 6)
+    assert m.body_simple[env._obj_body] == 0
+    np.testing.assert_array_equal(m.M_rownnz[dofs], np.arange(1, 7))
+
+
 def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
     """A validated goal, set up exactly: the hand at the goal's joints and the object at the goal's pose
     w.r.t. the palm give distances of about zero and success; with the table removed, the grasp (servos at

@@ -4,6 +4,8 @@ it (its wheel is about 150 MB and its kernels take minutes to build on a CPU).""
 
 from __future__ import annotations
 
+import copy
+
 import jax
 import numpy as np
 import pytest
@@ -69,3 +71,23 @@ def test_warp_nan_or_diverged_state_is_reset_and_counted(warp_fns):
 
 def test_warp_goal_round_trip_holds(warp_env, warp_fns, tiny_data):
     T.test_goal_round_trip_holds_in_mjx(warp_env, warp_fns, tiny_data)
+
+
+def test_warp_rotated_anisotropic_inertia_matches_jax(env, fns, warp_env, warp_fns):
+    """An object with a toothbrush's principal moments (1:125) about rotated axes: MuJoCo Warp keeps the
+    off-diagonal terms of its mass-matrix block (scene.TEMPLATE_IQUAT), so its first physics step from rest on
+    the table is finite and gives MJX-JAX's velocities."""
+    obj = 5  # the bar, goal 5
+    iquat = np.array([0.5068, 0.4931, 0.4931, 0.5068])
+    tasks = env.tasks.replace(inertia=env.tasks.inertia.at[obj].set(np.array([4.24e-5, 4.23e-5, 3.4e-7]) * 5.8),
+                              iquat=env.tasks.iquat.at[obj].set(iquat / np.linalg.norm(iquat)))
+    velocities = []
+    for e, f in ((env, fns), (warp_env, warp_fns)):
+        other = copy.copy(e)
+        other.tasks = tasks  # physics_model reads the task set when traced
+        state = f["reset"](T._keys(9), jax.numpy.full((BATCH,), obj))
+        step = jax.jit(jax.vmap(lambda s, e=other: E.mjx.step(e.physics_model(s.info["object"], s.info["mass"]),
+                                                             s.data)))
+        velocities.append(np.asarray(step(state).qvel))
+    assert np.isfinite(velocities[1]).all()
+    np.testing.assert_allclose(velocities[1], velocities[0], atol=1e-3)
