@@ -1079,7 +1079,7 @@ class ToyEnv:
         stepped = E.State(data=pos, obs=obs, reward=reward, done=done.astype(jnp.float32),
                           metrics={"success": success.astype(jnp.float32), "reward/total": reward},
                           info=dict(info, step=step, rng=k_next))
-        out = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, stepped)
+        out = E.select(done, fresh, stepped)
         info = dict(out.info, truncation=(timeout & ~success).astype(jnp.float32), final_obs=obs)
         return out.replace(reward=stepped.reward, done=stepped.done, metrics=stepped.metrics, info=info)
 
