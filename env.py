@@ -245,6 +245,17 @@ def select(pred: jax.Array, on_true, on_false):
 UNCAPPED_CONTACTS = 256
 
 
+def quiet_solver_warnings(mx: mjx.Model) -> mjx.Model:
+    """A MuJoCo Warp model that does not print a line whenever some env of a step reaches the solver's (or its
+    line search's) iteration cap, as the scene's 6 iterations do under random actions (thousands of lines per
+    rollout; MJX-JAX stops at the cap silently too); overflows of the contact and constraint buffers still warn."""
+    from mujoco.mjx.third_party.mujoco_warp import OverflowType
+
+    impl = mx.opt._impl
+    quiet = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    return mx.replace(opt=mx.opt.replace(_impl=impl.replace(warn_overflow=int(impl.warn_overflow) & ~quiet)))
+
+
 def warp_buffer_sizes(m: mujoco.MjModel, num_envs: int) -> dict:
     """MuJoCo Warp's buffer sizes (mjx.put_data's naconmax and njmax) for `num_envs` envs stepped in one vmapped
     call. It allocates the contacts of all the envs together and, by default, room for 48 of them in all, so a
@@ -431,6 +442,8 @@ class PregraspEnv:
         self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
         m = self.mj_model
         self.mjx_model = mjx.put_model(m, impl=config.impl)
+        if config.impl == "warp":
+            self.mjx_model = quiet_solver_warnings(self.mjx_model)
         self._program_key = None
         self.dt = scene.CTRL_DT
         self._substeps = config.num_substeps

@@ -91,3 +91,17 @@ def test_warp_rotated_anisotropic_inertia_matches_jax(env, fns, warp_env, warp_f
         velocities.append(np.asarray(step(state).qvel))
     assert np.isfinite(velocities[1]).all()
     np.testing.assert_allclose(velocities[1], velocities[0], atol=1e-3)
+
+
+def test_warp_solver_iteration_warnings_are_quiet(warp_env):
+    """MuJoCo Warp prints a line whenever an env of a step reaches the solver's iteration cap, as the scene's 6
+    iterations do under random actions (25 lines in 40 steps of 64 envs of the default data set, none with the
+    flags below); the env's model leaves those out and keeps the warnings of buffer overflows."""
+    from mujoco import mjx
+    from mujoco.mjx.third_party.mujoco_warp import OverflowType
+
+    iterations = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    assert int(mjx.put_model(warp_env.mj_model, impl="warp").opt._impl.warn_overflow) & iterations  # the default
+    flags = int(warp_env.mjx_model.opt._impl.warn_overflow)
+    assert not flags & iterations
+    assert flags & int(OverflowType.NEFC) and flags & int(OverflowType.NARROWPHASE)
