@@ -45,7 +45,7 @@ class Args:
 
 
 def run(args: Args, batch: int) -> dict:
-    """Trains `args.chunks` chunks at `batch` envs; returns the row of figures."""
+    """Trains `args.chunks` chunks at `batch` envs; prints and returns the row of figures."""
     with tempfile.TemporaryDirectory() as tmp:
         num_steps = PE.Args.num_steps
         PE.main(PE.Args(data=args.data, goals=args.goals, obs=args.obs, num_envs=batch, impl=args.impl,
@@ -56,19 +56,16 @@ def run(args: Args, batch: int) -> dict:
     # one row per update, each with its chunk's speed; the first chunk's rows (a CPU runs chunks of one update:
     # then its first updates_per_call updates) are left out
     timed = [r["sps"] for r in rows[len(rows) // args.chunks:]] or [r["sps"] for r in rows]
-    return dict(benchmark="ppo_speed", batch=batch, impl=args.impl, obs=args.obs, goals=args.goals, data=args.data,
-                updates=len(rows), updates_timed=len(timed),
-                env_steps_per_s=round(statistics.median(timed)), min=round(min(timed)), max=round(max(timed)),
-                **stamp())
+    row = dict(benchmark="ppo_speed", batch=batch, impl=args.impl, obs=args.obs, goals=args.goals, data=args.data,
+               updates=len(rows), updates_timed=len(timed),
+               env_steps_per_s=round(statistics.median(timed)), min=round(min(timed)), max=round(max(timed)),
+               **stamp())
+    print(json.dumps(row), flush=True)
+    return row
 
 
 def main(args: Args) -> None:
-    rows = []
-    for batch in args.batch:
-        row = run(args, batch)
-        print(json.dumps(row), flush=True)
-        rows.append(row)
-    append_rows(args.out, rows)
+    append_rows(args.out, [run(args, batch) for batch in args.batch])
 
 
 if __name__ == "__main__":
