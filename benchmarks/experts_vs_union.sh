@@ -16,7 +16,8 @@
 # training goals clear the table with the object upright (results/RESULTS.md, section 3).
 #
 # LIMIT (seconds) stops every run at a checkpoint after that much wall time (ppo_expert.py --time-limit); the
-# same command continues them. PYTHON names the interpreter (default: python). Runs and logs:
+# same command continues them. IMPL picks the MJX backend (jax, the default, or warp: ppo_expert.py --impl).
+# PYTHON names the interpreter (default: python). Runs and logs:
 # runs/experts_vs_union/{cA,cB,union}.
 set -u
 if [ -z "${CLUSTERS:-}" ]; then
@@ -29,13 +30,14 @@ STEPS=${STEPS:-3821568}
 ENVS=${ENVS:-256}
 NOMINAL=${NOMINAL:-1}
 LIMIT=${LIMIT:-0}
+IMPL=${IMPL:-jax}
 PY=${PYTHON:-python}
 ROOT=runs/experts_vs_union
 # three processes on one GPU: each takes memory as it needs it instead of JAX's default 75% of the card at start
 export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
 mkdir -p "$ROOT"
 common=(--data data/default --nominal-orientation-prob "$NOMINAL" --eval-episodes 64 --eval-envs 1024 --max-to-keep 1
-        --no-progress)
+        --impl "$IMPL" --no-progress)
 [ "$LIMIT" != 0 ] && common+=(--time-limit "$LIMIT")
 train() {  # name, then ppo_expert.py's arguments
   local name=$1; shift
