@@ -22,8 +22,8 @@ Tables (PAPER_NOTES.md "Results to reproduce"):
 
 Scales are the data-set presets' names: `tiny` (4 objects, 14 goals, one CPU: checks the plumbing end to end; its
 thresholds are relaxed and its trainings a few updates long, so its numbers say nothing about the method),
-`default` (the built-in data set, budgets sized for one GPU), `paper` (the paper's budgets: 12000 envs, 5.76e9
-steps per expert, 20 demos per goal, 100k student steps). SCALES holds every setting.
+`default` (the built-in data set, budgets sized for one H100 with `--impl warp`), `paper` (the paper's budgets:
+12000 envs, 5.76e9 steps per expert, 20 demos per goal, 100k student steps). SCALES holds every setting.
 
 Runs live where their scripts put them by default (runs/experts, runs/demos, runs/students, runs/baselines), so
 the harness shares them with runs started by hand; a data set without goal clusters is clustered first
@@ -115,9 +115,13 @@ SCALES = {
                 "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
                 "progress": False},
         demo_counts=(1, 2, 3), table4_demos=1, clusters={"k": 5, "epochs": 5, "progress": False}),
-    # the built-in data set on one GPU: 4096 envs, 100 PPO updates per expert (3.3M steps), 2000 student steps
+    # the built-in data set on one H100 with --impl warp: 4096 envs, 600 PPO updates per expert (19.7M steps).
+    # Learning takes off after about 330-470 updates (results/RESULTS.md section 3), and PPO on Warp trains at
+    # 573K env steps/s with 4096 envs (section 5): Table I's 37 experts on the default data set's 20 clusters
+    # take about 21 minutes of training (MJX-JAX, 137K, about 4x longer). More envs per expert would give fewer
+    # updates in the same time. 2000 student steps.
     "default": Scale(
-        ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 100, "eval_episodes": 4, "checkpoint_every": 20},
+        ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 600, "eval_episodes": 4, "checkpoint_every": 100},
         os_objects=(1, 9, 100, 0),
         demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
         student={"train_steps": 2000, "checkpoint_every": 500, "eval_episodes": 4},
@@ -131,7 +135,7 @@ SCALES = {
 # arguments that do not change what a run computes (display, bookkeeping, where its evaluation is written);
 # everything else must match config.json for a run to be reused
 FREE_FIELDS = frozenset({"progress", "time_limit", "out_dir", "max_to_keep", "checkpoint_every", "distributed",
-                         "steps_per_call", "updates_per_call", "eval_file", "eval_envs", "eval_splits",
+                         "impl", "steps_per_call", "updates_per_call", "eval_file", "eval_envs", "eval_splits",
                          "eval_episodes", "obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale", "rollout",
                          "device_data_gb"})
 # ... except for the evaluation, whose settings eval.json records itself and which must match the plan
@@ -147,6 +151,9 @@ class Args:
     """Data set preset and budgets (SCALES)."""
     data: str | None = None
     """Another data set directory instead of the scale's preset (the budgets stay the scale's)."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX backend of every run: jax, or warp (MuJoCo Warp, NVIDIA GPUs; `pip install -e ".[warp]"`). A run
+    trained on either backend is reused by the other (as ppo_expert.py resumes across backends)."""
     seed: int = 0
     """Seed of every run."""
     out_dir: str | None = None
@@ -258,15 +265,17 @@ class Plan:
     data_name: str
     seed: int
     splits: tuple[str, ...] = ("train", "test")  # the students' evaluation splits (those the data set has)
+    impl: str = "jax"  # MJX backend of every run
 
     def ppo_variant(self, variant: str, clusters: list[int] | None = None, **kw) -> list[Run]:
-        pv = PV.Args(variant=variant, data=self.data, seed=self.seed, ppo=PE.Args(**self.scale.ppo), **kw)
+        pv = PV.Args(variant=variant, data=self.data, seed=self.seed, ppo=PE.Args(**self.scale.ppo, impl=self.impl),
+                     **kw)
         return [Run("ppo", a, pathlib.Path(a.out_dir) if a.out_dir else PE.default_out_dir(a, self.data_name))
                 for a in PV.plan(pv, clusters)]
 
     def demos(self, experts: str = "moe", point_cloud: bool = False, per_goal: int | None = None) -> Run:
         a = D.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed, point_cloud=point_cloud,
-                   **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
+                   impl=self.impl, **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
         out = D.default_out_dir(self.data_name, experts)
         suffix = ("-points" if point_cloud else "") + (f"-s{self.seed}" if self.seed else "")
         return Run("demos", a, out.with_name(out.name + suffix))
@@ -276,18 +285,19 @@ class Plan:
         """points: train on the point-cloud collection (Table IV's three rows share it)."""
         demos_dir = self.demos(point_cloud=points).out_dir
         a = S.Args(data=self.data, demos_dir=str(demos_dir), demos=demos, geometry=geometry, seed=self.seed,
+                   impl=self.impl,
                    **{**self.scale.student, "eval_splits": self.splits, "eval_file": eval_file, **eval_kw})
         return Run("student", a, S.default_out_dir(a, demos_dir), eval_file)
 
     def bc(self, demos: int) -> Run:
         demos_dir = self.demos().out_dir
         a = BC.Args(data=self.data, demos_dir=str(demos_dir), demos=demos, seed=self.seed,
-                    eval_splits=self.splits, **self.scale.bc)
+                    eval_splits=self.splits, impl=self.impl, **self.scale.bc)
         return Run("bc", a, BC.default_out_dir(a, demos_dir))
 
     def dagger(self, experts: str) -> Run:
         a = DG.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed,
-                    eval_splits=self.splits, **self.scale.dagger)
+                    eval_splits=self.splits, impl=self.impl, **self.scale.dagger)
         return Run("dagger", a, DG.default_out_dir(a, self.data_name))
 
 
@@ -339,7 +349,7 @@ class Harness:
         self.split = self.dataset.goal_split()
         self.has_test = bool((self.split == "test").any())
         self.plan = Plan(self.scale, self.data_spec, data_name, args.seed,
-                         ("train", "test") if self.has_test else ("train",))
+                         ("train", "test") if self.has_test else ("train",), args.impl)
         self.execute = not (args.dry_run or args.report_only)
         self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
         self.header = f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"

@@ -204,6 +204,25 @@ def test_a_changed_run_is_run_again_and_a_missing_one_shows_as_a_dash(world, cap
     assert "| 1 object | - | 98.2 |" in written["2"]
 
 
+def test_impl_reaches_every_run_and_runs_of_either_backend_are_reused(world, monkeypatch):
+    """--impl warp goes to every run the tables plan (experts, demonstrations, students, BC, DAgger), and runs
+    finished on the default backend are reused rather than trained again."""
+    root, labels, calls = world
+    fill(root, labels)  # every run written with --impl jax
+    planned = []
+
+    def spy(run, execute, log=print):
+        planned.append(run)
+        return ensure(run, execute, log)
+
+    ensure = T.ensure
+    monkeypatch.setattr(T, "ensure", spy)
+    T.main(T.Args(scale="tiny", data=str(root), impl="warp"))
+    assert calls == []
+    assert {r.kind for r in planned} == {"ppo", "demos", "student", "bc", "dagger"}
+    assert {r.args.impl for r in planned} == {"warp"}
+
+
 def test_bad_input_gets_one_sentence(world):
     root, _, _ = world
     with pytest.raises(PE.UsageError, match="pass one"):
