@@ -164,11 +164,14 @@ class Args:
     """Episodes per goal to evaluate the last student on (0: none): eval.json."""
     eval_splits: tuple[str, ...] = ("train", "test")
     """Goal splits of the last evaluation: train (the rollouts' goals) and test (unseen objects)."""
+    eval_goals: tuple[int, ...] = ()
+    """Evaluate the last student on these goal ids only (diffusion_student.py --eval-goals: for example an
+    expert's own test goals, not every test goal of the data set)."""
 
 
 # changing these does not change what an iteration collects or trains: a rerun may pass other values
-FREE_ARGS = ("iterations", "progress", "iteration_eval_episodes", "eval_episodes", "eval_splits", "out_dir",
-             "rollout", "impl")
+FREE_ARGS = ("iterations", "progress", "iteration_eval_episodes", "eval_episodes", "eval_splits", "eval_goals",
+             "out_dir", "rollout", "impl")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -476,7 +479,7 @@ def main(args: Args) -> dict | None:
     data, data_name = PE.load_data(args.data)
     found, experts, nominal = D.find_experts(data, data_name, args, "DAgger")
     template = experts[0]
-    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes,
+    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_goals=found[0][1] if args.expert_run else None)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
                      nominal_orientation_prob=nominal)

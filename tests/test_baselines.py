@@ -317,7 +317,7 @@ def test_dagger_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, f
 
 def test_dagger_expert_run_labels_its_own_goals(tiny_data, tmp_path, fake_expert):
     """--expert-run: one run directory (an untrained expert said to be trained on goals 1 and 5) labels those goals
-    alone, and the last student is evaluated on them."""
+    alone, and the last student is evaluated on them, or on those of them --eval-goals names."""
     run = fake_expert(tmp_path / "experts", "all")
     config = json.loads((run / "config.json").read_text())
     config["args"]["nominal_orientation_prob"] = E.EnvConfig.nominal_orientation_prob  # the fixtures' compiled env
@@ -329,6 +329,8 @@ def test_dagger_expert_run_labels_its_own_goals(tiny_data, tmp_path, fake_expert
                    out_dir=str(tmp_path / "dagger"), progress=False)
     report = DG.main(args)
     assert [g["goal"] for g in report["train"]["per_goal"]] == [1, 5] and report["experts"] == "run"
+    report = DG.main(dataclasses.replace(args, eval_goals=(5,)))  # the finished run, evaluated again
+    assert [g["goal"] for g in report["train"]["per_goal"]] == [5]
     assert sorted(D.load(tmp_path / "dagger" / "data").traj_goal.tolist()) == [1, 5]
     settings = json.loads((tmp_path / "dagger" / "config.json").read_text())["settings"]
     assert settings["expert_dirs"] == {"run": str(run)}

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Table III's comparison at a small scale (results/RESULTS.md, finding 4) from one expert run on one GPU:
+# demonstrations from the expert on its training goals (its own resets), then BC and the diffusion student on 5
+# and 20 of them per goal, and DAgger with the expert relabelling, all evaluated on the expert's training goals
+# and on its test goals (unseen objects) with at least MIN_EPISODES episodes per split.
+#
+#   EXPERT=runs/experts_vs_union/union bash benchmarks/students_vs_demos.sh            # section 3's union expert
+#   EXPERT=... IMPL=warp STEPS=20000 bash benchmarks/students_vs_demos.sh              # MuJoCo Warp, fewer steps
+#
+# EXPERT: an expert's run directory (ppo_expert.py --out-dir, with a checkpoint). STEPS: training steps of every
+# student (default 50000; the paper trains 100000). The diffusion student is the paper's size (diffusion_student.py
+# defaults: 8 layers of 256) and samples with SAMPLER (ddpm, the paper's 100 steps, or ddim: 10 steps, about 8x
+# faster to evaluate). IMPL picks the MJX backend (jax or warp). DEMOS lists the demo counts (default "5 20").
+# DATA is the data set (default data/default), EXTRA more arguments for every command (for a smoke test on the
+# tiny data set: EXTRA="--episode-length 3 --success-scale 1e4"), STUDENT_EXTRA more for the students and DAgger
+# (there: STUDENT_EXTRA="--horizon 2"). PYTHON names the interpreter. The five trainings run side by side on the card; every run resumes from its
+# checkpoints when the same command runs again, and a finished one is skipped. Runs and logs: runs/f4/.
+set -u
+if [ -z "${EXPERT:-}" ] || [ ! -f "${EXPERT}/config.json" ]; then
+  echo "set EXPERT to an expert's run directory (ppo_expert.py --out-dir, holding config.json and checkpoints/)," \
+       "for example EXPERT=runs/experts_vs_union/union" >&2
+  exit 2
+fi
+STEPS=${STEPS:-50000}
+IMPL=${IMPL:-jax}
+SAMPLER=${SAMPLER:-ddpm}
+DEMOS=${DEMOS:-"5 20"}
+MIN_EPISODES=${MIN_EPISODES:-500}
+DATA=${DATA:-data/default}
+EXTRA=${EXTRA:-}
+STUDENT_EXTRA=${STUDENT_EXTRA:-}
+PY=${PYTHON:-python}
+ROOT=runs/f4
+export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
+mkdir -p "$ROOT"
+# the expert's training and test goals, and the episodes per goal that give each split MIN_EPISODES
+read -r EPISODES GOALS < <("$PY" - "$EXPERT/config.json" "$MIN_EPISODES" <<'PYEOF'
+import json, math, sys
+c = json.load(open(sys.argv[1]))
+n = min(len(c["train_goals"]), len(c["test_goals"]) or len(c["train_goals"]))
+print(math.ceil(int(sys.argv[2]) / n), *c["train_goals"], *c["test_goals"])
+PYEOF
+)
+splits=(train test)
+[ "$("$PY" -c "import json; print(len(json.load(open('$EXPERT/config.json'))['test_goals']))")" = 0 ] && splits=(train)
+common=(--data "$DATA" --impl "$IMPL" --no-progress $EXTRA)
+evals=(--eval-episodes "$EPISODES" --eval-splits "${splits[@]}" --eval-goals $GOALS $STUDENT_EXTRA)
+run() {  # name, then the command's arguments
+  local name=$1; shift
+  "$PY" "$@" >> "$ROOT/$name.log" 2>&1
+  echo "$name: exit $?" >> "$ROOT/$name.log"
+}
+run demos demos.py "${common[@]}" --expert-run "$EXPERT" --per-goal 20 --max-rounds 10 --out-dir "$ROOT/demos"
+for n in $DEMOS; do
+  run "bc-d$n" baselines/bc.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
+      --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
+  run "dp-d$n" diffusion_student.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" \
+      --demos "$n" --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n" &
+done
+# DAgger with the BC student: 5 iterations x 4 episodes per goal (20, Table III's largest demo budget)
+run dagger -m baselines.dagger "${common[@]}" "${evals[@]}" --expert-run "$EXPERT" \
+    --train-steps "$STEPS" --out-dir "$ROOT/dagger" &
+wait
+for f in "$ROOT"/*.log; do echo "== $(tail -1 "$f")"; done
+"$PY" - "$ROOT" $DEMOS <<'PYEOF'
+import json, pathlib, sys
+root = pathlib.Path(sys.argv[1])
+names = [f"{m}-d{n}" for n in sys.argv[2:] for m in ("bc", "dp")] + ["dagger"]
+print("| student | training goals | test goals |\n| --- | --- | --- |")
+for name in names:
+    path = root / name / "eval.json"
+    if not path.exists():
+        print(f"| {name} | - | - |")
+        continue
+    r, cells = json.loads(path.read_text()), []
+    for split in ("train", "test"):
+        s = r.get(split)
+        n = r["episodes_per_goal"] * s["num_goals"] if s else 0
+        cells.append(f"{100 * s['success']:.1f}% of {n} episodes ({s['num_goals']} goals)" if s else "-")
+    print(f"| {name} | " + " | ".join(cells) + " |")
+PYEOF
