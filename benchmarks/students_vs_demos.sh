@@ -13,8 +13,9 @@
 # faster to evaluate). IMPL picks the MJX backend (jax or warp). DEMOS lists the demo counts (default "5 20").
 # DATA is the data set (default data/default), EXTRA more arguments for every command (for a smoke test on the
 # tiny data set: EXTRA="--episode-length 3 --success-scale 1e4"), STUDENT_EXTRA more for the students and DAgger
-# (there: STUDENT_EXTRA="--horizon 2"). PYTHON names the interpreter. The five trainings run side by side on the card; every run resumes from its
-# checkpoints when the same command runs again, and a finished one is skipped. Runs and logs: runs/f4/.
+# (there: STUDENT_EXTRA="--horizon 2"). PYTHON names the interpreter. The five trainings run side by side on
+# the card; when the same command runs again, every run resumes from its checkpoints and one with an eval.json is
+# skipped. Runs and logs: runs/f4/.
 set -u
 if [ -z "${EXPERT:-}" ] || [ ! -f "${EXPERT}/config.json" ]; then
   echo "set EXPERT to an expert's run directory (ppo_expert.py --out-dir, holding config.json and checkpoints/)," \
@@ -33,20 +34,21 @@ PY=${PYTHON:-python}
 ROOT=runs/f4
 export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
 mkdir -p "$ROOT"
-# the expert's training and test goals, and the episodes per goal that give each split MIN_EPISODES
-read -r EPISODES GOALS < <("$PY" - "$EXPERT/config.json" "$MIN_EPISODES" <<'PYEOF'
+# the episodes per goal that give each split MIN_EPISODES, the splits the expert has, its training and test goals
+read -r EPISODES SPLITS GOALS < <("$PY" - "$EXPERT/config.json" "$MIN_EPISODES" <<'PYEOF'
 import json, math, sys
 c = json.load(open(sys.argv[1]))
-n = min(len(c["train_goals"]), len(c["test_goals"]) or len(c["train_goals"]))
-print(math.ceil(int(sys.argv[2]) / n), *c["train_goals"], *c["test_goals"])
+train, test = c["train_goals"], c["test_goals"]
+print(math.ceil(int(sys.argv[2]) / min(len(train), len(test) or len(train))), "train,test" if test else "train",
+      *train, *test)
 PYEOF
 )
-splits=(train test)
-[ "$("$PY" -c "import json; print(len(json.load(open('$EXPERT/config.json'))['test_goals']))")" = 0 ] && splits=(train)
+IFS=, read -ra splits <<< "$SPLITS"
 common=(--data "$DATA" --impl "$IMPL" --no-progress $EXTRA)
 evals=(--eval-episodes "$EPISODES" --eval-splits "${splits[@]}" --eval-goals $GOALS $STUDENT_EXTRA)
 run() {  # name, then the command's arguments
   local name=$1; shift
+  [ -f "$ROOT/$name/eval.json" ] && { echo "$name: finished before" >> "$ROOT/$name.log"; return; }
   "$PY" "$@" >> "$ROOT/$name.log" 2>&1
   echo "$name: exit $?" >> "$ROOT/$name.log"
 }
