@@ -119,15 +119,20 @@ SCALES = {
     # Learning takes off after about 330-470 updates (results/RESULTS.md section 3), and PPO on Warp trains at
     # 573K env steps/s with 4096 envs (section 5): Table I's 37 experts on the default data set's 20 clusters
     # take about 21 minutes of training (MJX-JAX, 137K, about 4x longer). More envs per expert would give fewer
-    # updates in the same time. 2000 student steps.
+    # updates in the same time. Students: 20000 steps (the paper's 8 x 256 diffusion student's loss falls from
+    # 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000, results/student_union_warp/), the diffusion student
+    # evaluated on 2 episodes per goal: its DDPM 100 steps cost about 0.38 s a control step at 4096 envs
+    # (results/RESULTS.md section 5), so 2 x 1151 goals take one 4096-env rollout, about 2.5 minutes on an H200
+    # (section 4's 1105 envs took 270 s beside four other runs). A table's students are estimated, not yet
+    # timed, at 15-20 minutes.
     "default": Scale(
         ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 600, "eval_episodes": 4, "checkpoint_every": 100},
         os_objects=(1, 9, 100, 0),
         demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
-        student={"train_steps": 2000, "checkpoint_every": 500, "eval_episodes": 4},
-        bc={"train_steps": 2000, "checkpoint_every": 500, "eval_episodes": 4},
-        dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 2000,
-                "checkpoint_every": 500, "eval_episodes": 4}),
+        student={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 2},
+        bc={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 4},
+        dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 20000,
+                "checkpoint_every": 5000, "eval_episodes": 4}),
     # the paper's budgets: every script's defaults
     "paper": Scale(ppo={}, os_objects=(1, 9, 100, 0), demos={}, student={}, bc={}, dagger={}),
 }

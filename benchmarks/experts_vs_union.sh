@@ -16,9 +16,11 @@
 # training goals clear the table with the object upright (results/RESULTS.md, section 3).
 #
 # LIMIT (seconds) stops every run at a checkpoint after that much wall time (ppo_expert.py --time-limit); the
-# same command continues them. IMPL picks the MJX backend (jax, the default, or warp: ppo_expert.py --impl).
-# PYTHON names the interpreter (default: python). Runs and logs:
-# runs/experts_vs_union/{cA,cB,union}.
+# same command continues them, and skips a run that has its eval.json (delete it to train that run further). IMPL picks the MJX backend (jax, the default, or warp: ppo_expert.py --impl).
+# PYTHON names the interpreter (default: python). FT_STEPS (default 0: none) adds Table I's MoEF (sub) once the
+# union's expert has finished: an expert per cluster fine-tuned from it (ppo_expert.py --init-from) for FT_STEPS
+# env steps on ENVS envs, evaluated like the others, and their mixture in the summary. Runs and logs:
+# runs/experts_vs_union/{cA,cB,union} (and {cA,cB}-ft).
 set -u
 if [ -z "${CLUSTERS:-}" ]; then
   echo "set CLUSTERS to two cluster ids of data/default/clusters.npz, for example CLUSTERS='8 9'" \
@@ -39,8 +41,9 @@ mkdir -p "$ROOT"
 common=(--data data/default --nominal-orientation-prob "$NOMINAL" --eval-episodes 64 --eval-envs 1024 --max-to-keep 1
         --impl "$IMPL" --no-progress)
 [ "$LIMIT" != 0 ] && common+=(--time-limit "$LIMIT")
-train() {  # name, then ppo_expert.py's arguments
+train() {  # name, then ppo_expert.py's arguments; a run with an eval.json has finished and is kept as it is
   local name=$1; shift
+  [ -f "$ROOT/$name/eval.json" ] && { echo "$name: finished before" >> "$ROOT/$name.log"; return; }
   "$PY" ppo_expert.py "$@" "${common[@]}" --out-dir "$ROOT/$name" >> "$ROOT/$name.log" 2>&1
   echo "$name: exit $?" >> "$ROOT/$name.log"
 }
@@ -48,7 +51,16 @@ train "c$A" --cluster "$A" --num-envs "$ENVS" --total-timesteps "$STEPS" &
 train "c$B" --cluster "$B" --num-envs "$ENVS" --total-timesteps "$STEPS" &
 train union --cluster "$A,$B" --num-envs $((2 * ENVS)) --total-timesteps $((2 * STEPS)) &
 wait
-for name in "c$A" "c$B" union; do
+names=("c$A" "c$B" union)
+FT_STEPS=${FT_STEPS:-0}
+if [ "$FT_STEPS" != 0 ] && [ -f "$ROOT/union/eval.json" ]; then  # MoEF: the cluster experts fine-tuned from it
+  for c in "$A" "$B"; do
+    train "c$c-ft" --cluster "$c" --init-from "$ROOT/union" --num-envs "$ENVS" --total-timesteps "$FT_STEPS" &
+  done
+  wait
+  names+=("c$A-ft" "c$B-ft")
+fi
+for name in "${names[@]}"; do
   echo "== $name: $(tail -1 "$ROOT/$name.log")"
   [ -f "$ROOT/$name/metrics.jsonl" ] && tail -1 "$ROOT/$name/metrics.jsonl" | cut -c1-300
 done
@@ -56,11 +68,13 @@ done
 # weighted by goal count) and the union's
 "$PY" - "$ROOT" "c$A" "c$B" <<'PYEOF'
 import json, pathlib, sys
-runs = {n: pathlib.Path(sys.argv[1]) / n / "eval.json" for n in sys.argv[2:] + ["union"]}
+a, b = sys.argv[2:]
+runs = {n: pathlib.Path(sys.argv[1]) / n / "eval.json" for n in (a, b, "union", f"{a}-ft", f"{b}-ft")}
 reports = {n: json.loads(p.read_text()) for n, p in runs.items() if p.exists()}
 for split in ("train", "test"):
     rows = {n: [g["success"] for g in (r.get(split) or {}).get("per_goal", [])] for n, r in reports.items()}
-    if len(reports) == 3:
-        rows["mixture"] = rows[sys.argv[2]] + rows[sys.argv[3]]
+    for mixture, (x, y) in {"mixture": (a, b), "MoEF mixture": (f"{a}-ft", f"{b}-ft")}.items():
+        if x in rows and y in rows:
+            rows[mixture] = rows[x] + rows[y]
     print(split, {n: f"{100 * sum(v) / len(v):.1f}% of {len(v)} goals" for n, v in rows.items() if v})
 PYEOF

@@ -13,9 +13,12 @@
 # faster to evaluate). IMPL picks the MJX backend (jax or warp). DEMOS lists the demo counts (default "5 20").
 # DATA is the data set (default data/default), EXTRA more arguments for every command (for a smoke test on the
 # tiny data set: EXTRA="--episode-length 3 --success-scale 1e4"), STUDENT_EXTRA more for the students and DAgger
-# (there: STUDENT_EXTRA="--horizon 2"). PYTHON names the interpreter. The five trainings run side by side on
-# the card; when the same command runs again, every run resumes from its checkpoints and one with an eval.json is
-# skipped. Runs and logs: runs/f4/.
+# (there: STUDENT_EXTRA="--horizon 2 --eval-envs 4"). PYTHON names the interpreter. MEAN_SAMPLES=K (default 0: none) evaluates
+# each finished diffusion student once more with the mean of K sampled action sequences executed per step
+# (diffusion_student.py --action-samples K, into eval_mean<K>.json; a diagnostic for experts whose actions chatter,
+# results/RESULTS.md section 4, not the paper's policy). The five trainings run side by side on the card; when
+# the same command runs again, every run resumes from its checkpoints and one with its eval file is skipped.
+# Runs and logs: runs/f4/.
 set -u
 if [ -z "${EXPERT:-}" ] || [ ! -f "${EXPERT}/config.json" ]; then
   echo "set EXPERT to an expert's run directory (ppo_expert.py --out-dir, holding config.json and checkpoints/)," \
@@ -26,6 +29,7 @@ STEPS=${STEPS:-50000}
 IMPL=${IMPL:-jax}
 SAMPLER=${SAMPLER:-ddpm}
 DEMOS=${DEMOS:-"5 20"}
+MEAN_SAMPLES=${MEAN_SAMPLES:-0}
 MIN_EPISODES=${MIN_EPISODES:-500}
 DATA=${DATA:-data/default}
 EXTRA=${EXTRA:-}
@@ -46,9 +50,9 @@ PYEOF
 IFS=, read -ra splits <<< "$SPLITS"
 common=(--data "$DATA" --impl "$IMPL" --no-progress $EXTRA)
 evals=(--eval-episodes "$EPISODES" --eval-splits "${splits[@]}" --eval-goals $GOALS $STUDENT_EXTRA)
-run() {  # name, then the command's arguments
-  local name=$1; shift
-  [ -f "$ROOT/$name/eval.json" ] && { echo "$name: finished before" >> "$ROOT/$name.log"; return; }
+run() {  # name, then the command's arguments; EVAL_FILE (default eval.json) marks a finished run
+  local name=$1 done=${EVAL_FILE:-eval.json}; shift
+  [ -f "$ROOT/$name/$done" ] && { echo "$name: $done finished before" >> "$ROOT/$name.log"; return; }
   "$PY" "$@" >> "$ROOT/$name.log" 2>&1
   echo "$name: exit $?" >> "$ROOT/$name.log"
 }
@@ -56,21 +60,28 @@ run demos demos.py "${common[@]}" --expert-run "$EXPERT" --per-goal 20 --max-rou
 for n in $DEMOS; do
   run "bc-d$n" baselines/bc.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
       --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
-  run "dp-d$n" diffusion_student.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" \
-      --demos "$n" --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n" &
+  dp=(diffusion_student.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
+      --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n")
+  {
+    run "dp-d$n" "${dp[@]}"
+    # the finished student evaluated again (its training is not repeated) with the mean of MEAN_SAMPLES sequences
+    [ "$MEAN_SAMPLES" -gt 0 ] && [ -f "$ROOT/dp-d$n/eval.json" ] && EVAL_FILE="eval_mean$MEAN_SAMPLES.json" \
+      run "dp-d$n" "${dp[@]}" --action-samples "$MEAN_SAMPLES" --eval-file "eval_mean$MEAN_SAMPLES.json"
+  } &
 done
 # DAgger with the BC student: 5 iterations x 4 episodes per goal (20, Table III's largest demo budget)
 run dagger -m baselines.dagger "${common[@]}" "${evals[@]}" --expert-run "$EXPERT" \
     --train-steps "$STEPS" --out-dir "$ROOT/dagger" &
 wait
 for f in "$ROOT"/*.log; do echo "== $(tail -1 "$f")"; done
-"$PY" - "$ROOT" $DEMOS <<'PYEOF'
+"$PY" - "$ROOT" "$MEAN_SAMPLES" $DEMOS <<'PYEOF'
 import json, pathlib, sys
-root = pathlib.Path(sys.argv[1])
-names = [f"{m}-d{n}" for n in sys.argv[2:] for m in ("bc", "dp")] + ["dagger"]
+root, k = pathlib.Path(sys.argv[1]), int(sys.argv[2])
+rows = [(f"{m}-d{n}", "eval.json") for n in sys.argv[3:] for m in ("bc", "dp")] + [("dagger", "eval.json")]
+rows += [(f"dp-d{n}", f"eval_mean{k}.json") for n in sys.argv[3:]] if k > 0 else []
 print("| student | training goals | test goals |\n| --- | --- | --- |")
-for name in names:
-    path = root / name / "eval.json"
+for run, file in rows:
+    path, name = root / run / file, run + (f", mean of {k} samples" if file != "eval.json" else "")
     if not path.exists():
         print(f"| {name} | - | - |")
         continue
