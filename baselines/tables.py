@@ -120,11 +120,11 @@ SCALES = {
     # 573K env steps/s with 4096 envs (section 5): Table I's 37 experts on the default data set's 20 clusters
     # take about 21 minutes of training (MJX-JAX, 137K, about 4x longer). More envs per expert would give fewer
     # updates in the same time. Students: 20000 steps (the paper's 8 x 256 diffusion student's loss falls from
-    # 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000, results/student_union_warp/), the diffusion student
-    # evaluated on 2 episodes per goal: its DDPM 100 steps cost about 0.38 s a control step at 4096 envs
-    # (results/RESULTS.md section 5), so 2 x 1151 goals take one 4096-env rollout, about 2.5 minutes on an H200
-    # (section 4's 1105 envs took 270 s beside four other runs). A table's students are estimated, not yet
-    # timed, at 15-20 minutes.
+    # 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000 within one run, results/student_union_warp/); the
+    # diffusion student is evaluated on 2 episodes per goal: its DDPM 100 steps cost 0.38-0.41 s a control step
+    # at 4096 envs (results/RESULTS.md section 5), so 2 x 1151 goals take one 4096-env rollout of 300 steps,
+    # about 2.5 minutes (section 4's 1105 envs took 270 s beside four other runs). A table's students are
+    # estimated, not yet timed, at 15-20 minutes.
     "default": Scale(
         ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 600, "eval_episodes": 4, "checkpoint_every": 100},
         os_objects=(1, 9, 100, 0),
