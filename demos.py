@@ -562,7 +562,7 @@ def _check_settings(root: pathlib.Path, settings: dict) -> None:
         return
     check_data_root(root, settings.get("data_root"))
     old = json.loads(path.read_text())
-    for key in sorted(set(old) | set(settings)):
+    for key in sorted(set(old) | set(settings) - ({"data_digest"} - set(old))):  # collections from before the digest
         if old.get(key) != settings.get(key):
             raise UsageError(f"{root} was collected with {key} = {old.get(key)!r}, this run has "
                              f"{settings.get(key)!r}; pass the same options or another --out-dir")
@@ -678,9 +678,9 @@ def expert_run_job(data: dataset.Dataset, run_dir) -> tuple[tuple[str, np.ndarra
     if not config_path.exists():
         raise UsageError(f"--expert-run {run}: no config.json there; give a run directory of python ppo_expert.py")
     config = json.loads(config_path.read_text())
-    if config.get("data_root") not in (None, str(data.root.resolve())):
+    if not dataset.made_from(data, config, (config.get("train_goals", []), config.get("objects", []))):
         raise UsageError(f"--expert-run {run} was trained on the data set {config['data_root']}, not "
-                         f"{data.root.resolve()}; pass that data set with --data")
+                         f"{data.root.resolve()} (nor a copy of it); pass that data set with --data")
     goals = np.asarray(config.get("train_goals", []), np.int64)
     if not len(goals) or goals.min() < 0 or goals.max() >= data.num_goals:
         raise UsageError(f"--expert-run {run}: its config.json lists no training goals of {data.root} "
@@ -766,8 +766,9 @@ def main(args: Args) -> dict:
                    impl=args.impl, nominal_orientation_prob=nominal)
     check_expert_obs(env, template)
     obs_keys = ["student", "bbox"] + (["points"] if args.point_cloud else [])
-    settings = {"data_root": str(data.root.resolve()), "data_name": data_name,
-                "experts_kind": "run" if args.expert_run else args.experts, "nominal_orientation_prob": nominal,
+    settings = {"data_root": str(data.root.resolve()), "data_digest": dataset.content_digest(data),
+                "data_name": data_name, "experts_kind": "run" if args.expert_run else args.experts,
+                "nominal_orientation_prob": nominal,
                 "expert_dirs": {label: str(run) for label, _, run in found}, "obs_keys": obs_keys,
                 "episode_length": args.episode_length, "success_scale": args.success_scale,
                 "expert_obs": template.obs, "episodes": args.episodes}

@@ -1137,6 +1137,7 @@ def main(args: Args) -> dict | None:
         out_dir.mkdir(parents=True, exist_ok=True)
         dataset.write_json(out_dir / "config.json", {
             "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()),
+            "data_digest": dataset.content_digest(data),
             "train_goals": goals.train.tolist(), "test_goals": goals.test.tolist(),
             "objects": [data.objects[o].name for o in goals.objects], "devices": [str(d) for d in jax.devices()],
             "steps_per_update": trainer.steps_per_update})

@@ -62,6 +62,8 @@ class Args:
     """Frames per second of the MP4 (30: real time at the 30 Hz control rate)."""
     out_dir: str | None = None
     """Where the MP4s go (default: <run>/videos)."""
+    data: str | None = None
+    """The data set (default: the directory the run recorded); pass a copy of it for a run made elsewhere."""
     seed: int = 0
     """Seed of the resets and of the student's sampling."""
 
@@ -75,9 +77,10 @@ class Policy:
     act: Callable  # act(params, obs, carry, first, key) -> (action, carry), on a batch
     params: object
     carry: Callable[[E.PregraspEnv, int], object]  # (env, batch) -> the initial carry
-    data: str  # the data set's directory
-    goals: dict[str, list[int]]  # default goals per split
+    record: dict  # what names the run's data set (data_root, data_digest): its config.json or its demos' meta.json
+    goals: dict[str, list[int]] | None  # default goals per split; None: the data set's
     point_cloud: bool
+    trained_objects: tuple | None = None  # an expert's (training goals, their objects' names): dataset.made_from
 
 
 def load_policy(run) -> Policy:
@@ -90,8 +93,9 @@ def load_policy(run) -> Policy:
     if "clip_eps" in args:  # ppo_expert.py
         expert = PE.load_expert(run)
         return Policy(act=D.stateless(D.expert_policy(expert)), params=(expert.actor_params, expert.obs_norm),
-                      carry=lambda env, batch: (), data=config["data_root"],
-                      goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False)
+                      carry=lambda env, batch: (), record=config,
+                      goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False,
+                      trained_objects=(config["train_goals"], config.get("objects", [])))
     if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
 
@@ -101,8 +105,6 @@ def load_policy(run) -> Policy:
             student = bc.load_policy(run)
         else:
             student = DS.load_student(run)
-        data = dataset.load(json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text())["data_root"])
-        split = data.goal_split()
 
         def carry(env, batch):
             shapes = jax.eval_shape(lambda k: DS.observe(env.reset(k).obs, student.args.geometry),
@@ -110,9 +112,8 @@ def load_policy(run) -> Policy:
             return {k: jnp.zeros((batch, student.args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
 
         return Policy(act=DS.history_act(student.policy, student.args.geometry), params=(student.params, student.norm),
-                      carry=carry, data=str(data.root),
-                      goals={s: np.flatnonzero(split == s).tolist() for s in ("train", "test")},
-                      point_cloud=student.args.geometry == "pose+pointcloud")
+                      carry=carry, record=json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text()),
+                      goals=None, point_cloud=student.args.geometry == "pose+pointcloud")
     raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
                      "diffusion_student.py or baselines/bc.py run directory")
 
@@ -219,10 +220,23 @@ class Renderer:
         self.renderer.close()
 
 
-def default_goals(policy: Policy, split: str, count: int) -> list[int]:
-    if split not in policy.goals:
+def load_data(policy: Policy, path: str | None) -> dataset.Dataset:
+    """The run's data set: `path` (--data) or the directory it recorded, checked to be the one it was made from."""
+    recorded = policy.record.get("data_root")
+    path = path or recorded
+    if not pathlib.Path(path).is_dir():
+        raise UsageError(f"the run's data set {path} is not on this machine; pass a copy of it with --data")
+    data = dataset.load(path)
+    if not dataset.made_from(data, policy.record, policy.trained_objects):
+        raise UsageError(f"the run was made from the data set {recorded}, not {data.root.resolve()} (nor a copy of "
+                         "it); pass that data set with --data")
+    return data
+
+
+def default_goals(policy: Policy, data: dataset.Dataset, split: str, count: int) -> list[int]:
+    if split not in ("train", "test"):
         raise UsageError(f"--split {split!r}: use train or test")
-    goals = policy.goals[split]
+    goals = policy.goals[split] if policy.goals is not None else np.flatnonzero(data.goal_split() == split).tolist()
     if not goals:
         raise UsageError(f"the run has no {split} goals; pass --split {'test' if split == 'train' else 'train'} or "
                          "--goals")
@@ -233,7 +247,7 @@ def main(args: Args) -> list[dict]:
     if args.episodes < 1:
         raise UsageError(f"--episodes {args.episodes}: render at least one")
     policy = load_policy(args.run)
-    data = dataset.load(policy.data)
+    data = load_data(policy, args.data)
     if args.goals:
         try:
             goals = [int(g) for g in args.goals.split(",")]
@@ -242,7 +256,7 @@ def main(args: Args) -> list[dict]:
         if min(goals) < 0 or max(goals) >= data.num_goals:
             raise UsageError(f"--goals {args.goals}: the data set has goals 0 to {data.num_goals - 1}")
     else:
-        goals = default_goals(policy, args.split, args.episodes)
+        goals = default_goals(policy, data, args.split, args.episodes)
     slots = np.resize(np.asarray(goals, np.int32), args.episodes)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud)
     recs = rollout(env, policy, slots, jax.random.PRNGKey(args.seed))

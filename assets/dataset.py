@@ -136,6 +136,34 @@ def files_digest(paths) -> str:
     return digest.hexdigest()[:16]
 
 
+def content_digest(data: Dataset) -> str:
+    """16 hex digits of SHA-256 over the goals (every field, floats to 6 decimals) and the objects' names and
+    splits: the data set's identity wherever a copy of it lies. Runs record it beside data_root (an expert's
+    config.json, a demo set's meta.json), so that a run moved to another machine is recognised there."""
+    digest = hashlib.sha256()
+    for key in sorted(data.goals):
+        v = np.asarray(data.goals[key])
+        digest.update(key.encode() + np.ascontiguousarray(np.round(v, 6) if v.dtype.kind == "f" else v).tobytes())
+    digest.update(json.dumps([[o.name for o in data.objects], data.object_split.tolist()]).encode())
+    return digest.hexdigest()[:16]
+
+
+def made_from(data: Dataset, record: dict, trained_objects: tuple | None = None) -> bool:
+    """Whether a run's record (config.json, meta.json) is of this data set: the same directory, or another copy
+    with the same content (its data_digest). A record written before runs kept a digest is accepted at another
+    path only by `trained_objects`, (goal ids, the object names it lists for them), matching this data set."""
+    root = record.get("data_root")
+    if root is None or root == str(data.root.resolve()):
+        return True
+    if "data_digest" in record:
+        return record["data_digest"] == content_digest(data)
+    if trained_objects is None:
+        return False
+    ids, names = np.asarray(trained_objects[0], np.int64), sorted(trained_objects[1])
+    return bool(len(ids)) and ids.min() >= 0 and ids.max() < data.num_goals and names == sorted(
+        {data.objects[o].name for o in data.goals["object_id"][ids]})
+
+
 def write_json(path: pathlib.Path, obj) -> None:
     write_text(path, json.dumps(obj, indent=1))
 

@@ -371,7 +371,7 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"no demonstrations at {demos_dir}; collect them with python demos.py --data {args.data} "
                          f"--experts {args.experts} (or pass --demos-dir)")
     demo_set = D.load(demos_dir)
-    if demo_set.meta.get("data_root") != str(data.root.resolve()):
+    if not dataset.made_from(data, demo_set.meta):
         raise UsageError(f"{demos_dir} holds demonstrations of the data set {demo_set.meta.get('data_root')}, not "
                          f"{data.root.resolve()}; pass that data set with --data or other demos with --demos-dir")
     if not 1 <= args.demos <= demo_set.meta["per_goal"]:

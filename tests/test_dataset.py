@@ -3,6 +3,7 @@ builder (assets/build.py). CPU MuJoCo only; the `tiny` preset is built once per 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -166,3 +167,16 @@ def test_data_argument_names_a_preset_or_a_directory(tiny_data, tmp_path):
     assert data.num_goals == tiny_data.num_goals and name == tiny_data.root.resolve().name
     with pytest.raises(dataset.DatasetError, match="neither a preset .* nor a directory"):
         build.load(str(tmp_path / "nowhere"))
+
+
+def test_content_digest_names_the_content_not_the_path(tiny_data, tmp_path):
+    copy = dataset.load(shutil.copytree(tiny_data.root, tmp_path / "copy"))
+    digest = dataset.content_digest(tiny_data)
+    assert dataset.content_digest(copy) == digest
+    moved = dataclasses.replace(copy, goals=dict(copy.goals, obj_pos=copy.goals["obj_pos"] + 1e-3))
+    assert dataset.content_digest(moved) != digest
+    # a record names its data set by directory, or elsewhere by digest; one without either is refused elsewhere
+    assert dataset.made_from(copy, {"data_root": str(copy.root.resolve())}) and dataset.made_from(copy, {})
+    assert dataset.made_from(copy, {"data_root": "/elsewhere", "data_digest": digest})
+    assert not dataset.made_from(moved, {"data_root": "/elsewhere", "data_digest": digest})
+    assert not dataset.made_from(copy, {"data_root": "/elsewhere"})

@@ -341,6 +341,18 @@ def test_expert_run_collects_on_its_own_goals(tiny_data, tmp_path, fake_expert):
     dataset.write_json(run / "config.json", dict(config, data_root="/elsewhere", train_goals=[1, 5]))
     with pytest.raises(PE.UsageError, match="was trained on the data set /elsewhere, not .*; pass that data set"):
         D.main(tiny_args(tiny_data.root, tmp_path, expert_run=str(run)))
+    # a run trained on a copy of this data set at another path (another machine) is recognised: by the content
+    # digest its config.json records, or, for a run from before digests, by its training goals' objects' names
+    copy = dataset.load(shutil.copytree(tiny_data.root, tmp_path / "copy"))
+    moved = dict(config, data_root="/elsewhere", train_goals=[1, 5])
+    names = [tiny_data.objects[o].name for o in np.unique(tiny_data.goals["object_id"][[1, 5]])]
+    for record in (dict(moved, data_digest=dataset.content_digest(tiny_data)), dict(moved, objects=names)):
+        dataset.write_json(run / "config.json", record)
+        assert D.expert_run_job(copy, run)[0][1].tolist() == [1, 5]
+    for record in (dict(moved, data_digest="0" * 16), dict(moved, objects=["another_object"])):
+        dataset.write_json(run / "config.json", record)
+        with pytest.raises(PE.UsageError, match=r"not .*copy \(nor a copy of it\); pass that data set with --data"):
+            D.expert_run_job(copy, run)
 
 
 def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import imageio.v2 as imageio
 import jax
@@ -30,6 +31,18 @@ def _expert(run, data_root, train_goals):
                                         "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": "all"})
         mgr.wait_until_finished()
     return run
+
+
+def test_a_run_made_elsewhere_renders_with_a_copy_of_its_data_set(tiny_data, tmp_path):
+    run = _expert(tmp_path / "expert", "/elsewhere/tiny", [0, 1])
+    with pytest.raises(PE.UsageError, match="the run's data set /elsewhere/tiny is not on this machine; pass a copy"):
+        V.load_data(V.load_policy(run), None)
+    copy = shutil.copytree(tiny_data.root, tmp_path / "copy")
+    with pytest.raises(PE.UsageError, match=r"made from the data set /elsewhere/tiny, not .*copy \(nor a copy of it\)"):
+        V.load_data(V.load_policy(run), str(copy))
+    config = json.loads((run / "config.json").read_text())
+    dataset.write_json(run / "config.json", dict(config, data_digest=dataset.content_digest(tiny_data)))
+    assert V.load_data(V.load_policy(run), str(copy)).num_goals == tiny_data.num_goals
 
 
 def test_expert_episodes_become_mp4s_with_a_ghost(tiny_data, tmp_path):
