@@ -223,6 +223,8 @@ class Renderer:
 def load_data(policy: Policy, path: str | None) -> dataset.Dataset:
     """The run's data set: `path` (--data) or the directory it recorded, checked to be the one it was made from."""
     recorded = policy.record.get("data_root")
+    if path is not None and not pathlib.Path(path).is_dir():
+        raise UsageError(f"--data {path} is not a directory; pass a data set's (python -m assets builds one)")
     path = path or recorded
     if not pathlib.Path(path).is_dir():
         raise UsageError(f"the run's data set {path} is not on this machine; pass a copy of it with --data")
