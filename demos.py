@@ -678,7 +678,7 @@ def expert_run_job(data: dataset.Dataset, run_dir) -> tuple[tuple[str, np.ndarra
     if not config_path.exists():
         raise UsageError(f"--expert-run {run}: no config.json there; give a run directory of python ppo_expert.py")
     config = json.loads(config_path.read_text())
-    if not dataset.made_from(data, config, (config.get("train_goals", []), config.get("objects", []))):
+    if not dataset.made_from(data, config):
         raise UsageError(f"--expert-run {run} was trained on the data set {config['data_root']}, not "
                          f"{data.root.resolve()} (nor a copy of it); pass that data set with --data")
     goals = np.asarray(config.get("train_goals", []), np.int64)

@@ -80,7 +80,6 @@ class Policy:
     record: dict  # what names the run's data set (data_root, data_digest): its config.json or its demos' meta.json
     goals: dict[str, list[int]] | None  # default goals per split; None: the data set's
     point_cloud: bool
-    trained_objects: tuple | None = None  # an expert's (training goals, their objects' names): dataset.made_from
 
 
 def load_policy(run) -> Policy:
@@ -94,8 +93,7 @@ def load_policy(run) -> Policy:
         expert = PE.load_expert(run)
         return Policy(act=D.stateless(D.expert_policy(expert)), params=(expert.actor_params, expert.obs_norm),
                       carry=lambda env, batch: (), record=config,
-                      goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False,
-                      trained_objects=(config["train_goals"], config.get("objects", [])))
+                      goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False)
     if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
 
@@ -229,7 +227,7 @@ def load_data(policy: Policy, path: str | None) -> dataset.Dataset:
     if not pathlib.Path(path).is_dir():
         raise UsageError(f"the run's data set {path} is not on this machine; pass a copy of it with --data")
     data = dataset.load(path)
-    if not dataset.made_from(data, policy.record, policy.trained_objects):
+    if not dataset.made_from(data, policy.record):
         raise UsageError(f"the run was made from the data set {recorded}, not {data.root.resolve()} (nor a copy of "
                          "it); pass that data set with --data")
     return data

@@ -148,18 +148,19 @@ def content_digest(data: Dataset) -> str:
     return digest.hexdigest()[:16]
 
 
-def made_from(data: Dataset, record: dict, trained_objects: tuple | None = None) -> bool:
+def made_from(data: Dataset, record: dict) -> bool:
     """Whether a run's record (config.json, meta.json) is of this data set: the same directory, or another copy
     with the same content (its data_digest). A record written before runs kept a digest is accepted at another
-    path only by `trained_objects`, (goal ids, the object names it lists for them), matching this data set."""
+    path only if it is an expert's whose training goals' objects (its train_goals and objects) are this data
+    set's."""
     root = record.get("data_root")
     if root is None or root == str(data.root.resolve()):
         return True
     if "data_digest" in record:
         return record["data_digest"] == content_digest(data)
-    if trained_objects is None:
+    if "train_goals" not in record or "objects" not in record:
         return False
-    ids, names = np.asarray(trained_objects[0], np.int64), sorted(trained_objects[1])
+    ids, names = np.asarray(record["train_goals"], np.int64), sorted(record["objects"])
     return bool(len(ids)) and ids.min() >= 0 and ids.max() < data.num_goals and names == sorted(
         {data.objects[o].name for o in data.goals["object_id"][ids]})
 

@@ -16,7 +16,8 @@
 # training goals clear the table with the object upright (results/RESULTS.md, section 3).
 #
 # LIMIT (seconds) stops every run at a checkpoint after that much wall time (ppo_expert.py --time-limit); the
-# same command continues them, and skips a run that has its eval.json (delete it to train that run further). IMPL picks the MJX backend (jax, the default, or warp: ppo_expert.py --impl).
+# same command continues them, and skips a run that has its eval.json (delete it to train that run further).
+# IMPL picks the MJX backend (jax, the default, or warp: ppo_expert.py --impl).
 # PYTHON names the interpreter (default: python). FT_STEPS (default 0: none) adds Table I's MoEF (sub) once the
 # union's expert has finished: an expert per cluster fine-tuned from it (ppo_expert.py --init-from) for FT_STEPS
 # env steps on ENVS envs, evaluated like the others, and their mixture in the summary. Runs and logs:
