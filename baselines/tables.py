@@ -7,6 +7,7 @@ cell from the runs' eval.json files and writes the table in markdown with the pa
     python -m baselines.tables --table 1 --scale paper         # Table I at the paper's scale
     python -m baselines.tables --table 3 --dry-run             # list the runs Table III needs, finished or not
     python -m baselines.tables --table all --report-only       # tables from finished runs only ("-" elsewhere)
+    python -m baselines.tables --table 3 --expert-updates 1500  # longer experts: finished ones continue
 
 Tables (PAPER_NOTES.md "Results to reproduce"):
     1  teachers on the training goals: PPO-Sum, Ours-SE, Table I's sub experiments (baselines/ppo_variants.py's
@@ -32,7 +33,8 @@ holds the same run-defining arguments (everything but FREE_FIELDS); otherwise it
 its own checkpoints, so an interrupted reproduction continues where it stopped. Every cell is read from the
 files on disk (editing an eval.json changes its cell), and every table names the run directories its cells came
 from. Output: --out-dir (default runs/tables/{scale}): table1.md ... table5.md, summary.md, fig5_categories.png,
-curves_experts.png, curves_students.png.
+curves_experts.png, curves_students.png, and timings.jsonl (appended by every harness that runs something: each
+table's wall time and that of each run it trained or evaluated, with the date and the accelerator).
 """
 
 from __future__ import annotations
@@ -115,16 +117,16 @@ SCALES = {
                 "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
                 "progress": False},
         demo_counts=(1, 2, 3), table4_demos=1, clusters={"k": 5, "epochs": 5, "progress": False}),
-    # the built-in data set on one H100 with --impl warp: 4096 envs, 600 PPO updates per expert (19.7M steps).
-    # Learning takes off after about 330-470 updates (results/RESULTS.md section 3), and PPO on Warp trains at
-    # 573K env steps/s with 4096 envs (section 5): Table I's 37 experts on the default data set's 20 clusters
-    # take about 21 minutes of training (MJX-JAX, 137K, about 4x longer). More envs per expert would give fewer
-    # updates in the same time. Students: 20000 steps (the paper's 8 x 256 diffusion student's loss falls from
-    # 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000 within one run, results/student_union_warp/); the
-    # diffusion student is evaluated on 2 episodes per goal: its DDPM 100 steps cost 0.38-0.41 s a control step
-    # at 4096 envs (results/RESULTS.md section 5), so 2 x 1151 goals take one 4096-env rollout of 300 steps,
-    # about 2.5 minutes (section 4's 1105 envs took 270 s beside four other runs). A table's students are
-    # estimated, not yet timed, at 15-20 minutes.
+    # the built-in data set on one H100 with --impl warp: 4096 envs, 600 PPO updates per expert (19.7M steps). Measured
+    # there (results/RESULTS.md section 6): an expert takes 48-64 s with its evaluation, 93-116 s for the first of a
+    # process (compiling; all clusters' experts then share the program), so Table II took 4.2 minutes, Table III's
+    # 20 cluster experts take about 18 and Table I's 28 experts about 25 (7 after Table III). Learning takes off
+    # after 340-560 updates where it does, so most experts are far from converged (11 of the first 15 cluster
+    # experts at 0%); more updates would cost proportionally more time. Students: 20000 steps (the paper's 8 x 256
+    # diffusion student's loss falls from 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000 within one run,
+    # results/student_union_warp/); the diffusion student is evaluated on 2 episodes per goal: its DDPM 100 steps
+    # cost 0.38-0.41 s a control step at 4096 envs (results/RESULTS.md section 5), so 2 x 1151 goals take one
+    # 4096-env rollout of 300 steps, about 2.5 minutes. Table III's students and Tables IV and V are not timed yet.
     "default": Scale(
         ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 600, "eval_episodes": 4, "checkpoint_every": 100},
         os_objects=(1, 9, 100, 0),
@@ -156,6 +158,10 @@ class Args:
     """Data set preset and budgets (SCALES)."""
     data: str | None = None
     """Another data set directory instead of the scale's preset (the budgets stay the scale's)."""
+    expert_updates: int | None = None
+    """PPO updates per expert instead of the scale's (`default`: 600, too few for most clusters to learn: README).
+    Experts finished with fewer are continued from their last checkpoints (ppo_expert.py resumes a run at a
+    larger --total-timesteps), so raising it costs only the added updates; the students downstream retrain."""
     impl: Literal["jax", "warp"] = "jax"
     """MJX backend of every run: jax, or warp (MuJoCo Warp, NVIDIA GPUs; `pip install -e ".[warp]"`). A run
     trained on either backend is reused by the other (as ppo_expert.py resumes across backends)."""
@@ -345,6 +351,12 @@ class Harness:
     def __init__(self, args: Args):
         self.args = args
         self.scale = SCALES[args.scale]
+        if args.expert_updates is not None:
+            if args.expert_updates < 1:
+                raise UsageError(f"--expert-updates {args.expert_updates}: give at least 1 PPO update per expert")
+            ppo = PE.Args(**self.scale.ppo)
+            self.scale = dataclasses.replace(self.scale, ppo={
+                **self.scale.ppo, "total_timesteps": args.expert_updates * ppo.num_envs * ppo.num_steps})
         self.data_spec = args.data or args.scale
         if (args.dry_run or args.report_only) and args.data is None and not (
                 build.default_root(args.scale) / "meta.json").exists():
@@ -357,7 +369,9 @@ class Harness:
                          ("train", "test") if self.has_test else ("train",), args.impl)
         self.execute = not (args.dry_run or args.report_only)
         self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
-        self.header = f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"
+        self.ran: list[dict] = []  # the runs this harness trained or evaluated, with their wall times
+        self.header = (f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"
+                       + (f", {args.expert_updates} PPO updates per expert" if args.expert_updates else ""))
 
     def ensure_after(self, ready: bool, runs: list[Run]) -> bool:
         """Ensures runs that need others first: only once those are `ready` (a dry run lists them anyway)."""
@@ -368,7 +382,12 @@ class Harness:
         for r in runs:
             key = (str(r.out_dir), r.eval_file)
             if not self.seen.get(key):
+                runs_now = self.execute and not is_finished(r)
+                start = time.monotonic()
                 self.seen[key] = ensure(r, self.execute)
+                if runs_now:
+                    self.ran.append({"run": str(r.out_dir), "eval_file": r.eval_file, "kind": r.kind,
+                                     "seconds": round(time.monotonic() - start, 1)})
         return all(self.seen[(str(r.out_dir), r.eval_file)] for r in runs)
 
     def labels(self) -> np.ndarray:
@@ -521,6 +540,21 @@ class Harness:
                 if written else "Figures: no finished runs to draw yet.")
 
 
+def record_timings(path: pathlib.Path, table: str, seconds: float, ran: list[dict]) -> None:
+    """Appends a table's wall time and the wall time of each run it trained (none: every run was reused) to
+    `path`, one JSON object per line, with the date and the accelerator, so that a scale's cost per table is
+    measured where it ran."""
+    import jax  # noqa: PLC0415 (ppo_expert has imported it already)
+
+    stamp = {"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "device": jax.devices()[0].device_kind}
+    rows = [{"table": table, **r, **stamp} for r in ran]
+    rows.append({"table": table, "seconds": round(seconds, 1), "ran": len(ran), **stamp})
+    with path.open("a") as f:  # one write per table: a kill leaves whole lines
+        f.write("".join(json.dumps(r) + "\n" for r in rows))
+    print(f"Table {table}: {seconds:.0f} s, {len(ran)} run(s) trained or evaluated here"
+          + (f" ({sum(r['seconds'] for r in ran):.0f} s)" if ran else ", every run reused"))
+
+
 def headline(runs: list[Run]) -> float | None:
     """Training and test success weighted by goal count (the paper's 72.6 %)."""
     report = read_report(runs[0])
@@ -624,6 +658,7 @@ def main(args: Args) -> dict[str, str]:
     written = {}
     for name in TABLES if args.table == "all" else (args.table,):
         print(f"Table {name}:" if name != "fig5" else "Fig. 5 and learning curves:")
+        start, ran_before = time.monotonic(), len(harness.ran)
         if name == "fig5":
             if args.dry_run:
                 harness.ensure([harness.plan.student(harness.scale.demo_counts[-1])])
@@ -637,6 +672,8 @@ def main(args: Args) -> dict[str, str]:
         out_dir.mkdir(parents=True, exist_ok=True)
         if name != "fig5":
             dataset.write_text(out_dir / f"table{name}.md", text)
+        if not args.report_only:
+            record_timings(out_dir / "timings.jsonl", name, time.monotonic() - start, harness.ran[ran_before:])
     if written and not args.dry_run:
         summary = "\n".join(written[k] for k in TABLES if k in written)
         dataset.write_text(out_dir / ("summary.md" if args.table == "all" else f"summary_{args.table}.md"), summary)

@@ -120,6 +120,8 @@ def test_writes_every_table_from_the_reports_and_reuses_finished_runs(world, cap
                  "fig5_categories.png"):
         assert (tables / name).stat().st_size > 0, name
     assert_filled(written)
+    timings = [json.loads(ln) for ln in (tables / "timings.jsonl").read_text().splitlines()]
+    assert [(r["table"], r["ran"]) for r in timings] == [(t, 0) for t in T.TABLES]  # nothing ran: table rows only
 
 
 def assert_filled(written: dict[str, str]) -> None:
@@ -223,6 +225,31 @@ def test_impl_reaches_every_run_and_runs_of_either_backend_are_reused(world, mon
     assert {r.args.impl for r in planned} == {"warp"}
 
 
+def test_expert_updates_lengthens_every_expert_and_finished_ones_are_continued(world, capsys):
+    """--expert-updates N plans every expert with N updates; an expert finished with the scale's fewer is then
+    missing (run again, so that ppo_expert.py continues it from its checkpoint) and nothing else about it changes."""
+    root, labels, calls = world
+    fill(root, labels, table="2")
+    capsys.readouterr()
+    T.main(T.Args(table="2", scale="tiny", data=str(root), dry_run=True))
+    assert "missing" not in capsys.readouterr().out
+    planned = []
+    ensure = T.ensure
+    T.ensure = lambda run, execute, log=print: planned.append(run) or ensure(run, execute, log)
+    try:
+        T.main(T.Args(table="2", scale="tiny", data=str(root), dry_run=True, expert_updates=5))
+    finally:
+        T.ensure = ensure
+    assert "reused" not in capsys.readouterr().out
+    assert planned and all(r.kind == "ppo" and PE.count_updates(r.args) == 5 for r in planned)
+    before = json.loads((planned[0].out_dir / "config.json").read_text())["args"]
+    assert before["total_timesteps"] != planned[0].args.total_timesteps
+    assert {k for k, v in dataclasses.asdict(planned[0].args).items()
+            if json.loads(json.dumps(v)) != before[k]} == {"total_timesteps"}
+    with pytest.raises(PE.UsageError, match="at least 1"):
+        T.main(T.Args(table="2", scale="tiny", data=str(root), dry_run=True, expert_updates=0))
+
+
 def test_bad_input_gets_one_sentence(world):
     root, _, _ = world
     with pytest.raises(PE.UsageError, match="pass one"):
@@ -262,7 +289,16 @@ def test_tiny_scale_for_real(tiny_data, tmp_path, monkeypatch, capsys):
     assert_filled(written)
     assert all((tmp_path / "runs" / "tables" / "tiny" / f).stat().st_size > 0
                for f in ("summary.md", "fig5_categories.png", "curves_experts.png", "curves_students.png"))
+    timings = tmp_path / "runs" / "tables" / "tiny" / "timings.jsonl"
+    rows = [json.loads(ln) for ln in timings.read_text().splitlines()]
+    ran = [r for r in rows if "kind" in r]
+    assert {r["kind"] for r in ran} == {"ppo", "demos", "student", "bc", "dagger"}
+    assert all(r["seconds"] > 0 and r["device"] for r in rows)
+    per_table = {r["table"]: r for r in rows if "kind" not in r}
+    assert set(per_table) == set(T.TABLES) and sum(r["ran"] for r in per_table.values()) == len(ran)
     capsys.readouterr()
     assert T.main(T.Args(table="all", scale="tiny", data=str(root))) == written
     out = capsys.readouterr().out
     assert "running" not in out and "reused" in out
+    again = [json.loads(ln) for ln in timings.read_text().splitlines()][len(rows):]
+    assert [(r["table"], r["ran"]) for r in again] == [(t, 0) for t in T.TABLES]
