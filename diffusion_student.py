@@ -944,11 +944,12 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
     return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}-s{args.seed}"
 
 
-def main(args: Args) -> dict | None:
-    """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
-    data, data_name = PE.load_data(args.data)
+def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Path, D.Demos]:
+    """The demonstration set a student (or baselines/bc.py) trains on, refused with one sentence when it is
+    missing, of another data set, too short for --demos, or when the windows cannot be cut (--obs-steps, --horizon).
+    """
     demos_dir = pathlib.Path(args.demos_dir) if args.demos_dir else D.default_out_dir(data_name, args.experts)
-    if not (demos_dir / "meta.json").exists() and not demos_dir.exists():
+    if not demos_dir.exists():
         raise UsageError(f"no demonstrations at {demos_dir}; collect them with python demos.py --data {args.data} "
                          f"--experts {args.experts} (or pass --demos-dir)")
     demo_set = D.load(demos_dir)
@@ -959,12 +960,19 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--demos {args.demos}: {demos_dir} holds at most {demo_set.meta['per_goal']} per goal; "
                          f"choose 1 to {demo_set.meta['per_goal']} or collect more with python demos.py --per-goal "
                          f"{args.demos}")
-    if args.action_samples < 1:
-        raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
-                         "pass 1 (the paper's) or more")
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
+    return demos_dir, demo_set
+
+
+def main(args: Args) -> dict | None:
+    """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
+    data, data_name = PE.load_data(args.data)
+    demos_dir, demo_set = open_demos(args, data, data_name)
+    if args.action_samples < 1:
+        raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
+                         "pass 1 (the paper's) or more")
     if not 1 <= args.action_steps <= args.horizon - args.obs_steps + 1:
         raise UsageError(f"--action-steps {args.action_steps}: the executed actions are indices T_o - 1 onwards of "
                          f"the {args.horizon} predicted, so choose 1 (the paper's) to "

@@ -366,21 +366,7 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a BC policy and evaluates it; returns the evaluation report (None without one)."""
     data, data_name = PE.load_data(args.data)
-    demos_dir = pathlib.Path(args.demos_dir) if args.demos_dir else D.default_out_dir(data_name, args.experts)
-    if not demos_dir.exists():
-        raise UsageError(f"no demonstrations at {demos_dir}; collect them with python demos.py --data {args.data} "
-                         f"--experts {args.experts} (or pass --demos-dir)")
-    demo_set = D.load(demos_dir)
-    if not dataset.made_from(data, demo_set.meta):
-        raise UsageError(f"{demos_dir} holds demonstrations of the data set {demo_set.meta.get('data_root')}, not "
-                         f"{data.root.resolve()}; pass that data set with --data or other demos with --demos-dir")
-    if not 1 <= args.demos <= demo_set.meta["per_goal"]:
-        raise UsageError(f"--demos {args.demos}: {demos_dir} holds at most {demo_set.meta['per_goal']} per goal; "
-                         f"choose 1 to {demo_set.meta['per_goal']} or collect more with python demos.py --per-goal "
-                         f"{args.demos}")
-    if args.obs_steps > args.horizon:
-        raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
-                         "index T_o - 1 of the predicted sequence")
+    demos_dir, demo_set = S.open_demos(args, data, data_name)
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_set.meta.get("goals"))
     nominal = S.eval_nominal_prob(args, demo_set)
