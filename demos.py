@@ -93,6 +93,10 @@ class Args:
     """Parallel envs per rollout; every env slot holds one goal."""
     max_rounds: int = 10
     """Rollouts per expert at most, counting those a previous run wrote."""
+    give_up_after: int = 256
+    """Leave out of the later rollouts a goal whose expert has succeeded in none of this many first episodes
+    (0: never; ours, the paper does not say how long to try): a rollout spends all --num-envs slots on the goals
+    still short of demos, so without it an expert's last rounds can go to goals it never solves."""
     episode_length: int = 300
     """Maximum control steps per episode, and the length of a rollout (Sec. V-A: 300)."""
     point_cloud: bool = False
@@ -570,7 +574,8 @@ def _check_settings(root: pathlib.Path, settings: dict) -> None:
 
 def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_goal: int, num_envs: int,
             max_rounds: int, settings: dict, seed: int = 0, carry=None, progress: bool = True,
-            on_shard: Callable[[pathlib.Path], None] | None = None, first_only: bool = False) -> dict:
+            on_shard: Callable[[pathlib.Path], None] | None = None, first_only: bool = False,
+            give_up_after: int = 0) -> dict:
     """Collects demonstrations into `root` until every job's goals have per_goal or each job has had max_rounds
     rollouts, then assembles the set. Resumable: what the shards hold counts.
 
@@ -583,6 +588,7 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
       carry: the policy's initial memory for a batch of num_envs (None for a stateless policy).
       on_shard: called with each new shard's path (tests use it to interrupt a run).
       first_only: keep only each slot's first episode (--episodes first); else every successful one.
+      give_up_after: a goal with this many first-episode attempts and no success is tried no more (0: never).
     Returns:
       meta.json's contents.
     """
@@ -595,9 +601,14 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
     wanted = int(sum(len(j.goals) for j in jobs)) * per_goal
     have = lambda: int(sum(np.minimum(demos[j.goals], per_goal).sum() for j in jobs))  # noqa: E731
     bar = tqdm(total=wanted, initial=have(), unit="demo", dynamic_ncols=True, disable=not progress)
+
+    def hopeless(goals):  # tried give_up_after times without a success
+        return (successes[goals] == 0) & (attempts[goals] >= give_up_after) if give_up_after else np.zeros(
+            len(goals), bool)
+
     for job in jobs:
         while rounds.get(job.label, 0) < max_rounds:
-            needy = job.goals[demos[job.goals] < per_goal]
+            needy = job.goals[(demos[job.goals] < per_goal) & ~hopeless(job.goals)]
             if not len(needy):
                 break
             r = rounds.get(job.label, 0)
@@ -651,7 +662,8 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
         a, s = int(attempts[job.goals].sum()), int(successes[job.goals].sum())
         experts[job.label] = {"source": job.source, "goals": len(job.goals), "rounds": rounds.get(job.label, 0),
                               "reached": int(np.sum(demos[job.goals] >= per_goal)), "episodes": a,
-                              "success_rate": s / a if a else None}
+                              "success_rate": s / a if a else None,
+                              "given_up": int(np.sum(hopeless(job.goals) & (demos[job.goals] < per_goal)))}
     all_goals = np.unique(np.concatenate([j.goals for j in jobs]))
     a, s = int(attempts[all_goals].sum()), int(successes[all_goals].sum())
     meta = dict(settings, goals=all_goals.tolist(), counts=np.minimum(demos[all_goals], per_goal).tolist(),
@@ -778,7 +790,8 @@ def main(args: Args) -> dict:
     print(f"collecting up to {args.per_goal} demos on each of {sum(len(j.goals) for j in jobs)} training goals from "
           f"{len(jobs)} expert(s), {args.num_envs} envs; writing {out_dir}")
     meta = collect(out_dir, rollout, jobs, data.num_goals, args.per_goal, args.num_envs, args.max_rounds, settings,
-                   seed=args.seed, progress=args.progress, first_only=args.episodes == "first")
+                   seed=args.seed, progress=args.progress, first_only=args.episodes == "first",
+                   give_up_after=args.give_up_after)
     rate = meta["expert_success_rate"]
     print(f"{meta['goals_reached']} of {meta['num_goals']} goals have {args.per_goal} demos "
           f"({meta['num_trajectories']} trajectories, {meta['num_steps']} steps); the experts succeeded in "
@@ -787,7 +800,8 @@ def main(args: Args) -> dict:
         if e["reached"] < e["goals"]:
             r = "-" if e["success_rate"] is None else f"{e['success_rate']:.3f}"
             print(f"  {label}: {e['reached']} of {e['goals']} goals reached {args.per_goal} after {e['rounds']} "
-                  f"rounds (success {r})")
+                  f"rounds (success {r}; {e['given_up']} given up after {args.give_up_after} attempts without a "
+                  "success)")
     return meta
 
 

@@ -206,6 +206,16 @@ def test_collect_keeps_only_successes_and_caps_per_goal(tmp_path):
     assert np.bincount(few.traj_goal).tolist() == [2, 2, 2] and few.actions is demos.actions
 
 
+def test_collect_gives_up_on_a_goal_its_expert_never_solves(tmp_path):
+    """give_up_after (demos.py --give-up-after): goal 3, which c1 never solves, gets 4 slots in round 0 and all 8
+    in round 1; with 8 attempts allowed it is left out after that, so c1 stops at 2 of its 3 rounds (4: at 1)."""
+    meta = toy_collect(tmp_path / "a", per_goal=5, give_up_after=8)
+    assert meta["counts"] == [5, 5, 5, 0] and meta["experts"]["c1"]["rounds"] == 2
+    assert meta["experts"]["c1"]["given_up"] == 1 and meta["experts"]["c0"]["given_up"] == 0
+    assert toy_collect(tmp_path / "b", per_goal=5, give_up_after=4)["experts"]["c1"]["rounds"] == 1
+    assert toy_collect(tmp_path / "c", per_goal=5)["experts"]["c1"]["given_up"] == 0  # 0: never
+
+
 def test_collect_first_only_keeps_one_episode_per_slot(tmp_path):
     """first_only (demos.py --episodes first): a slot gives at most its first episode, so c0's 4 slots per goal
     need two rounds for 5 demos per goal, where every episode (the 25-step rollout holds many) needs one."""
