@@ -18,7 +18,8 @@ successful episode that ends inside the rollout is one (a slot's later episodes 
 for more), which is cheaper but biased: an episode that must end inside what is left of the rollout is more
 often a quick one (on goal 640 the lengths came out alike: results/RESULTS.md section 4). Demonstrations are
 kept in rollout order until their goal has --per-goal. Rollouts repeat, each on the goals still short of demos
-(those tried least first), until every goal has them or an expert has had --max-rounds. The experts' success
+(those tried least first, leaving out those the expert failed in --give-up-after first episodes without a
+success), until every goal has them or an expert has had --max-rounds. The experts' success
 rate reported is over each slot's first episode (as ppo_expert.evaluate counts it).
 
 Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
