@@ -117,6 +117,12 @@ class EnvConfig:
     warp_envs: int = 16384
     """impl="warp" only: the most envs one vmapped call steps (per device). MuJoCo Warp holds the contacts of all
     the envs of a call in one buffer, sized from this and the scene's contact cap (warp_buffer_sizes)."""
+    rest_start_prob: float = 0.0
+    """Ours, not the paper's (a start curriculum; 0 is the paper's resets): the share of resets that drop the
+    object in one of its resting poses from which the goal is reachable with the object on the table
+    (assets/reachability.py), at a random yaw, instead of the nominal / uniform orientation. Needs a task set
+    with rest poses (tasks_from_dataset(..., rest_poses=True)); goals without a reachable pose keep the
+    paper's draw. Data (env.Settings), so a trainer can anneal it without recompiling."""
 
 
 @struct.dataclass
@@ -138,6 +144,11 @@ class TaskSet:
     goal_pos: jax.Array  # (G, 3) object centre of mass w.r.t. the palm
     goal_quat: jax.Array  # (G, 4) object orientation w.r.t. the palm
     goal_joints: jax.Array  # (G, 18) the actuated finger joints, scene.FINGER_JOINTS order
+    # the resting poses of each goal's object from which the goal is reachable on the table (EnvConfig.
+    # rest_start_prob): orientations (object -> world, before a random yaw) and their cumulative drop
+    # probabilities, normalised; a goal with none has an all-zero row (one identity slot without rest poses)
+    goal_rest_quat: jax.Array  # (G, R, 4)
+    goal_rest_cdf: jax.Array  # (G, R)
 
     @property
     def num_objects(self) -> int:
@@ -149,8 +160,10 @@ class TaskSet:
 
 
 def make_task_set(objects: list[ObjectGeometry], goal_object, goal_pos, goal_quat, goal_joints,
-                  num_boxes: int = scene.NUM_BOX_SLOTS, num_capsules: int = scene.NUM_CAPSULE_SLOTS) -> TaskSet:
-    """Packs objects into the scene's slot template and stacks the goals."""
+                  num_boxes: int = scene.NUM_BOX_SLOTS, num_capsules: int = scene.NUM_CAPSULE_SLOTS,
+                  rest_quat=None, rest_prob=None) -> TaskSet:
+    """Packs objects into the scene's slot template and stacks the goals; `rest_quat` (G, R, 4) and
+    `rest_prob` (G, R) are the goals' reachable resting poses and their drop probabilities (TaskSet)."""
     goal_object = np.asarray(goal_object, np.int32).reshape(-1)
     if len(objects) == 0 or goal_object.size == 0:
         raise ValueError("the task set is empty: give at least one object and one goal")
@@ -169,6 +182,12 @@ def make_task_set(objects: list[ObjectGeometry], goal_object, goal_pos, goal_qua
     boxes = [slots(o.boxes, num_boxes, 3, o.name) for o in objects]
     caps = [slots(o.capsules, num_capsules, 2, o.name) for o in objects]
     f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
+    if rest_quat is None:
+        rest_quat = np.tile(np.array([1.0, 0, 0, 0]), (goal_object.size, 1, 1))
+        rest_prob = np.zeros((goal_object.size, 1))
+    rest_prob = np.asarray(rest_prob, np.float64)
+    total = rest_prob.sum(axis=1, keepdims=True)
+    rest_cdf = np.where(total > 0, np.cumsum(rest_prob, axis=1) / np.maximum(total, 1e-12), 0.0)
     return TaskSet(
         box_size=f32([b[0] for b in boxes]), box_pos=f32([b[1] for b in boxes]), box_quat=f32([b[2] for b in boxes]),
         capsule_size=f32([c[0] for c in caps]), capsule_pos=f32([c[1] for c in caps]),
@@ -178,15 +197,26 @@ def make_task_set(objects: list[ObjectGeometry], goal_object, goal_pos, goal_qua
         points=f32([o.points for o in objects]),
         goal_object=jnp.asarray(goal_object), goal_pos=f32(np.reshape(goal_pos, (-1, 3))),
         goal_quat=f32(np.reshape(goal_quat, (-1, 4))),
-        goal_joints=f32(np.reshape(goal_joints, (-1, NUM_FINGER_JOINTS))))
+        goal_joints=f32(np.reshape(goal_joints, (-1, NUM_FINGER_JOINTS))),
+        goal_rest_quat=f32(rest_quat), goal_rest_cdf=f32(rest_cdf))
 
 
-def tasks_from_dataset(data, goal_mask=None, extra_objects: list[ObjectGeometry] = ()) -> TaskSet:
+def tasks_from_dataset(data, goal_mask=None, extra_objects: list[ObjectGeometry] = (),
+                       rest_poses: bool = False) -> TaskSet:
     """A TaskSet from an assets.dataset.Dataset: all its objects and the goals where `goal_mask` holds
-    (default: all). `extra_objects` are appended after the data set's objects (with no goals)."""
+    (default: all). `extra_objects` are appended after the data set's objects (with no goals). With
+    `rest_poses`, the goals' reachable resting poses too (assets.reachability.reachable_rest_poses; what
+    EnvConfig.rest_start_prob draws from)."""
     goals = data.goals if goal_mask is None else data.select(goal_mask)
+    rest = {}
+    if rest_poses:
+        from assets import reachability  # noqa: PLC0415 (trimesh's stable poses, only when asked for)
+
+        ids = np.arange(data.num_goals) if goal_mask is None else np.flatnonzero(goal_mask)
+        rest_quat, rest_prob = reachability.reachable_rest_poses(data)
+        rest = {"rest_quat": rest_quat[ids], "rest_prob": rest_prob[ids]}
     return make_task_set(list(data.objects) + list(extra_objects), goals["object_id"], goals["obj_pos"],
-                         goals["obj_quat"], goals["finger_joints"])
+                         goals["obj_quat"], goals["finger_joints"], **rest)
 
 
 def digest(tree) -> str:
@@ -201,23 +231,27 @@ def digest(tree) -> str:
 
 
 class GoalPool(NamedTuple):
-    """The goals an env draws at reset: ids[:count]. `ids` is padded to the task set's size, so every goal
-    subset of one task set has the same shapes and compiled programs taking a pool are shared between them."""
+    """The goals an env draws at reset: ids[start:start + count]. `ids` is padded to the task set's size, so
+    every goal subset of one task set has the same shapes and compiled programs taking a pool are shared
+    between them; several pools can share one `ids` array, each with its own start (ppo_expert.py's stacked
+    experts)."""
 
-    ids: jax.Array  # (num_goals,) int32
+    ids: jax.Array  # (L,) int32
     count: jax.Array  # () int32
+    start: jax.Array  # () int32
 
 
 def make_goal_pool(goal_ids, num_goals: int) -> GoalPool:
     """A GoalPool of `goal_ids` (ids into a task set of `num_goals` goals)."""
     goal_ids = np.asarray(goal_ids, np.int32).reshape(-1)
     padded = np.resize(goal_ids, num_goals)  # the padding repeats ids and is never drawn
-    return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(len(goal_ids), jnp.int32))
+    return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(len(goal_ids), jnp.int32),
+                    start=jnp.zeros((), jnp.int32))
 
 
 def draw_goal(key: jax.Array, pool: GoalPool) -> jax.Array:
     """A goal id drawn uniformly from the pool."""
-    return pool.ids[jax.random.randint(key, (), 0, pool.count)]
+    return pool.ids[pool.start + jax.random.randint(key, (), 0, pool.count)]
 
 
 class Settings(NamedTuple):
@@ -228,10 +262,11 @@ class Settings(NamedTuple):
     thresholds: jax.Array  # (3,) position (m), orientation (rad), finger joints (rad)
     obs_noise: jax.Array  # (2,) std of the observed object position (m) and orientation (rad)
     reward: jax.Array  # () int32: the reward kind, an index into mutual_reward.KINDS
+    rest_start_prob: jax.Array  # () share of resets in a reachable resting pose (EnvConfig.rest_start_prob)
 
 
 SETTINGS_FIELDS = ("pos_threshold", "ori_threshold", "joint_threshold", "obs_noise_pos_cm", "obs_noise_rot_deg",
-                   "reward")  # the EnvConfig fields that make_settings turns into data
+                   "reward", "rest_start_prob")  # the EnvConfig fields that make_settings turns into data
 
 
 def select(pred: jax.Array, on_true, on_false):
@@ -276,7 +311,8 @@ def make_settings(config: EnvConfig) -> Settings:
                                            jnp.float32),
                     obs_noise=jnp.asarray([config.obs_noise_pos_cm / 100.0, np.deg2rad(config.obs_noise_rot_deg)],
                                           jnp.float32),
-                    reward=jnp.asarray(mutual_reward.KINDS.index(config.reward), jnp.int32))
+                    reward=jnp.asarray(mutual_reward.KINDS.index(config.reward), jnp.int32),
+                    rest_start_prob=jnp.asarray(config.rest_start_prob, jnp.float32))
 
 
 @struct.dataclass
@@ -584,6 +620,14 @@ class PregraspEnv:
         mass = jax.random.uniform(k_mass, (), minval=cfg.mass_range[0], maxval=cfg.mass_range[1])
         quat = jnp.where(jax.random.uniform(k_nom) < cfg.nominal_orientation_prob,
                          jnp.array([1.0, 0.0, 0.0, 0.0]), random_quat(k_rot))
+        # the start curriculum (ours): a reachable resting pose, by drop probability, at a random yaw; keys
+        # folded from k_rot, so that the paper's draw above is the same with or without it
+        k_use, k_pose, k_yaw = jax.random.split(jax.random.fold_in(k_rot, 1), 3)
+        cdf = self.tasks.goal_rest_cdf[goal]
+        pose = jnp.minimum(jnp.searchsorted(cdf, jax.random.uniform(k_pose)), cdf.shape[0] - 1)
+        yaw = jax.random.uniform(k_yaw, (), minval=-jnp.pi, maxval=jnp.pi)
+        rest = quat_mul(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]), self.tasks.goal_rest_quat[goal, pose])
+        quat = jnp.where((cdf[-1] > 0) & (jax.random.uniform(k_use) < settings.rest_start_prob), rest, quat)
         xy = jax.random.uniform(k_xy, (2,), minval=-1.0, maxval=1.0) * jnp.asarray(cfg.object_xy_range)
         z = self.table_top + self._lowest_point(obj, quat) + 0.002
         qpos = self._home_qpos.at[self._obj_qpos:self._obj_qpos + 7].set(jnp.concatenate([xy, z[None], quat]))

@@ -85,8 +85,10 @@ class Args:
     data: str = "default"
     """Data set: a preset name (tiny, default, paper; built if missing) or a data-set directory."""
     cluster: str = "all"
-    """Goal cluster(s) to train on: an id (3), a comma-separated list (1,4,7: one expert on their union) or
-    'all' (the single expert, SE). Ids refer to clusters.npz in the data set (python cluster_ae.py)."""
+    """Goal cluster(s) to train on: an id (3), a comma-separated list (1,4,7: one expert on their union),
+    'all' (the single expert, SE), or 'each' (one expert per cluster, all in one compiled program, each in its
+    own run directory; 'each:1,4,7' for those clusters). Ids refer to clusters.npz in the data set (python
+    cluster_ae.py). --num-envs is then each expert's."""
     goals: str = ""
     """Train on these goal ids only (comma-separated, e.g. 12 or 12,13), instead of --cluster: single-goal and
     single-object runs (results/RESULTS.md, finding 1). Their own test goals are none."""
@@ -100,6 +102,9 @@ class Args:
     obs: Literal["teacher", "student"] = "teacher"
     """What policy and critic see: the 228-D privileged teacher vector (the paper's 208 and the hand targets), or
     the 89-D student vector (the paper's 69 and the hand targets: PPO-OS)."""
+    stack_seeds: int = 1
+    """With --cluster each: train this many seeds of every cluster's expert (--seed, --seed + 1, ...) in the
+    same program."""
     init_from: str | None = None
     """Fine-tune from another expert: its run directory or checkpoints directory (params and observation
     normaliser are taken, optimizer and step count start afresh; MoEF fine-tunes from the single expert)."""
@@ -130,6 +135,12 @@ class Args:
     """Share of resets with the object upright, in training and evaluation (the authors' code: 0.2; 1 trains on
     upright starts only, where benchmarks/scripted_pregrasp.py shows which goals a policy can reach without
     reorienting the object)."""
+    rest_start_prob: float = 0.0
+    """Ours, a start curriculum (0: the paper's resets): this share of training resets drops the object in a
+    resting pose from which the goal is reachable on the table (assets/reachability.py), at a random yaw;
+    evaluation always uses the paper's resets."""
+    rest_start_updates: int = 0
+    """Anneal --rest-start-prob linearly to 0 over this many updates (0: keep it)."""
     stagger_starts: bool = True
     """Start each env's first episode at a random step of the time limit, so that the envs do not all time out
     together every episode_length steps (as Isaac Gym's legged_gym does; the paper does not say)."""
@@ -163,7 +174,10 @@ class Args:
     ent_coef: float = 0.0
     """Entropy bonus coefficient (the notes name none; the state-independent std is learnt freely)."""
     max_grad_norm: float = 1.0
-    """Gradients are clipped to this global norm."""
+    """Gradients are clipped to this global norm (of actor and critic together, as the authors' PPO)."""
+    clip_separately: bool = False
+    """Ours: clip the actor's and the critic's gradients to --max-grad-norm each, so that a large value error
+    does not shrink the actor's step (off: the authors' one joint norm; both scales are logged)."""
     clip_value_loss: bool = False
     """Clip the value update to +-clip_eps around the rollout's value. Off as in the authors' PPO
     (use_clipped_value_loss defaults to False there): returns here are unnormalised, O(100-1000), and a
@@ -454,7 +468,7 @@ def count_updates(args: Args) -> int:
     return max(1, -(-args.total_timesteps // (args.num_envs * args.num_steps)))
 
 
-def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
+def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | None = None) -> Trainer:
     """The PPO training functions for `env`, data parallel over `mesh` (default: every device).
 
     Args:
@@ -464,6 +478,11 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or ToyEnv below); `env.action_dim` if
         it has one, else env.ACTION_DIM.
       mesh: a 1-D mesh with axis "data".
+      num_experts: None: one expert, its train state and goal pool as they are. X: X experts trained side by
+        side in one program (`--cluster each`): every leaf of the train state gets a leading (X,) axis, `init`
+        takes (X,) keys and a pool whose count and start are (X,) over one shared ids array, args.num_envs is
+        each expert's, and env slot i of a device belongs to expert i // (args.num_envs / devices). Metrics
+        get an (X,) axis after the updates' one. One expert is the case X = 1 of the same code.
     """
     mesh = data_mesh() if mesh is None else mesh
     num_devices = mesh.size
@@ -471,37 +490,79 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         lower = max(num_devices, args.num_envs // num_devices * num_devices)
         raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {num_devices} devices; "
                          f"use a multiple of {num_devices} (e.g. {lower})")
-    envs_per_device = args.num_envs // num_devices
-    batch_per_device = envs_per_device * args.num_steps
+    X = 1 if num_experts is None else num_experts
+    n = args.num_envs // num_devices  # one expert's envs on one device
+    N = X * n  # all the envs of one device
+    batch_per_device = n * args.num_steps  # one expert's rollout on one device
     if batch_per_device % args.num_minibatches:
-        raise UsageError(f"each device's rollout of {batch_per_device} steps ({envs_per_device} envs x "
+        raise UsageError(f"each device's rollout of {batch_per_device} steps ({n} envs x "
                          f"{args.num_steps} steps) does not split into {args.num_minibatches} minibatches")
-    steps_per_update = args.num_envs * args.num_steps
+    steps_per_update = args.num_envs * args.num_steps  # one expert's, all devices
     num_updates = count_updates(args)
     action_dim = getattr(env, "action_dim", E.ACTION_DIM)
     obs_dim = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[args.obs].shape[-1]
     actor = Actor(action_dim, tuple(args.hidden_sizes), args.init_std)
     critic = Critic(tuple(args.hidden_sizes))
-    # Adam's step direction; the adaptive learning rate, kept in the train state, scales it
-    tx = optax.chain(optax.clip_by_global_norm(args.max_grad_norm), optax.scale_by_adam())
-
+    # Adam's step direction; the adaptive learning rate, kept in the train state, scales it. Gradients are
+    # clipped in minibatch_step (one global norm, or each network's with --clip-separately); the chain keeps
+    # a clip stage so that the optimizer state has the same structure either way
+    tx = optax.chain(optax.identity(), optax.scale_by_adam())
     settings = getattr(env, "settings", None)  # env.Settings: passed in as data, not baked into the programs
+    expert_of_env = np.arange(N) // n  # (N,) which expert each env slot of a device belongs to
+    pool_axes = E.GoalPool(ids=None, count=0, start=0)  # the per-env pools env_pools makes share the ids
 
-    def init_local(key, pool: E.GoalPool, settings) -> Runner:
-        k_actor, k_critic, k_env, k_train = jax.random.split(key, 4)
-        dummy = jnp.zeros(obs_dim)
-        params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
-        train = TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
-                           lr=jnp.asarray(args.learning_rate, jnp.float32), update=jnp.zeros((), jnp.int32),
-                           key=k_train)
-        env_keys = jax.random.split(jax.random.fold_in(k_env, jax.lax.axis_index(AXIS)), envs_per_device)
-        env_state = jax.vmap(lambda k: _reset(env, k, None, pool, settings))(env_keys)
+    def env_pools(pool: E.GoalPool) -> E.GoalPool:
+        """The stacked pool (count, start: (X,)) as one pool per env slot (count, start: (N,))."""
+        return E.GoalPool(ids=pool.ids, count=pool.count[expert_of_env], start=pool.start[expert_of_env])
+
+    def by_expert(x):  # (N, ...) -> (X, n, ...)
+        return x.reshape(X, n, *x.shape[1:])
+
+    def rest_start_prob(update):
+        """The start curriculum's share of reachable resting starts at this update (Args.rest_start_prob)."""
+        if args.rest_start_updates <= 0:
+            return jnp.asarray(args.rest_start_prob, jnp.float32)
+        return args.rest_start_prob * jnp.clip(1.0 - update / args.rest_start_updates, 0.0, 1.0)
+
+    def with_rest_start_prob(env_state, p):
+        info = env_state.info
+        if not isinstance(info.get("settings"), E.Settings):
+            return env_state
+        s = info["settings"]
+        return env_state.replace(info={**info, "settings": s._replace(
+            rest_start_prob=jnp.full_like(s.rest_start_prob, p))})
+
+    def init_local(keys, pool: E.GoalPool, settings) -> Runner:
+        """X experts' train states and their envs on this device; keys (X,)."""
+        device = jax.lax.axis_index(AXIS)
+
+        def init_expert(key):
+            k_actor, k_critic, k_env, k_train = jax.random.split(key, 4)
+            dummy = jnp.zeros(obs_dim)
+            params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
+            train = TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
+                               lr=jnp.asarray(args.learning_rate, jnp.float32), update=jnp.zeros((), jnp.int32),
+                               key=k_train)
+            env_keys = jax.random.split(jax.random.fold_in(k_env, device), n)
+            start = jax.random.randint(jax.random.fold_in(k_env, num_devices + device), (n,), 0,
+                                       env.config.episode_length)
+            return train, env_keys, start
+
+        train, env_keys, start = jax.vmap(init_expert)(keys)
+        env_state = jax.vmap(lambda k, p: _reset(env, k, None, p, settings), in_axes=(0, pool_axes))(
+            env_keys.reshape(N, *env_keys.shape[2:]), env_pools(pool))
         if args.stagger_starts:  # first episodes of random lengths: the envs' time-outs spread over the limit
-            k_start = jax.random.fold_in(k_env, num_devices + jax.lax.axis_index(AXIS))
-            start = jax.random.randint(k_start, (envs_per_device,), 0, env.config.episode_length)
-            env_state = env_state.replace(info={**env_state.info, "step": start.astype(jnp.int32)})
-        zeros = jnp.zeros(envs_per_device)
+            env_state = env_state.replace(info={**env_state.info, "step": start.reshape(N).astype(jnp.int32)})
+        zeros = jnp.zeros(N)
         return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool)
+
+    def clip_grads(grads):
+        """Gradients clipped to args.max_grad_norm: jointly (the authors' PPO) or each network alone."""
+        norms = {k: optax.global_norm(g) for k, g in grads.items()}
+        joint = jnp.sqrt(sum(v**2 for v in norms.values()))
+        scale = {k: jnp.minimum(1.0, args.max_grad_norm / jnp.maximum(v if args.clip_separately else joint, 1e-12))
+                 for k, v in norms.items()}
+        return {k: jax.tree.map(lambda g, s=scale[k]: g * s, grads[k]) for k in grads}, norms, scale
 
     def loss_fn(params, mb: Minibatch, old_log_std):
         mean, log_std = actor.apply(params["actor"], mb.obs)
@@ -513,57 +574,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         kl = jnp.mean(gaussian_kl(mb.mean, old_log_std, mean, log_std))
         return total, LossInfo(total, terms.policy, terms.value, entropy, terms.clip_frac, kl)
 
-    def update_local(runner: Runner, _) -> tuple[Runner, dict]:
-        """One PPO update on this device's envs; collectives over AXIS keep the train state replicated."""
-        train = runner.train
-        key, k_rollout, k_epochs = jax.random.split(train.key, 3)
-        # each device draws its own action noise and minibatches; the carried key stays the same everywhere
-        device = jax.lax.axis_index(AXIS)
-        k_rollout, k_epochs = jax.random.fold_in(k_rollout, device), jax.random.fold_in(k_epochs, device)
-
-        # COLLECT TRAJECTORIES
-        def env_step(carry, k):
-            env_state, episode = carry
-            goal = env_state.info["goal"]  # the goal of the episode this step acts in (a reset may draw another)
-            obs_raw = env_state.obs[args.obs]
-            obs = normalize(train.obs_norm, obs_raw)
-            mean, log_std = actor.apply(train.params["actor"], obs)
-            action = mean + jnp.exp(log_std) * jax.random.normal(k, mean.shape)
-            value = critic.apply(train.params["critic"], obs)
-            env_state = jax.vmap(env.step, in_axes=(0, 0, None))(env_state, action, runner.pool)
-            final_obs = normalize(train.obs_norm, env_state.info["final_obs"][args.obs])
-            bootstrap_value = critic.apply(train.params["critic"], final_obs)
-            done = env_state.done
-            ret, length = episode.ret + env_state.reward, episode.length + 1
-            # (envs, GOAL_SLOTS): which of the pool's first slots each env's goal is; all zero past its count
-            slot = ((goal[:, None] == runner.pool.ids[None, :GOAL_SLOTS])
-                    & (jnp.arange(min(GOAL_SLOTS, runner.pool.ids.shape[0])) < runner.pool.count))
-            ended = done[:, None] * slot
-            # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
-            kept = ended * (1 - env_state.metrics.get("nan_reset", jnp.zeros_like(done)))[:, None]
-            # summed over this device's envs here, so the rollout stacks (GOAL_SLOTS,) per step, not (envs, ..)
-            by_goal = {"goal/episodes": ended, "goal/successes": env_state.metrics["success"][:, None] * ended,
-                       "goal/kept": kept,
-                       **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_state.metrics[name][:, None], 0.0)
-                          for name in env_state.metrics if name.startswith("dist/")}}
-            log = {"done": done, "return": done * ret, "length": done * length,
-                   "success": done * env_state.metrics["success"],
-                   **{k: jnp.sum(x, 0) for k, x in by_goal.items()},
-                   **{f"env/{name}": x for name, x in env_state.metrics.items()}}
-            transition = Transition(obs=obs_raw, action=action, log_prob=gaussian_log_prob(action, mean, log_std),
-                                    value=value, reward=env_state.reward, done=done,
-                                    truncation=env_state.info["truncation"], bootstrap_value=bootstrap_value,
-                                    mean=mean)
-            episode = EpisodeStats(ret=ret * (1 - done), length=length * (1 - done))
-            return (env_state, episode), (transition, log)
-
-        (env_state, episode), (traj, log) = jax.lax.scan(
-            env_step, (runner.env_state, runner.episode), jax.random.split(k_rollout, args.num_steps))
-
-        # CALCULATE ADVANTAGE
-        last_value = critic.apply(train.params["critic"], normalize(train.obs_norm, env_state.obs[args.obs]))
-        advantage, target = compute_gae(traj.reward, traj.value, traj.done, traj.truncation, traj.bootstrap_value,
-                                        last_value, args.gamma, args.gae_lambda)
+    def learn(train: TrainState, traj: Transition, advantage, target, log: dict, k_epochs, key):
+        """One expert's PPO update from its rollout (T, n, ...) on this device; collectives over AXIS keep its
+        train state replicated."""
         adv_mean = jax.lax.pmean(jnp.mean(advantage), AXIS)
         adv_std = jnp.sqrt(jax.lax.pmean(jnp.mean((advantage - adv_mean) ** 2), AXIS))
         advantage = (advantage - adv_mean) / (adv_std + 1e-8)
@@ -571,7 +584,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
         # start at exactly 1 and the first minibatch's KL measures the policy change alone
         batch = Minibatch(obs=normalize(train.obs_norm, traj.obs), action=traj.action, log_prob=traj.log_prob,
                           value=traj.value, mean=traj.mean, advantage=advantage, target=target)
-        batch = jax.tree.map(lambda x: x.reshape(batch_per_device, *x.shape[2:]), batch)  # (T, N, ..) -> (T N, ..)
+        batch = jax.tree.map(lambda x: x.reshape(batch_per_device, *x.shape[2:]), batch)  # (T, n, ..) -> (T n, ..)
 
         # UPDATE NETWORK
         old_log_std = train.params["actor"]["params"]["log_std"]
@@ -580,21 +593,20 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
             grads, info = jax.grad(loss_fn, has_aux=True)(train.params, mb, old_log_std)
             grads, info = jax.lax.pmean((grads, info), AXIS)
             lr = adapt_learning_rate(train.lr, info.kl, args.target_kl)
+            # one global norm clips actor and critic together (as the authors' PPO): a large value error
+            # shrinks the actor's step too, so both norms and both scales are logged
+            grads, norms, scale = clip_grads(grads)
             updates, opt_state = tx.update(grads, train.opt_state)
             params = optax.apply_updates(train.params, jax.tree.map(lambda u: -lr * u, updates))
-            # one global norm clips actor and critic together (as the authors' PPO): a large value error
-            # shrinks the actor's step too, so both norms are logged
-            norms = (optax.global_norm(grads["actor"]), optax.global_norm(grads["critic"]))
-            return train.replace(params=params, opt_state=opt_state, lr=lr), (info, norms)
+            return train.replace(params=params, opt_state=opt_state, lr=lr), (info, norms, scale)
 
         def epoch(train: TrainState, k):
             perm = jax.random.permutation(k, batch_per_device)
             minibatches = jax.tree.map(lambda x: x[perm].reshape(args.num_minibatches, -1, *x.shape[1:]), batch)
             return jax.lax.scan(minibatch_step, train, minibatches)
 
-        train, (info, (actor_norm, critic_norm)) = jax.lax.scan(  # each (E, M)
+        train, (info, norms, scale) = jax.lax.scan(  # each (E, M)
             epoch, train, jax.random.split(k_epochs, args.num_epochs))
-        clip_scale = jnp.minimum(1.0, args.max_grad_norm / jnp.maximum(jnp.hypot(actor_norm, critic_norm), 1e-12))
 
         # UPDATE OBSERVATION NORMALISER (for the next rollout)
         obs_norm = update_normalizer(train.obs_norm, traj.obs.reshape(batch_per_device, -1), AXIS)
@@ -627,9 +639,84 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
                    "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
                    "loss/policy": jnp.mean(info.policy), "loss/value": jnp.mean(info.value),
                    "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
-                   "grad_norm/actor": jnp.mean(actor_norm), "grad_norm/critic": jnp.mean(critic_norm),
-                   "grad_clip_scale": jnp.mean(clip_scale),
+                   "grad_norm/actor": jnp.mean(norms["actor"]), "grad_norm/critic": jnp.mean(norms["critic"]),
+                   "grad_clip_scale": jnp.mean(scale["actor"]), "grad_clip_scale/critic": jnp.mean(scale["critic"]),
                    "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"]))}
+        return train, metrics
+
+    def update_local(runner: Runner, _) -> tuple[Runner, dict]:
+        """One PPO update of every expert on this device's envs."""
+        train = runner.train
+        device = jax.lax.axis_index(AXIS)
+
+        def expert_keys(k):  # each device draws its own action noise and minibatches; the carried key stays
+            key, k_rollout, k_epochs = jax.random.split(k, 3)  # the same everywhere
+            k_rollout, k_epochs = jax.random.fold_in(k_rollout, device), jax.random.fold_in(k_epochs, device)
+            return key, jax.random.split(k_rollout, args.num_steps), k_epochs
+
+        key, step_keys, k_epochs = jax.vmap(expert_keys)(train.key)  # step_keys (X, T, 2)
+        pools = env_pools(runner.pool)
+        pool = runner.pool  # which goals each expert's GOAL_SLOTS metric slots are: its pool's first ones
+        slots = min(GOAL_SLOTS, pool.ids.shape[0])
+        slot_idx = pool.start[:, None] + jnp.arange(slots)[None]
+        slot_ids = pool.ids[jnp.minimum(slot_idx, pool.ids.shape[0] - 1)]  # (X, S)
+        slot_ok = jnp.arange(slots)[None] < pool.count[:, None]
+        normalize_x, actor_x, critic_x = jax.vmap(normalize), jax.vmap(actor.apply), jax.vmap(critic.apply)
+        env_state = runner.env_state
+        p_rest = rest_start_prob(train.update[0])  # the experts update in lockstep
+        if args.rest_start_prob > 0:
+            env_state = with_rest_start_prob(env_state, p_rest)
+
+        # COLLECT TRAJECTORIES
+        def env_step(carry, k):  # k: (X, 2)
+            env_state, episode = carry
+            goal = by_expert(env_state.info["goal"])  # the goal of the episode this step acts in
+            obs_raw = by_expert(env_state.obs[args.obs])  # (X, n, D)
+            obs = normalize_x(train.obs_norm, obs_raw)
+            mean, log_std = actor_x(train.params["actor"], obs)  # (X, n, A), (X, A)
+            noise = jax.vmap(lambda kk: jax.random.normal(kk, (n, action_dim)))(k)
+            action = mean + jnp.exp(log_std)[:, None] * noise
+            value = critic_x(train.params["critic"], obs)
+            env_state = jax.vmap(env.step, in_axes=(0, 0, pool_axes))(env_state, action.reshape(N, -1), pools)
+            final_obs = normalize_x(train.obs_norm, by_expert(env_state.info["final_obs"][args.obs]))
+            bootstrap_value = critic_x(train.params["critic"], final_obs)
+            done, reward = by_expert(env_state.done), by_expert(env_state.reward)
+            env_metrics = {name: by_expert(x) for name, x in env_state.metrics.items()}
+            ret, length = by_expert(episode.ret) + reward, by_expert(episode.length) + 1
+            # (X, n, S): which of its expert's pool's first slots each env's goal is; all zero past the count
+            slot = (goal[..., None] == slot_ids[:, None, :]) & slot_ok[:, None, :]
+            ended = done[..., None] * slot
+            # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
+            kept = ended * (1 - env_metrics.get("nan_reset", jnp.zeros_like(done)))[..., None]
+            # summed over each expert's envs here, so the rollout stacks (X, S) per step, not (X, n, S)
+            by_goal = {"goal/episodes": ended, "goal/successes": env_metrics["success"][..., None] * ended,
+                       "goal/kept": kept,
+                       **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_metrics[name][..., None], 0.0)
+                          for name in env_metrics if name.startswith("dist/")}}
+            log = {"done": done, "return": done * ret, "length": done * length,
+                   "success": done * env_metrics["success"],
+                   **{k: jnp.sum(x, 1) for k, x in by_goal.items()},
+                   **{f"env/{name}": x for name, x in env_metrics.items()}}
+            transition = Transition(obs=obs_raw, action=action,
+                                    log_prob=gaussian_log_prob(action, mean, log_std[:, None]), value=value,
+                                    reward=reward, done=done, truncation=by_expert(env_state.info["truncation"]),
+                                    bootstrap_value=bootstrap_value, mean=mean)
+            episode = EpisodeStats(ret=(ret * (1 - done)).reshape(N), length=(length * (1 - done)).reshape(N))
+            return (env_state, episode), (transition, log)
+
+        (env_state, episode), (traj, log) = jax.lax.scan(
+            env_step, (env_state, runner.episode), jnp.swapaxes(step_keys, 0, 1))  # traj: (T, X, n, ...)
+
+        # CALCULATE ADVANTAGE
+        last_value = critic_x(train.params["critic"], normalize_x(train.obs_norm, by_expert(env_state.obs[args.obs])))
+        advantage, target = compute_gae(traj.reward, traj.value, traj.done, traj.truncation, traj.bootstrap_value,
+                                        last_value, args.gamma, args.gae_lambda)
+
+        # UPDATE each expert on its own envs' rollout
+        experts_first = lambda x: jnp.moveaxis(x, 1, 0)  # noqa: E731  (T, X, ...) -> (X, T, ...)
+        train, metrics = jax.vmap(learn)(train, jax.tree.map(experts_first, traj), experts_first(advantage),
+                                         experts_first(target), jax.tree.map(experts_first, log), k_epochs, key)
+        metrics["rest_start_prob"] = jnp.broadcast_to(p_rest if args.rest_start_prob > 0 else 0.0, (X,))
         return runner.replace(train=train, env_state=env_state, episode=episode), metrics
 
     # the train state is replicated; envs and episode statistics are split along their leading axis
@@ -638,14 +725,41 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
     def chunk_local(runner):
         return jax.lax.scan(update_local, runner, None, length=args.updates_per_call)
 
-    def train_local(key, pool, settings):
-        return jax.lax.scan(update_local, init_local(key, pool, settings), None, length=num_updates)
+    def train_local(keys, pool, settings):
+        return jax.lax.scan(update_local, init_local(keys, pool, settings), None, length=num_updates)
 
-    init = jax.jit(shard_map(init_local, mesh, (P(), P(), P()), spec))
-    train = jax.jit(shard_map(train_local, mesh, (P(), P(), P()), (spec, P())))
+    if num_experts is not None:  # the stacked form as it is
+        init_s, chunk_s, train_s = init_local, chunk_local, train_local
+    else:  # one expert: its train state and pool without the experts' axis, its metrics (K,) not (K, 1)
+        stack = lambda tree: jax.tree.map(lambda x: x[None], tree)  # noqa: E731
+        unstack = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
+
+        def stacked(runner: Runner) -> Runner:
+            return runner.replace(train=stack(runner.train), pool=runner.pool._replace(
+                count=runner.pool.count[None], start=runner.pool.start[None]))
+
+        def single(runner: Runner) -> Runner:
+            return runner.replace(train=unstack(runner.train), pool=runner.pool._replace(
+                count=runner.pool.count[0], start=runner.pool.start[0]))
+
+        def init_s(key, pool, settings):
+            return single(init_local(key[None], pool._replace(count=pool.count[None], start=pool.start[None]),
+                                     settings))
+
+        def chunk_s(runner):
+            runner, metrics = chunk_local(stacked(runner))
+            return single(runner), jax.tree.map(lambda x: x[:, 0], metrics)
+
+        def train_s(key, pool, settings):
+            runner, metrics = train_local(key[None], pool._replace(count=pool.count[None], start=pool.start[None]),
+                                          settings)
+            return single(runner), jax.tree.map(lambda x: x[:, 0], metrics)
+
+    init = jax.jit(shard_map(init_s, mesh, (P(), P(), P()), spec))
+    train = jax.jit(shard_map(train_s, mesh, (P(), P(), P()), (spec, P())))
     return Trainer(
         init=lambda key, pool=env.goal_pool, settings=settings: init(key, pool, settings),
-        update_chunk=jax.jit(shard_map(chunk_local, mesh, (spec,), (spec, P())), donate_argnums=0),
+        update_chunk=jax.jit(shard_map(chunk_s, mesh, (spec,), (spec, P())), donate_argnums=0),
         train=lambda key, pool=env.goal_pool, settings=settings: train(key, pool, settings),
         num_updates=num_updates, steps_per_update=steps_per_update, obs_dim=obs_dim, action_dim=action_dim)
 
@@ -658,7 +772,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None) -> Trainer:
 # run whose program key equals an earlier run's reuses that run's jitted functions, whose env differs from its own
 # only in what the programs take as data (the goal pool, env.Settings).
 
-HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
+HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed", "stack_seeds",
                          "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "progress", "distributed",
                          "eval_episodes", "total_timesteps"})
 # Args fields that change no program main runs (reward: env.Settings; total_timesteps only the length of the
@@ -698,7 +812,8 @@ class EvalCarry(NamedTuple):
 
 
 def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
-             share: bool = False, distances: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+             share: bool = False, distances: bool = False,
+             experts=None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
@@ -710,6 +825,10 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator. The policy
     and the env step are two programs, so that every policy evaluated on one env (teacher or student
     observations, any network) runs the same compiled env step.
+
+    With `experts` (one index per goal), `train` is a stacked train state (make_train's num_experts) and each
+    goal is run with its expert's policy: every policy acts on every env of the batch and each env takes its
+    own's action (an MLP costs little beside the physics).
 
     With `share`, the compiled programs are those of an earlier evaluation in this process with the same env
     (PregraspEnv.program_key) and batch (env.PregraspEnv envs only); the policy's also needs the same network.
@@ -726,6 +845,8 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     # always this many envs, whatever the number of slots, so every expert's evaluation is one compiled program
     batch = -(-(args.eval_envs or args.num_envs) // devices) * devices
     padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
+    which = np.resize(np.repeat(np.asarray(experts if experts is not None else np.zeros(len(goal_ids)), np.int32),
+                                args.eval_episodes), len(padded))  # each slot's expert
     actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std)
 
     def reset_local(keys, goals, settings) -> EvalCarry:
@@ -735,6 +856,10 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
 
     def policy_local(actor_params, obs_norm, obs):
         return actor.apply(actor_params, normalize(obs_norm, obs))[0]  # the Gaussian's mean
+
+    def policies_local(actor_params, obs_norm, obs, which):  # stacked experts: (X, B, A), each env its own's
+        every = jax.vmap(policy_local, in_axes=(0, 0, None))(actor_params, obs_norm, obs)
+        return jnp.take_along_axis(every, which[None, :, None], axis=0)[0]
 
     def step_local(carry: EvalCarry, action) -> EvalCarry:
         state = jax.vmap(env.step)(carry.state, action)
@@ -751,22 +876,27 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
                 jax.jit(shard_map(step_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)), donate_argnums=0))
 
     def build_policy():
-        return jax.jit(shard_map(policy_local, mesh, (P(), P(), P(AXIS)), P(AXIS)))
+        if experts is not None:
+            stacked = jax.jit(shard_map(policies_local, mesh, (P(), P(), P(AXIS), P(AXIS)), P(AXIS)))
+            return lambda params, norm, obs, which: stacked(params, norm, obs, which)
+        single = jax.jit(shard_map(policy_local, mesh, (P(), P(), P(AXIS)), P(AXIS)))
+        return lambda params, norm, obs, which: single(params, norm, obs)
 
     if share:
         # with the env's goal pool: the step closes over it (unused while resample_goal is off)
         where = (env.program_key(pool_as_data=False), batch, tuple(d.id for d in mesh.devices.flat))
         (reset, step), _ = shared(("evaluate/env",) + where, build_env)
-        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std) + where,
-                           build_policy)
+        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std,
+                            experts is not None) + where, build_policy)
     else:
         (reset, step), policy = build_env(), build_policy()
     keys = jax.random.split(key, len(padded))
     success, dist = [], []
     for i in range(0, len(padded), batch):
         carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), getattr(env, "settings", None))
+        expert = jnp.asarray(which[i:i + batch])
         for _ in range(env.config.episode_length):
-            carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs]))
+            carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs], expert))
         success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
         dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
     shape = (len(goal_ids), args.eval_episodes)
@@ -898,6 +1028,12 @@ def latest_checkpoint(path: pathlib.Path) -> tuple[int, dict] | None:
         return step, dict(mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
 
 
+def checkpoint_meta(args: Args, trainer: Trainer, update: int, env_steps: int) -> dict:
+    """A checkpoint's JSON part: the counts and what a restore checks."""
+    return {"update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
+            "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes), "cluster": args.cluster}
+
+
 def save_checkpoint(mgr: ocp.CheckpointManager, train: TrainState, meta: dict) -> None:
     """The train state, and a JSON part with the counts and what a restore checks, as step meta["update"]."""
     items = ocp.args.Composite(state=ocp.args.StandardSave(train), meta=ocp.args.JsonSave(meta))
@@ -960,6 +1096,53 @@ def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
                     v = float(metrics[name][i][k])
                     out[f"goal/{int(goal)}/{name[5:]}"] = v if n and math.isfinite(v) else None
     return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# COMPACT RECORDS: what continuing a run on another machine needs, small enough to keep in the repository
+
+
+RECORD_FILE = "record.npz"
+
+
+def save_record(out_dir: pathlib.Path, train: TrainState, meta: dict, data_digest: str) -> None:
+    """`record.npz` beside the checkpoints: the actor's and critic's parameters (float16: about 1.3 MB for the
+    default network), the observation normaliser, the learning rate and the counts, and the data set's digest.
+    A run directory holding it (and config.json) but no checkpoints continues from it; Adam's moments start
+    afresh. Written atomically, replaced at every checkpoint."""
+    leaves = jax.tree_util.tree_leaves_with_path(train.params)
+    arrays = {f"params{jax.tree_util.keystr(p)}": np.asarray(x, np.float16) for p, x in leaves}
+    arrays.update({"obs_mean": np.asarray(train.obs_norm.mean, np.float32),
+                   "obs_var": np.asarray(train.obs_norm.var, np.float32),
+                   "obs_count": np.asarray(train.obs_norm.count, np.float32), "lr": np.asarray(train.lr, np.float32),
+                   "meta": np.asarray(json.dumps({**meta, "data_digest": data_digest}))})
+    dataset.write_npz(out_dir / RECORD_FILE, arrays)
+
+
+def load_record(path: pathlib.Path, like: TrainState, data_digest: str) -> tuple[TrainState, dict]:
+    """The train state of a compact record (save_record), in `like`'s structure, with `like`'s optimizer
+    state (a fresh one), and the record's meta; refused if it was made on another data set."""
+    try:
+        with np.load(path) as f:
+            arrays = {k: f[k] for k in f.files}
+        meta = json.loads(str(arrays["meta"]))
+    except (OSError, ValueError, KeyError) as e:
+        raise UsageError(f"{path} is not a readable compact record ({e}); delete it, or copy it again") from None
+    if meta.get("data_digest") != data_digest:
+        raise UsageError(f"{path} was trained on another data set (digest {str(meta.get('data_digest'))[:12]}, this "
+                         f"one {data_digest[:12]}); pass the --data it was made with, or another --out-dir")
+    leaves = jax.tree_util.tree_leaves_with_path(like.params)
+    names = [f"params{jax.tree_util.keystr(p)}" for p, _ in leaves]
+    if any(k not in arrays or arrays[k].shape != x.shape for k, (_, x) in zip(names, leaves, strict=True)):
+        raise UsageError(f"{path} holds another network than this run's (--hidden-sizes, --obs); pass the "
+                         "arguments it was trained with")
+    params = jax.tree_util.tree_unflatten(jax.tree.structure(like.params),
+                                          [jnp.asarray(arrays[k], x.dtype) for k, (_, x) in zip(names, leaves)])
+    obs_norm = RunningMeanStd(jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_var"]),
+                              jnp.asarray(arrays["obs_count"]))
+    state = like.replace(params=params, obs_norm=obs_norm, lr=jnp.asarray(arrays["lr"]),
+                         update=jnp.asarray(meta["update"], jnp.int32))
+    return jax.device_put(state, jax.tree.map(lambda x: x.sharding, like)), meta
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -1088,11 +1271,250 @@ class ToyEnv:
 
 
 # ----------------------------------------------------------------------------------------------------------
+# EVERY CLUSTER'S EXPERT IN ONE PROGRAM (--cluster each)
+
+
+@dataclasses.dataclass(frozen=True)
+class StackedExpert:
+    args: Args  # the expert's own arguments: --cluster its id, --seed its seed (as a single-expert run's)
+    goals: GoalSelection
+    out_dir: pathlib.Path
+
+
+def stacked_experts(args: Args, data: dataset.Dataset, data_name: str) -> list[StackedExpert]:
+    """The experts of `--cluster each` (every cluster with training goals) or `each:1,4,7` (those), times
+    --stack-seeds seeds from --seed, each with the run directory a single-expert run of it would use (under
+    --out-dir, when given)."""
+    labels = read_clusters(data)
+    if labels is None:
+        raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first")
+    if args.goals or args.objects or args.init_from:
+        raise UsageError("--cluster each trains every cluster's expert on all its goals: leave out --goals, "
+                         "--objects and --init-from")
+    if args.stack_seeds < 1:
+        raise UsageError(f"--stack-seeds {args.stack_seeds}: pass 1 or more")
+    which = args.cluster[len("each"):]
+    split = data.goal_split()
+    if which == "":
+        clusters = [int(c) for c in np.unique(labels) if np.any((labels == c) & (split == "train"))]
+    elif which.startswith(":"):
+        try:
+            clusters = sorted({int(c) for c in which[1:].split(",")})
+        except ValueError:
+            raise UsageError(f"--cluster {args.cluster!r}: write each, or each: and comma-separated cluster ids "
+                             "(each:1,4,7)") from None
+    else:
+        raise UsageError(f"--cluster {args.cluster!r}: write each, or each: and comma-separated cluster ids "
+                         "(each:1,4,7)")
+    experts = []
+    for c in clusters:
+        for seed in range(args.seed, args.seed + args.stack_seeds):
+            one = dataclasses.replace(args, cluster=str(c), seed=seed, out_dir=None, stack_seeds=1)
+            goals = select_goals(data, one.cluster)  # refuses unknown clusters and clusters without training goals
+            out = default_out_dir(one, data_name)
+            out = pathlib.Path(args.out_dir) / out.name if args.out_dir else out
+            experts.append(StackedExpert(dataclasses.replace(one, out_dir=str(out)), goals, out))
+    return experts
+
+
+def stacked_pool(experts: list[StackedExpert], num_goals: int) -> E.GoalPool:
+    """One goal pool per expert over one shared ids array: expert x draws ids[start[x]:start[x] + count[x]]."""
+    ids = np.concatenate([e.goals.train for e in experts]).astype(np.int32)
+    counts = np.array([len(e.goals.train) for e in experts], np.int32)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
+    padded = np.resize(ids, -(-len(ids) // num_goals) * num_goals)  # a multiple of the task set's size
+    return E.GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
+
+
+def main_each(args: Args) -> list[dict] | None:
+    """Trains (or resumes) one expert per cluster side by side in one compiled program (make_train's
+    num_experts), each written to its own run directory as a single-expert run writes it; evaluates them."""
+    mesh = data_mesh()
+    if args.updates_per_call > 1 and mesh.devices.flat[0].platform == "cpu":
+        args = dataclasses.replace(args, updates_per_call=1)  # as main: XLA:CPU miscompiles longer chunks
+    if args.num_envs % mesh.size:
+        raise UsageError(f"--num-envs {args.num_envs} (each expert's) does not split evenly over {mesh.size} "
+                         f"devices; use a multiple of {mesh.size}")
+    data, data_name = load_data(args.data)
+    experts = stacked_experts(args, data, data_name)
+    X = len(experts)
+    tasks, config = training_tasks(args, data, envs=X * args.num_envs // mesh.size)
+    train_goals = np.unique(np.concatenate([e.goals.train for e in experts]))
+    env = E.PregraspEnv(tasks, config, goal_ids=train_goals)
+    key = ("train-each", X, program_key(args, env, mesh))
+    trainer, _ = shared(key, lambda: make_train(args, env, mesh, num_experts=X))
+    num_updates = count_updates(args)
+    digest = dataset.content_digest(data)
+
+    # RESUME: every expert from its checkpoint or compact record, all at the same update, or none
+    found = []
+    for e in experts:
+        ckpt = latest_checkpoint(e.out_dir / "checkpoints")
+        if ckpt is not None:
+            check_compatible(ckpt[1], e.out_dir / "checkpoints", trainer, e.args)
+        if ckpt is not None or (e.out_dir / RECORD_FILE).exists():
+            check_same_run(e.out_dir / "config.json", e.args)
+        found.append(ckpt)
+    like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
+    starts = []
+    for e, ckpt in zip(experts, found, strict=True):
+        if ckpt is not None:
+            starts.append(("checkpoint", int(ckpt[1]["update"]), int(ckpt[1]["env_steps"])))
+        elif (e.out_dir / RECORD_FILE).exists():
+            meta = load_record(e.out_dir / RECORD_FILE, like, digest)[1]
+            starts.append(("record", int(meta["update"]), int(meta["env_steps"])))
+        else:
+            starts.append(("new", 0, 0))
+    if len({s[1:] for s in starts}) > 1:
+        at = ", ".join(f"{e.out_dir.name} at update {s[1]}" for e, s in zip(experts, starts, strict=True))
+        raise UsageError(f"the experts of one --cluster each run train in lockstep, but {at}; continue them one "
+                         "by one (--cluster ID) to the same update, or delete the odd ones")
+    update, env_steps = starts[0][1], starts[0][2]
+
+    for e in experts:
+        e.out_dir.mkdir(parents=True, exist_ok=True)
+        dataset.write_json(e.out_dir / "config.json", {
+            "args": dataclasses.asdict(e.args), "data_root": str(data.root.resolve()), "data_digest": digest,
+            "train_goals": e.goals.train.tolist(), "test_goals": e.goals.test.tolist(),
+            "objects": [data.objects[o].name for o in e.goals.objects], "devices": [str(d) for d in jax.devices()],
+            "steps_per_update": trainer.steps_per_update,
+            "stacked": {"experts": [x.out_dir.name for x in experts], "command_cluster": args.cluster}})
+        dataset.trim_jsonl(e.out_dir / "metrics.jsonl", "update", update)
+    print(f"{X} experts in one program ({', '.join(f'c{e.args.cluster}/s{e.args.seed}' for e in experts)}), "
+          f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
+
+    keys = jnp.stack([jax.random.PRNGKey(e.args.seed) for e in experts])
+    # each expert's key from its own seed, folded with its cluster so that two clusters do not share draws
+    keys = jax.vmap(jax.random.fold_in)(keys, jnp.asarray([int(e.args.cluster) for e in experts]))
+    settings = env.settings
+    runner = trainer.init(keys, stacked_pool(experts, tasks.num_goals), settings)
+    if update > 0:
+        states = []
+        for e, ckpt in zip(experts, found, strict=True):
+            one = jax.tree.map(lambda x: x[0], runner.train)
+            if ckpt is not None:
+                states.append(restore_checkpoint(e.out_dir / "checkpoints", ckpt[0], one))
+            else:
+                states.append(load_record(e.out_dir / RECORD_FILE, one, digest)[0])
+        runner = runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states))
+        print(f"resuming {X} experts from update {update} ({', '.join(sorted({s[0] for s in starts}))})")
+
+    managers = [ocp.CheckpointManager((e.out_dir / "checkpoints").resolve(),
+                                      options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
+                for e in experts]
+    num_chunks = -(-(num_updates - update) // args.updates_per_call)
+    t_start = time.time()
+    if num_chunks > 0:
+        t0 = time.time()
+        chunk, reused = shared(("chunk",) + key, lambda: trainer.update_chunk.lower(runner).compile())
+        print("the update chunk is an earlier run's" if reused else f"compiled the update chunk in {time.time() - t0:.0f} s")
+        writers = [SummaryWriter(str(e.out_dir)) for e in experts]
+        total_per_update = X * trainer.steps_per_update
+        bar = tqdm(total=num_updates * total_per_update, initial=X * env_steps, unit="step", unit_scale=True,
+                   dynamic_ncols=True, disable=not args.progress)
+        for _ in range(num_chunks):
+            t0 = time.time()
+            runner, metrics = chunk(runner)
+            metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)  # (K, X, ...)
+            sps = args.updates_per_call * total_per_update / (time.time() - t0)
+            rates = []
+            for x, e in enumerate(experts):
+                mine = jax.tree.map(lambda v, x=x: v[:, x], metrics)
+                steps = env_steps
+                rows = []
+                for i in range(args.updates_per_call):
+                    steps += trainer.steps_per_update
+                    rows.append({"global_step": steps, **scalars(mine, i, e.goals.train), "sps": sps})
+                with open(e.out_dir / "metrics.jsonl", "a") as f:
+                    f.write("".join(json.dumps(row) + "\n" for row in rows))
+                for row in rows:
+                    for name, v in row.items():
+                        if v is not None and name not in ("global_step", "update"):
+                            writers[x].add_scalar(name, v, row["global_step"])
+                episodes = float(np.sum(mine["episodes"]))
+                rates.append(float(np.nansum(mine["success_rate"] * mine["episodes"])) / max(episodes, 1.0))
+            env_steps += args.updates_per_call * trainer.steps_per_update
+            previous, update = update, int(metrics["update"][-1, 0])
+            bar.update(args.updates_per_call * total_per_update)
+            bar.set_postfix(sps=f"{sps:.3g}", success=f"{np.mean(rates):.3f}",
+                            learning=f"{sum(r > 0 for r in rates)}/{X}")
+            out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
+            if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
+                    or out_of_time):
+                for x, e in enumerate(experts):
+                    one = jax.tree.map(lambda v, x=x: v[x], runner.train)
+                    meta = checkpoint_meta(e.args, trainer, update, env_steps)
+                    save_checkpoint(managers[x], one, meta)
+                    save_record(e.out_dir, one, meta, digest)
+            if out_of_time:
+                break
+        bar.close()
+        for w in writers:
+            w.close()
+    for m in managers:
+        m.wait_until_finished()
+        m.close()
+
+    if update < num_updates:
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue")
+        return None
+    if args.eval_episodes <= 0:
+        return None
+    # EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets
+    eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
+                             mj_model=env.mj_model)
+    goal_ids = np.concatenate([np.concatenate([e.goals.train, e.goals.test]) for e in experts])
+    owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
+    t0 = time.time()
+    eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or X * args.num_envs)
+    success, dist = evaluate(eval_args, eval_env, runner.train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
+                             share=True, distances=True, experts=owner)
+    reports = []
+    for x, e in enumerate(experts):
+        mine = owner == x
+        s, d, n = success[mine], dist[mine], len(e.goals.train)
+        report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
+                  "train": eval_report(data, e.goals.train, s[:n], d[:n]),
+                  "test": eval_report(data, e.goals.test, s[n:], d[n:]) if len(e.goals.test) else None}
+        dataset.write_json(e.out_dir / "eval.json", report)
+        reports.append(report)
+        print(f"c{e.args.cluster} s{e.args.seed}: {report['train']['success']:.3f} on {n} training goals"
+              + (f", {report['test']['success']:.3f} on {len(e.goals.test)} test goals" if report["test"] else ""))
+    train_n = sum(r["train"]["num_goals"] for r in reports)
+    mixture = sum(r["train"]["success"] * r["train"]["num_goals"] for r in reports) / train_n
+    print(f"evaluated in {time.time() - t0:.0f} s; goal-weighted over the experts: {mixture:.3f} on training goals")
+    return reports
+
+
+# ----------------------------------------------------------------------------------------------------------
 # MAIN
+
+
+def check_args(args: Args) -> None:
+    """The flags main refuses before anything loads."""
+    check_nominal_prob(args.nominal_orientation_prob)
+    if not 0.0 <= args.rest_start_prob <= 1.0:
+        raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
+    if args.rest_start_updates < 0:
+        raise UsageError(f"--rest-start-updates {args.rest_start_updates} is negative; pass 0 (no annealing) or more")
+
+
+def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[E.TaskSet, E.EnvConfig]:
+    """The task set (with the goals' reachable resting poses when the start curriculum is on) and env config
+    of a training run; evaluation takes the config with rest_start_prob 0, the paper's resets."""
+    tasks = E.tasks_from_dataset(data, rest_poses=args.rest_start_prob > 0)
+    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
+                         nominal_orientation_prob=args.nominal_orientation_prob,
+                         warp_envs=max(envs or args.num_envs, args.eval_envs),
+                         rest_start_prob=args.rest_start_prob)
+    return tasks, config
 
 
 def main(args: Args) -> dict | None:
     """Trains (or resumes) one expert and evaluates it; returns the eval report (None without evaluation)."""
+    check_args(args)
+    if args.cluster.startswith("each"):
+        return main_each(args)
     if args.distributed:
         jax.distributed.initialize()
     mesh = data_mesh()
@@ -1110,10 +1532,7 @@ def main(args: Args) -> dict | None:
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
     ckpt_dir = out_dir / "checkpoints"
     logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
-    tasks = E.tasks_from_dataset(data)
-    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
-                         nominal_orientation_prob=check_nominal_prob(args.nominal_orientation_prob),
-                         warp_envs=max(args.num_envs, args.eval_envs))
+    tasks, config = training_tasks(args, data)
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     programs = program_key(args, env, mesh)
     trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
@@ -1132,12 +1551,17 @@ def main(args: Args) -> dict | None:
         if finetune is None:
             raise UsageError(f"--init-from {args.init_from}: no checkpoint there; give an expert's run directory")
         check_compatible(finetune[1], path, trainer, args)
+    record = out_dir / RECORD_FILE if resume is None and (out_dir / RECORD_FILE).exists() else None
+    if record is not None:  # a compact record brought from another machine (save_record)
+        check_same_run(out_dir / "config.json", args)
+        finetune = None
+    digest = dataset.content_digest(data)
 
     if logs:
         out_dir.mkdir(parents=True, exist_ok=True)
         dataset.write_json(out_dir / "config.json", {
             "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()),
-            "data_digest": dataset.content_digest(data),
+            "data_digest": digest,
             "train_goals": goals.train.tolist(), "test_goals": goals.test.tolist(),
             "objects": [data.objects[o].name for o in goals.objects], "devices": [str(d) for d in jax.devices()],
             "steps_per_update": trainer.steps_per_update})
@@ -1150,6 +1574,11 @@ def main(args: Args) -> dict | None:
         runner = runner.replace(train=restore_checkpoint(ckpt_dir, resume[0], runner.train))
         update, env_steps = int(resume[1]["update"]), int(resume[1]["env_steps"])
         print(f"resuming from update {update} ({env_steps} env steps)")
+    elif record is not None:  # the record's parameters, normaliser, learning rate and counts; Adam anew
+        train, meta = load_record(record, runner.train, digest)
+        runner = runner.replace(train=train)
+        update, env_steps = int(meta["update"]), int(meta["env_steps"])
+        print(f"continuing from the compact record {record} (update {update}, {env_steps} env steps)")
     elif finetune is not None:  # what the other expert learnt; optimizer, learning rate and counts anew
         other = restore_checkpoint(path, finetune[0], runner.train)
         runner = runner.replace(train=runner.train.replace(params=other.params, obs_norm=other.obs_norm))
@@ -1196,10 +1625,10 @@ def main(args: Args) -> dict | None:
             out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
             if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
                     or out_of_time):
-                save_checkpoint(mgr, runner.train, {
-                    "update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
-                    "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes),
-                    "cluster": args.cluster})
+                meta = checkpoint_meta(args, trainer, update, env_steps)
+                save_checkpoint(mgr, runner.train, meta)
+                if logs:
+                    save_record(out_dir, runner.train, meta, digest)
             if out_of_time:
                 break
         bar.close()
@@ -1214,7 +1643,8 @@ def main(args: Args) -> dict | None:
         return None
     if args.eval_episodes <= 0:
         return None
-    eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False), mj_model=env.mj_model)
+    eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
+                             mj_model=env.mj_model)
     t0 = time.time()
     success, dist = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
                              jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True)

@@ -114,6 +114,32 @@ def dataset_reach(data: dataset.Dataset) -> list[GoalReach]:
     return out
 
 
+MAX_REST_POSES = 8  # the most reachable resting poses per goal that env.TaskSet keeps (the likeliest)
+
+
+def reachable_rest_poses(data: dataset.Dataset, max_poses: int = MAX_REST_POSES) -> tuple[np.ndarray, np.ndarray]:
+    """Each goal's resting poses from which it is reachable at rest (clearance >= -TOLERANCE), for the env's
+    start curriculum (env.EnvConfig.rest_start_prob): (G, R, 4) orientations as w, x, y, z quaternions (object
+    frame -> world, before any yaw) and (G, R) their drop probabilities, the likeliest `max_poses` per goal; a
+    goal with fewer poses has zero-probability rows (identity), one with none only those."""
+    poses: dict[int, RestingPoses] = {}
+    quat = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (data.num_goals, max_poses, 1))
+    prob = np.zeros((data.num_goals, max_poses))
+    for i in range(data.num_goals):
+        o = int(data.goals["object_id"][i])
+        if o not in poses:
+            poses[o] = resting_poses(data.objects[o].points)
+        hand = hand_in_object_frame(data.goals["hand_points"][i], data.goals["obj_pos"][i], data.goals["obj_quat"][i])
+        ok = np.flatnonzero(clearances(np.asarray(data.objects[o].points, np.float64), hand, poses[o].rotations)
+                            >= -TOLERANCE)
+        ok = ok[np.argsort(-poses[o].probability[ok], kind="stable")][:max_poses]
+        if len(ok):
+            x, y, z, w = Rotation.from_matrix(poses[o].rotations[ok]).as_quat().T
+            quat[i, :len(ok)] = np.stack([w, x, y, z], -1)
+            prob[i, :len(ok)] = poses[o].probability[ok]
+    return quat, prob
+
+
 def report(data: dataset.Dataset, reach: list[GoalReach]) -> dict:
     """Summary (overall, per split and per category) and per-goal rows, JSON-ready."""
     split = data.goal_split()
