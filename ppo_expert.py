@@ -1014,6 +1014,7 @@ def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
     name += "-ft" if args.init_from else ""
     name += f"-nom{args.nominal_orientation_prob:g}" if args.nominal_orientation_prob != Args.nominal_orientation_prob \
         else ""
+    name += f"-rest{args.rest_start_prob:g}" if args.rest_start_prob else ""
     return pathlib.Path("runs") / "experts" / name
 
 
@@ -1441,6 +1442,10 @@ def main_each(args: Args) -> list[dict] | None:
             out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
             if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
                     or out_of_time):
+                if not args.progress:
+                    print(f"update {update}: {X * env_steps} env steps, {sps:.3g}/s, {time.time() - t_start:.0f} s; "
+                          f"training success {np.mean(rates):.3f} (mean over the experts), "
+                          f"{sum(r > 0 for r in rates)} of {X} experts succeed", flush=True)
                 for x, e in enumerate(experts):
                     one = jax.tree.map(lambda v, x=x: v[x], runner.train)
                     meta = checkpoint_meta(e.args, trainer, update, env_steps)

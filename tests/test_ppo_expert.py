@@ -420,3 +420,116 @@ def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
     assert run.returncode == 1
     assert "Traceback" not in run.stderr
     assert run.stderr.strip().splitlines()[-1].startswith("ppo_expert.py: cluster 5 does not exist")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# several experts in one program (--cluster each), compact records, the start curriculum
+
+
+def test_stacked_experts_learn_their_own_goals():
+    """make_train(num_experts=2) on the toy env: each expert's envs draw only its pool's goals (one shared ids
+    array, its own start and count), metrics get an experts axis, both experts learn; one expert of the
+    stacked form is the single-expert trainer (same key, same pool: the same metrics)."""
+    env = PE.ToyEnv()
+    pool = E.GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
+                      start=jnp.asarray([0, 2], jnp.int32))
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    runner, metrics = PE.make_train(TOY, env, num_experts=2).train(keys, pool)
+    assert metrics["success_rate"].shape == (40, 2) and metrics["goal/episodes"].shape == (40, 2, 4)
+    goals = np.asarray(runner.env_state.info["goal"]).reshape(2, -1)
+    assert set(goals[0].tolist()) <= {0, 1} and set(goals[1].tolist()) <= {2, 3}
+    episodes = np.asarray(metrics["goal/episodes"]).sum(0)  # each expert's slots are its own pool's goals
+    assert np.all(episodes[:, :2] > 0) and np.all(episodes[:, 2:] == 0)
+    assert np.all(np.asarray(metrics["success_rate"])[-5:] > 0.8)
+    assert runner.train.params["actor"]["params"]["log_std"].shape == (2, 2)
+    # one expert, stacked vs single
+    one = E.GoalPool(ids=pool.ids, count=pool.count[:1], start=pool.start[:1])
+    _, stacked = PE.make_train(TOY, env, num_experts=1).train(keys[:1], one)
+    _, single = PE.make_train(TOY, env).train(keys[0], E.make_goal_pool([0, 1], 4))
+    np.testing.assert_allclose(np.asarray(stacked["loss/total"])[:, 0], np.asarray(single["loss/total"]), rtol=1e-5)
+    # the stacked evaluation: each goal with its own expert's policy
+    eval_env = PE.ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
+    rates = PE.evaluate(TOY, eval_env, runner.train, np.arange(4), jax.random.PRNGKey(1), experts=[0, 0, 1, 1])
+    wrong = PE.evaluate(TOY, eval_env, runner.train, np.arange(4), jax.random.PRNGKey(1), experts=[1, 1, 0, 0])
+    assert rates.mean() >= 0.8 and wrong.mean() < rates.mean()
+
+
+def test_clip_separately_clips_each_network_alone():
+    args = dataclasses.replace(TOY, total_timesteps=64 * 8 * 3, max_grad_norm=1e-3)
+    _, joint = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    _, apart = PE.make_train(dataclasses.replace(args, clip_separately=True), PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(np.asarray(joint["grad_clip_scale"]), np.asarray(joint["grad_clip_scale/critic"]))
+    # alone, the actor's (smaller) gradient is scaled less than by the joint norm
+    assert np.all(np.asarray(apart["grad_clip_scale"])[:1] > np.asarray(joint["grad_clip_scale"])[:1])
+
+
+def test_rest_starts_drop_the_object_in_a_reachable_resting_pose(clustered_data):
+    """With rest_start_prob 1 every reset of a goal with reachable resting poses starts in one of them at a
+    random yaw (the object's world-up axis, seen in its own frame, is a pose's); with 0, the paper's draw."""
+    from assets import reachability
+
+    data = dataset.load(clustered_data)
+    quat, prob = reachability.reachable_rest_poses(data)
+    goal = int(np.flatnonzero(prob.sum(1) > 0)[0])
+    tasks = E.tasks_from_dataset(data, rest_poses=True)
+    env = E.PregraspEnv(tasks, E.EnvConfig(episode_length=8, rest_start_prob=1.0))
+    reset = jax.jit(jax.vmap(lambda k, s: env.reset(k, jnp.int32(goal), None, s), in_axes=(0, None)))
+    keys = jax.random.split(jax.random.PRNGKey(0), 64)
+    up = lambda q: np.asarray(jax.vmap(lambda q: E.quat_to_mat(q).T @ jnp.array([0.0, 0, 1]))(q))  # noqa: E731
+    obj = slice(env._obj_qpos + 3, env._obj_qpos + 7)
+    seen = up(reset(keys, env.settings).data.qpos[:, obj])
+    allowed = up(jnp.asarray(quat[goal][prob[goal] > 0]))
+    assert np.all(np.min(np.linalg.norm(seen[:, None] - allowed[None], axis=-1), axis=1) < 1e-4)
+    paper = up(reset(keys, env.settings._replace(rest_start_prob=jnp.float32(0.0))).data.qpos[:, obj])
+    assert np.mean(np.min(np.linalg.norm(paper[:, None] - allowed[None], axis=-1), axis=1) < 1e-4) < 0.5
+
+
+def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys):
+    """--cluster each on the tiny data set: clusters 0 and 2 (1 has no goals) train side by side with the start
+    curriculum, each into its own run directory as a single-expert run writes it; a single-expert run resumes
+    from one of those checkpoints; a run directory with only config.json and record.npz continues from the
+    compact record; a record of another data set and unknown clusters get one sentence."""
+    out = tmp_path / "each"
+    args = _tiny_args(clustered_data, out, cluster="each", total_timesteps=64, eval_episodes=2, eval_envs=4,
+                      rest_start_prob=0.5, rest_start_updates=2)
+    reports = PE.main(args)
+    runs = sorted(p.name for p in out.iterdir())
+    assert runs == ["tiny-c0-mutual-teacher-s0-rest0.5", "tiny-c2-mutual-teacher-s0-rest0.5"]
+    data = dataset.load(clustered_data)
+    for run, report, cluster in zip(runs, reports, ("0", "2"), strict=True):
+        config = json.loads((out / run / "config.json").read_text())
+        assert config["args"]["cluster"] == cluster
+        assert config["train_goals"] == PE.select_goals(data, cluster).train.tolist()
+        rows = [json.loads(ln) for ln in (out / run / "metrics.jsonl").read_text().splitlines()]
+        assert [(r["update"], r["global_step"], r["rest_start_prob"]) for r in rows] == [(1, 32, 0.5), (2, 64, 0.25)]
+        assert all(sum(r[f"goal/{g}/episodes"] for g in config["train_goals"]) == r["episodes"] for r in rows)
+        assert json.loads((out / run / "eval.json").read_text()) == json.loads(json.dumps(report))
+        assert [g["goal"] for g in report["train"]["per_goal"]] == config["train_goals"]
+        assert (out / run / PE.RECORD_FILE).stat().st_size < 3e6
+
+    # a single-expert run of cluster 2 resumes from the stacked run's checkpoint
+    capsys.readouterr()
+    one = dataclasses.replace(args, cluster="2", out_dir=str(out / runs[1]), total_timesteps=96, eval_episodes=0)
+    PE.main(one)
+    assert "resuming from update 2 (64 env steps)" in capsys.readouterr().out
+
+    # continuing from the compact record alone (another machine): counts and parameters carried on
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for name in ("config.json", PE.RECORD_FILE):
+        shutil.copy(out / runs[0] / name, moved / name)
+    PE.main(dataclasses.replace(one, cluster="0", out_dir=str(moved)))
+    assert "continuing from the compact record" in capsys.readouterr().out
+    rows = [json.loads(ln) for ln in (moved / "metrics.jsonl").read_text().splitlines()]
+    assert [r["update"] for r in rows] == [3]
+    with np.load(out / runs[0] / PE.RECORD_FILE) as before, np.load(moved / PE.RECORD_FILE) as after:
+        name = next(k for k in before.files if k.startswith("params") and "kernel" in k)
+        assert before[name].dtype == np.float16 and before[name].shape == after[name].shape
+        assert 0 < np.linalg.norm(after[name] - before[name]) < 0.5 * np.linalg.norm(before[name])
+    like = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32))
+    with pytest.raises(PE.UsageError, match="was trained on another data set"):
+        PE.load_record(moved / PE.RECORD_FILE, like, "0" * 40)
+    with pytest.raises(PE.UsageError, match="cluster 7 does not exist"):
+        PE.main(dataclasses.replace(args, cluster="each:0,7"))
+    with pytest.raises(PE.UsageError, match="write each, or each: and comma-separated cluster ids"):
+        PE.main(dataclasses.replace(args, cluster="eachx"))
