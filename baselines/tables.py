@@ -173,6 +173,11 @@ class Args:
     """List the runs the tables need and whether each is finished; run nothing, write nothing."""
     report_only: bool = False
     """Run nothing: write the tables from the finished runs, '-' where a run is missing."""
+    stack_experts: bool = False
+    """Train the unfinished experts of one table row that differ only in their cluster (Ours' cluster experts,
+    Ours (sub)) side by side in one program (ppo_expert.py --cluster each:IDS) instead of one after another;
+    each still gets its own run directory. Off by default: the stacked program is one more compile (minutes
+    on a CPU), and on a GPU it pays once the row has several experts."""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -227,6 +232,23 @@ def is_finished(run: Run) -> bool:
     if any(not report.get(s) for s in getattr(run.args, "eval_splits", ("train",))):
         return False
     return report_progress(run.kind, report) >= planned_progress(run.kind, run.args)
+
+
+def stackable_groups(runs: list[Run], data_name: str) -> list[list[Run]]:
+    """The unfinished PPO runs that one `--cluster each:IDS` program can train together: two or more that differ
+    only in their (single) cluster, none fine-tuned, each in the run directory the stacked run gives it (its
+    default name under one parent), and all at the same checkpoint (none, or the same update)."""
+    groups: dict[tuple, list[Run]] = {}
+    for r in runs:
+        a = r.args
+        if r.kind != "ppo" or a.init_from or a.goals or a.objects or not a.cluster.isdigit() or is_finished(r):
+            continue
+        if r.out_dir.name != PE.default_out_dir(a, data_name).name:
+            continue
+        found = PE.latest_checkpoint(r.out_dir / "checkpoints")
+        rest = json.dumps(_json({**dataclasses.asdict(a), "cluster": None}), sort_keys=True)
+        groups.setdefault((rest, str(r.out_dir.parent), found and found[0]), []).append(r)
+    return [g for g in groups.values() if len(g) > 1]
 
 
 def report_progress(kind: str, report: dict) -> int:
@@ -379,6 +401,10 @@ class Harness:
 
     def ensure(self, runs: list[Run]) -> bool:
         """Ensures every run (listing each once per harness, even after a missing one); True if all finished."""
+        if self.execute and self.args.stack_experts:
+            fresh = [r for r in runs if not self.seen.get((str(r.out_dir), r.eval_file))]
+            for group in stackable_groups(fresh, self.plan.data_name):
+                self.ensure_stacked(group)
         for r in runs:
             key = (str(r.out_dir), r.eval_file)
             if not self.seen.get(key):
@@ -389,6 +415,18 @@ class Harness:
                     self.ran.append({"run": str(r.out_dir), "eval_file": r.eval_file, "kind": r.kind,
                                      "seconds": round(time.monotonic() - start, 1)})
         return all(self.seen[(str(r.out_dir), r.eval_file)] for r in runs)
+
+    def ensure_stacked(self, group: list[Run]) -> None:
+        """Trains a stackable_groups group in one program (ppo_expert.py --cluster each:IDS); the loop in ensure
+        then finds its runs finished."""
+        ids = ",".join(r.args.cluster for r in group)
+        print(f"  running   {len(group)} experts in one program (clusters {ids})", flush=True)
+        start = time.monotonic()
+        for r in group:  # stale reports first, as ensure does
+            (r.out_dir / r.eval_file).unlink(missing_ok=True)
+        MAINS["ppo"](dataclasses.replace(group[0].args, cluster=f"each:{ids}", out_dir=str(group[0].out_dir.parent)))
+        self.ran.append({"run": [str(r.out_dir) for r in group], "eval_file": "eval.json", "kind": "ppo-stacked",
+                         "seconds": round(time.monotonic() - start, 1)})
 
     def labels(self) -> np.ndarray:
         labels = PE.read_clusters(self.dataset)

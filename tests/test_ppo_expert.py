@@ -455,8 +455,13 @@ def test_stacked_experts_learn_their_own_goals():
 
 
 def test_clip_separately_clips_each_network_alone():
+    """--clip-separately: each network's gradient is clipped alone (the joint scale is the same for both);
+    with it the curriculum's schedule (--rest-start-prob, annealed over --rest-start-updates) is logged."""
     args = dataclasses.replace(TOY, total_timesteps=64 * 8 * 3, max_grad_norm=1e-3)
     _, joint = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    schedule = dataclasses.replace(args, clip_separately=True, rest_start_prob=0.6, rest_start_updates=2)
+    _, annealed = PE.make_train(schedule, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(np.asarray(annealed["rest_start_prob"]), [0.6, 0.3, 0.0], atol=1e-6)
     _, apart = PE.make_train(dataclasses.replace(args, clip_separately=True), PE.ToyEnv()).train(jax.random.PRNGKey(0))
     np.testing.assert_allclose(np.asarray(joint["grad_clip_scale"]), np.asarray(joint["grad_clip_scale/critic"]))
     # alone, the actor's (smaller) gradient is scaled less than by the joint norm
@@ -485,23 +490,24 @@ def test_rest_starts_drop_the_object_in_a_reachable_resting_pose(clustered_data)
 
 
 def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys):
-    """--cluster each on the tiny data set: clusters 0 and 2 (1 has no goals) train side by side with the start
-    curriculum, each into its own run directory as a single-expert run writes it; a single-expert run resumes
+    """--cluster each on the tiny data set: clusters 0 and 2 (1 has no goals) train side by side, each into its
+    own run directory as a single-expert run writes it; a single-expert run resumes
     from one of those checkpoints; a run directory with only config.json and record.npz continues from the
     compact record; a record of another data set and unknown clusters get one sentence."""
     out = tmp_path / "each"
-    args = _tiny_args(clustered_data, out, cluster="each", total_timesteps=64, eval_episodes=2, eval_envs=4,
-                      rest_start_prob=0.5, rest_start_updates=2)
+    # the paper's resets and test_main_end_to_end_and_resume's sizes, so that the single-expert runs below and
+    # the evaluation's env step reuse that test's compiled programs (the curriculum: the two tests above)
+    args = dataclasses.replace(_tiny_args(clustered_data, out, total_timesteps=64, eval_episodes=2), cluster="each")
     reports = PE.main(args)
     runs = sorted(p.name for p in out.iterdir())
-    assert runs == ["tiny-c0-mutual-teacher-s0-rest0.5", "tiny-c2-mutual-teacher-s0-rest0.5"]
+    assert runs == ["tiny-c0-mutual-teacher-s0", "tiny-c2-mutual-teacher-s0"]
     data = dataset.load(clustered_data)
     for run, report, cluster in zip(runs, reports, ("0", "2"), strict=True):
         config = json.loads((out / run / "config.json").read_text())
         assert config["args"]["cluster"] == cluster
         assert config["train_goals"] == PE.select_goals(data, cluster).train.tolist()
         rows = [json.loads(ln) for ln in (out / run / "metrics.jsonl").read_text().splitlines()]
-        assert [(r["update"], r["global_step"], r["rest_start_prob"]) for r in rows] == [(1, 32, 0.5), (2, 64, 0.25)]
+        assert [(r["update"], r["global_step"], r["rest_start_prob"]) for r in rows] == [(1, 32, 0.0), (2, 64, 0.0)]
         assert all(sum(r[f"goal/{g}/episodes"] for g in config["train_goals"]) == r["episodes"] for r in rows)
         assert json.loads((out / run / "eval.json").read_text()) == json.loads(json.dumps(report))
         assert [g["goal"] for g in report["train"]["per_goal"]] == config["train_goals"]

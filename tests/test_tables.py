@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import shutil
 
 import numpy as np
@@ -302,3 +303,25 @@ def test_tiny_scale_for_real(tiny_data, tmp_path, monkeypatch, capsys):
     assert "running" not in out and "reused" in out
     again = [json.loads(ln) for ln in timings.read_text().splitlines()][len(rows):]
     assert [(r["table"], r["ran"]) for r in again] == [(t, 0) for t in T.TABLES]
+
+
+def test_stack_experts_trains_a_rows_cluster_experts_in_one_program(world, monkeypatch):
+    """--stack-experts: the unfinished cluster experts of a row (same arguments but the cluster) are trained by
+    one ppo_expert.py --cluster each:IDS run into their own directories, then found finished."""
+    root, labels, calls = world
+    data = dataset.load(root)
+    harness = T.Harness(T.Args(table="3", scale="tiny", data=str(root), stack_experts=True))
+    runs = harness.moe_runs()
+    assert [len(g) for g in T.stackable_groups(runs, harness.plan.data_name)] == [5]
+    assert T.stackable_groups(runs[:1], harness.plan.data_name) == []  # one expert alone is not stacked
+
+    def stacked_main(a):
+        calls.append(("ppo", a))
+        assert pathlib.Path(a.out_dir) == runs[0].out_dir.parent
+        for r in runs:
+            write_run(r, data, labels)
+
+    monkeypatch.setitem(T.MAINS, "ppo", stacked_main)
+    assert harness.moe_experts()
+    assert [a.cluster for _, a in calls] == ["each:0,1,2,3,4"]
+    assert T.stackable_groups(runs, harness.plan.data_name) == []  # all finished now
