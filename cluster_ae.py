@@ -52,6 +52,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import pathlib
 import time
 from collections.abc import Callable, Sequence
@@ -651,6 +652,11 @@ def main(args: Args) -> dict:
     # DATA: clouds, split, checks before any training
     if args.k < 1:
         raise UsageError(f"--k {args.k}: need at least one cluster")
+    for name in ("restarts", "kmeans_iters", "latent_dim", "epochs", "batch_size", "checkpoint_every", "max_to_keep"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"--{name.replace('_', '-')} {getattr(args, name)}: pass at least 1")
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        raise UsageError(f"--learning-rate {args.learning_rate}: pass a finite number above 0")
     data, data_name = load_data(args.data)
     clouds = goal_point_clouds(data)  # (G, 1024, 3) palm frame (m)
     train = data.goal_split() == "train"
@@ -732,6 +738,9 @@ def main(args: Args) -> dict:
 
     # CLUSTER: K-Means on the training goals' codes, test goals to the nearest centroid
     latents = np.asarray(trainer.encode(state.params, prepared))  # (G, D)
+    if not np.all(np.isfinite(latents)):  # a diverged autoencoder: the data set's clusters are left as they are
+        raise UsageError(f"the autoencoder's codes are non-finite after {args.epochs} epochs (it diverged); "
+                         f"{data.root / 'clusters.npz'} is left as it was: lower --learning-rate")
     km = kmeans(k_kmeans, jnp.asarray(latents[train]), args.k, args.restarts, args.kmeans_iters)
     ids = np.zeros(data.num_goals, np.int32)
     ids[train] = np.asarray(km.labels)

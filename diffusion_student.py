@@ -786,6 +786,10 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
             row = {"step": step, "loss": float(np.mean(metrics["loss"])), "lr": float(metrics["lr"][-1]),
                    "ema_decay": float(metrics["ema_decay"][-1]),
                    "steps_per_s": args.steps_per_call / (time.time() - t0)}
+            if not np.isfinite(row["loss"]):  # diverged: nothing of this chunk is logged or saved
+                mgr.wait_until_finished()
+                raise UsageError(f"the training loss became {row['loss']} by step {step}; the run diverged and "
+                                 "its last checkpoint is kept: lower --learning-rate (or check the demonstrations)")
             with open(metrics_path, "a") as f:
                 f.write(json.dumps(row) + "\n")
             for name, v in row.items():
@@ -966,8 +970,30 @@ def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Pat
     return demos_dir, demo_set
 
 
+def check_impl(args) -> None:
+    """--impl warp without warp-lang, in one sentence (the students' and BC's)."""
+    try:
+        E.check_impl(args.impl)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
+def check_args(args: Args) -> None:
+    """The flags refused before anything loads or is written (one sentence each)."""
+    check_impl(args)
+    PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
+                                   "num_train_timesteps", "action_samples", "action_steps", "batch_size",
+                                   "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",
+                                   "episode_length"),
+                     nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs", "point_features"),
+                     positive=("learning_rate", "device_data_gb", "success_scale"),
+                     finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
+                     fractions=("p_drop_emb", "p_drop_attn", "ema_power", "ema_max", "betas"))
+
+
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
+    check_args(args)
     data, data_name = PE.load_data(args.data)
     demos_dir, demo_set = open_demos(args, data, data_name)
     if args.action_samples < 1:

@@ -31,9 +31,12 @@ arm flange, the frame the 6-D base action moves.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
+import importlib.util
+import io
 import os
 from typing import Any, NamedTuple
 
@@ -42,7 +45,12 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
+
+WARP_INSTALLED = importlib.util.find_spec("warp") is not None  # warp-lang, for impl="warp" (the [warp] extra)
+# mujoco.mjx prints two "Failed to import warp" lines at import where warp-lang is not installed; they say
+# nothing to a run of the jax backend, and impl="warp" without warp-lang is refused in one sentence instead
+with contextlib.redirect_stdout(io.StringIO()) if not WARP_INSTALLED else contextlib.nullcontext():
+    from mujoco import mjx
 
 import mutual_reward
 from assets import scene
@@ -73,6 +81,13 @@ OBS_CLIP = 5.0
 # flung object move at a few per second; MJX blow-ups pass through finite nonsense (the object 10^6-10^10 m away,
 # joints at 10^6 rad) for a step or two before they turn NaN (results/RESULTS.md, section 1)
 MAX_SPEED = 1e3
+
+
+def check_impl(impl: str) -> None:
+    """Refuses impl="warp" where warp-lang is not installed, naming the install."""
+    if impl == "warp" and not WARP_INSTALLED:
+        raise ValueError("--impl warp needs warp-lang, which is not installed: pip install -e '.[warp]' (or use "
+                         "--impl jax)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -461,6 +476,7 @@ class PregraspEnv:
         """
         if config.impl not in ("jax", "warp"):
             raise ValueError(f"unknown MJX backend {config.impl!r}; use 'jax' or 'warp'")
+        check_impl(config.impl)
         if config.impl == "warp" and config.warp_envs < 1:
             raise ValueError(f"warp_envs must be the number of envs stepped at once (>= 1), got {config.warp_envs}")
         if config.reward not in mutual_reward.KINDS:

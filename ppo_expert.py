@@ -208,6 +208,23 @@ class UsageError(ValueError):
     """A flag or input file the user can fix; main reports it as one sentence."""
 
 
+def check_numbers(args, counts=(), nonnegative=(), positive=(), finite=(), fractions=()) -> None:
+    """Refuses, in one sentence, a numeric flag outside its range: `counts` >= 1 (integers), `nonnegative` >= 0,
+    `positive` finite and > 0, `finite` finite and >= 0, `fractions` in [0, 1]. Fields holding tuples are checked
+    element by element."""
+    rules = [(counts, lambda v: v >= 1, "at least 1"), (nonnegative, lambda v: v >= 0, "0 or more"),
+             (positive, lambda v: math.isfinite(v) and v > 0, "a finite number above 0"),
+             (finite, lambda v: math.isfinite(v) and v >= 0, "a finite number, 0 or more"),
+             (fractions, lambda v: 0.0 <= v <= 1.0, "a number in [0, 1]")]
+    for fields, ok, what in rules:
+        for name in fields:
+            value = getattr(args, name)
+            values = value if isinstance(value, (tuple, list)) else (value,)
+            if not all(ok(v) for v in values):
+                shown = " ".join(map(str, values))
+                raise UsageError(f"--{name.replace('_', '-')} {shown}: pass {what}")
+
+
 def check_nominal_prob(p: float) -> float:
     """--nominal-orientation-prob, refused outside [0, 1] (ppo_expert.py's and the students')."""
     if not 0.0 <= p <= 1.0:
@@ -1029,10 +1046,38 @@ def latest_checkpoint(path: pathlib.Path) -> tuple[int, dict] | None:
         return step, dict(mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
 
 
+def check_finite_loss(metrics: dict, update: int, managers: Sequence[ocp.CheckpointManager]) -> None:
+    """Stops a run whose PPO loss went non-finite (diverged), before that chunk is logged or checkpointed (the
+    checkpoints being written are finished first)."""
+    loss = np.asarray(metrics["loss/total"])
+    if not np.all(np.isfinite(loss)):
+        for m in managers:
+            m.wait_until_finished()
+        raise UsageError(f"the PPO loss became non-finite after update {update}; the run diverged and its last "
+                         "checkpoint is kept: lower --learning-rate or --max-grad-norm")
+
+
 def checkpoint_meta(args: Args, trainer: Trainer, update: int, env_steps: int) -> dict:
     """A checkpoint's JSON part: the counts and what a restore checks."""
     return {"update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
-            "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes), "cluster": args.cluster}
+            "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes), "cluster": args.cluster,
+            "run": run_defining(args)}
+
+
+def run_defining(args: Args) -> dict:
+    """The RUN_DEFINING arguments as JSON values (what a checkpoint records and a resume checks)."""
+    return json.loads(json.dumps({k: getattr(args, k) for k in RUN_DEFINING}))
+
+
+def check_checkpoint_run(meta: dict, where, args: Args) -> None:
+    """Refuses to resume a checkpoint trained with other run-defining arguments (the reward, the goals, ...)
+    than `args`; checkpoints from before they were recorded pass (config.json is checked for them)."""
+    before, now = meta.get("run", {}), run_defining(args)
+    changed = [k for k in RUN_DEFINING if k in before and before[k] != now[k]]
+    if changed:
+        k = changed[0]
+        raise UsageError(f"{where} was trained with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; pass the "
+                         "same arguments to resume it, or another --out-dir")
 
 
 def save_checkpoint(mgr: ocp.CheckpointManager, train: TrainState, meta: dict) -> None:
@@ -1041,11 +1086,23 @@ def save_checkpoint(mgr: ocp.CheckpointManager, train: TrainState, meta: dict) -
     mgr.save(meta["update"], args=items)
 
 
-def restore_checkpoint(path: pathlib.Path, step: int, like: TrainState) -> TrainState:
-    """The train state of checkpoint `step`, with `like`'s structure, shapes and shardings."""
+def restore_checkpoint(path: pathlib.Path, step: int, like, with_meta: bool = False):
+    """The train state of checkpoint `step`, with `like`'s structure, shapes and shardings (with `with_meta`,
+    also the JSON part of the checkpoint it came from). A checkpoint that cannot be read (a truncated or
+    missing file) is reported in one line and the newest older one is used instead; none readable is a
+    UsageError."""
     target = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), like)
     with ocp.CheckpointManager(path.resolve()) as mgr:
-        return mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))).state
+        for s in sorted((s for s in mgr.all_steps() if s <= step), reverse=True):
+            try:
+                got = mgr.restore(s, args=ocp.args.Composite(state=ocp.args.StandardRestore(target),
+                                                             meta=ocp.args.JsonRestore()))
+            except Exception as e:  # noqa: BLE001 (orbax and tensorstore raise many kinds)
+                print(f"checkpoint {s} in {path} cannot be read ({type(e).__name__}); trying the one before it",
+                      flush=True)
+                continue
+            return (got.state, dict(got.meta)) if with_meta else got.state
+    raise UsageError(f"no checkpoint in {path} can be read; delete that directory to start the run afresh")
 
 
 def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
@@ -1353,6 +1410,7 @@ def main_each(args: Args) -> list[dict] | None:
         ckpt = latest_checkpoint(e.out_dir / "checkpoints")
         if ckpt is not None:
             check_compatible(ckpt[1], e.out_dir / "checkpoints", trainer, e.args)
+            check_checkpoint_run(ckpt[1], e.out_dir / "checkpoints", e.args)
         if ckpt is not None or (e.out_dir / RECORD_FILE).exists():
             check_same_run(e.out_dir / "config.json", e.args)
         found.append(ckpt)
@@ -1394,7 +1452,12 @@ def main_each(args: Args) -> list[dict] | None:
         for e, ckpt in zip(experts, found, strict=True):
             one = jax.tree.map(lambda x: x[0], runner.train)
             if ckpt is not None:
-                states.append(restore_checkpoint(e.out_dir / "checkpoints", ckpt[0], one))
+                state, meta = restore_checkpoint(e.out_dir / "checkpoints", ckpt[0], one, with_meta=True)
+                if int(meta["update"]) != update:  # an unreadable newest checkpoint: fell back to an older one
+                    raise UsageError(f"{e.out_dir}'s newest readable checkpoint is at update {meta['update']}, the "
+                                     f"other experts' at {update}; continue it alone (--cluster {e.args.cluster}) "
+                                     "to that update first")
+                states.append(state)
             else:
                 states.append(load_record(e.out_dir / RECORD_FILE, one, digest)[0])
         runner = runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states))
@@ -1417,6 +1480,7 @@ def main_each(args: Args) -> list[dict] | None:
             t0 = time.time()
             runner, metrics = chunk(runner)
             metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)  # (K, X, ...)
+            check_finite_loss(metrics, update, managers)
             sps = args.updates_per_call * total_per_update / (time.time() - t0)
             rates = []
             for x, e in enumerate(experts):
@@ -1496,12 +1560,20 @@ def main_each(args: Args) -> list[dict] | None:
 
 
 def check_args(args: Args) -> None:
-    """The flags main refuses before anything loads."""
+    """The flags main refuses before anything loads or is written."""
     check_nominal_prob(args.nominal_orientation_prob)
+    try:
+        E.check_impl(args.impl)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     if not 0.0 <= args.rest_start_prob <= 1.0:
         raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
-    if args.rest_start_updates < 0:
-        raise UsageError(f"--rest-start-updates {args.rest_start_updates} is negative; pass 0 (no annealing) or more")
+    check_numbers(args, counts=("num_envs", "num_steps", "num_epochs", "num_minibatches", "updates_per_call",
+                                "checkpoint_every", "max_to_keep", "episode_length", "total_timesteps",
+                                "stack_seeds", "hidden_sizes"),
+                  nonnegative=("eval_episodes", "eval_envs", "objects", "rest_start_updates"),
+                  positive=("learning_rate", "target_kl", "clip_eps", "max_grad_norm", "init_std"),
+                  finite=("vf_coef", "ent_coef", "time_limit"), fractions=("gamma", "gae_lambda"))
 
 
 def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[E.TaskSet, E.EnvConfig]:
@@ -1549,6 +1621,7 @@ def main(args: Args) -> dict | None:
     if resume is not None:
         check_compatible(resume[1], ckpt_dir, trainer, args)
         check_same_run(out_dir / "config.json", args)
+        check_checkpoint_run(resume[1], ckpt_dir, args)
     elif args.init_from:
         path = pathlib.Path(args.init_from)
         path = path / "checkpoints" if (path / "checkpoints").is_dir() else path
@@ -1576,8 +1649,9 @@ def main(args: Args) -> dict | None:
     runner = trainer.init(jax.random.PRNGKey(args.seed), env.goal_pool, env.settings)
     update, env_steps = 0, 0
     if resume is not None:  # the whole train state; the envs start afresh
-        runner = runner.replace(train=restore_checkpoint(ckpt_dir, resume[0], runner.train))
-        update, env_steps = int(resume[1]["update"]), int(resume[1]["env_steps"])
+        train, meta = restore_checkpoint(ckpt_dir, resume[0], runner.train, with_meta=True)
+        runner = runner.replace(train=train)
+        update, env_steps = int(meta["update"]), int(meta["env_steps"])
         print(f"resuming from update {update} ({env_steps} env steps)")
     elif record is not None:  # the record's parameters, normaliser, learning rate and counts; Adam anew
         train, meta = load_record(record, runner.train, digest)
@@ -1610,6 +1684,7 @@ def main(args: Args) -> dict | None:
             runner, metrics = chunk(runner)
             # the metrics are replicated: this process's copy (waits for the chunk)
             metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)
+            check_finite_loss(metrics, update, [mgr])
             sps = args.updates_per_call * trainer.steps_per_update / (time.time() - t0)
             rows = []
             for i in range(args.updates_per_call):

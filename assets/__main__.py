@@ -23,12 +23,17 @@ class Args:
     """Same preset and seed, same data set."""
     workers: int | None = None
     """Processes (default: all CPU cores)."""
+    overwrite: bool = False
+    """Rebuild into a directory that holds another data set with goal clusters (its clusters.npz is dropped)."""
 
 
 def main(args: Args) -> None:
     if args.preset not in build.PRESETS:
         raise SystemExit(f"unknown preset {args.preset!r}; choose one of {', '.join(build.PRESETS)}")
-    root = build.build(args.preset, args.out, seed=args.seed, workers=args.workers)
+    try:
+        root = build.build(args.preset, args.out, seed=args.seed, workers=args.workers, overwrite=args.overwrite)
+    except dataset.DatasetError as e:
+        raise SystemExit(f"python -m assets: {e}") from None
     data = dataset.load(root)
     print(json.dumps({k: data.meta[k] for k in ("preset", "num_objects", "num_goals", "num_train_goals",
                                                "num_test_goals", "build_seconds")}))

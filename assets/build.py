@@ -24,6 +24,7 @@ import json
 import os
 import pathlib
 import shutil
+import sys
 import time
 
 import mujoco
@@ -107,15 +108,30 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
 
 
 def build(preset: str = "default", out: str | os.PathLike | None = None, seed: int = 0,
-          workers: int | None = None, progress: bool = True) -> pathlib.Path:
-    """Builds (or resumes building) a preset's data set in `out`; returns its directory."""
+          workers: int | None = None, progress: bool = True, overwrite: bool = False) -> pathlib.Path:
+    """Builds (or resumes building) a preset's data set in `out`; returns its directory. A directory that already
+    holds this build (same preset, seed, code and MuJoCo) is kept as it is, its clusters too; one holding another
+    data set with clusters is refused unless `overwrite`."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     cfg = PRESETS[preset]
     root = pathlib.Path(out) if out is not None else default_root(preset)
+    stamp = {"preset": preset, "seed": seed, "sources": source_digest(), "mujoco": mujoco.__version__}
+    if (root / "meta.json").exists():
+        try:
+            before = json.loads((root / "meta.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            before = {}
+        if before.get("build_stamp") == stamp:
+            print(f"{root} already holds this build (preset {preset}, seed {seed}, this code); kept as it is")
+            return root
+        if (root / "clusters.npz").exists() and not overwrite:
+            raise dataset.DatasetError(
+                f"{root} holds a data set (preset {before.get('preset')!r}, seed {before.get('seed')!r}) with goal "
+                "clusters; rebuilding replaces its goals and drops clusters.npz: pass --overwrite to rebuild it, "
+                "or --out another directory")
     root.mkdir(parents=True, exist_ok=True)
     partial = root / ".partial"
-    stamp = {"preset": preset, "seed": seed, "sources": source_digest(), "mujoco": mujoco.__version__}
     if any(partial.glob("*.npz")) and _read_stamp(partial) != stamp:
         print(f"{partial} holds goals of another build (preset, seed, code or MuJoCo version); starting afresh")
         shutil.rmtree(partial)
@@ -132,7 +148,7 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
             results[i] = _object_goals(i, o, o.category, seed, cfg, partial)
             bar.update()
     else:
-        with concurrent.futures.ProcessPoolExecutor(workers) as pool:
+        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_end_with_parent) as pool:
             futures = {pool.submit(_object_goals, i, o, o.category, seed, cfg, partial): i for i, o in enumerate(objs)}
             for fut in concurrent.futures.as_completed(futures):
                 results[futures[fut]] = fut.result()
@@ -157,7 +173,7 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
         "goal_yield": {c: {"attempts": a, "goals": g} for c, (a, g) in sorted(attempts.items())},
         "num_train_goals": int(np.sum(splits[goals["object_id"]] == "train")),
         "num_test_goals": int(np.sum(splits[goals["object_id"]] == "test")),
-        "build_seconds": round(time.time() - t0, 1),
+        "build_seconds": round(time.time() - t0, 1), "build_stamp": stamp,
         "validity": {"min_fingertips": grasps.MIN_FINGERTIPS, "max_penetration_m": grasps.MAX_PENETRATION,
                      "max_drift_m": grasps.MAX_DRIFT_POS, "max_drift_rad": grasps.MAX_DRIFT_ROT,
                      "hold_seconds": grasps.HOLD_SECONDS, "gravity_directions": 6},
@@ -165,6 +181,16 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
     dataset.save(root, kept_objs, instances, splits, goals, meta)
     shutil.rmtree(partial, ignore_errors=True)
     return root
+
+
+def _end_with_parent() -> None:
+    """A build worker ends when the build process does, even one killed with SIGKILL (Linux: PR_SET_PDEATHSIG),
+    instead of writing on into .partial/."""
+    if sys.platform.startswith("linux"):
+        import ctypes  # noqa: PLC0415
+        import signal  # noqa: PLC0415
+
+        ctypes.CDLL(None).prctl(1, int(signal.SIGTERM))  # 1: PR_SET_PDEATHSIG
 
 
 def _read_stamp(partial: pathlib.Path) -> dict | None:

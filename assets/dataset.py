@@ -249,6 +249,10 @@ def _read_npz(path: pathlib.Path, fields: dict, count: int | None) -> dict[str, 
         if arrays[name].shape != (n, *shape):
             raise DatasetError(f"{path}: array {name!r} has shape {arrays[name].shape}, expected {(n, *shape)}; "
                                "rebuild the data set")
+        if np.issubdtype(arrays[name].dtype, np.floating) and not np.all(np.isfinite(arrays[name])):
+            bad = int(np.sum(~np.all(np.isfinite(arrays[name].reshape(len(arrays[name]), -1)), axis=1)))
+            raise DatasetError(f"{path}: array {name!r} holds non-finite values ({bad} of its {n} rows); the file "
+                               f"is corrupt: rebuild the data set (python -m assets --out {path.parent})")
     return arrays
 
 

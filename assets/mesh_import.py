@@ -272,6 +272,9 @@ class _MeshDistance:
 def load_mesh(path: str | pathlib.Path, scale: float = 1.0) -> trimesh.Trimesh:
     """The mesh in `path` in metres (`scale` is the file's unit in metres), recentred on its bounding box."""
     path = pathlib.Path(path)
+    if not (math.isfinite(scale) and scale > 0):
+        raise MeshImportError(f"--scale {scale:g}: the files' unit in metres must be a finite number above 0 "
+                              "(a negative one mirrors the object); pass e.g. --scale 0.001 for millimetres")
     if not path.is_file():
         raise MeshImportError(f"{path}: no such file")
     try:
@@ -299,7 +302,7 @@ def _scale_hint(side: float, scale: float) -> str:
         return "check that the file holds one object"
     suggested = scale * 10.0 ** round(math.log10(TYPICAL_SIDE / side))
     unit = next((name for s, name in UNIT_NAMES.items() if math.isclose(suggested, s)), None)
-    hint = f"if the file is in {unit}, pass scale={suggested:g}" if unit else f"try scale={suggested:g}"
+    hint = f"if the file is in {unit}, pass --scale {suggested:g}" if unit else f"try --scale {suggested:g}"
     if MIN_SIDE / NEAR_RANGE < side < MAX_SIDE * NEAR_RANGE:  # the unit may be right, the object odd
         hint += f" (or the object is too {'small' if side < MIN_SIDE else 'large'} to grasp)"
     return hint
@@ -520,6 +523,8 @@ def import_folder(path: str | pathlib.Path,
     is left out with a warning instead of stopping the import.
     """
     root = pathlib.Path(path)
+    if not root.exists():
+        raise MeshImportError(f"{root}: no such file or folder; give a folder of .obj/.stl/.ply files")
     files = mesh_files(root)
     if not files:
         raise MeshImportError(f"{root}: no {'/'.join(MESH_SUFFIXES)} files under it")
@@ -580,9 +585,19 @@ class Args:
 def main(args: Args) -> None:
     base = FAST_DECOMPOSITION if args.fast else DecompositionConfig()
     config = dataclasses.replace(base, threshold=args.threshold, max_hulls=args.max_hulls)
-    _, reports = import_folder(args.directory, scale=args.scale, config=config, on_error="skip")
+    with warnings.catch_warnings(record=True) as skipped:
+        warnings.simplefilter("always")
+        _, reports = import_folder(args.directory, scale=args.scale, config=config, on_error="skip")
+    for w in skipped:
+        print(w.message)
+    if not reports:
+        raise MeshImportError(f"{args.directory}: none of its {len(skipped)} mesh files could be imported (each "
+                              "reason above)")
     print(format_table(reports))
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    try:
+        main(tyro.cli(Args))
+    except MeshImportError as e:
+        raise SystemExit(f"python -m assets.mesh_import: {e}") from None

@@ -318,6 +318,10 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
             row = {"step": step, "loss": float(np.mean(metrics["loss"])), "lr": float(metrics["lr"][-1]),
                    "ema_decay": float(metrics["ema_decay"][-1]),
                    "steps_per_s": args.steps_per_call / (time.time() - t0)}
+            if not np.isfinite(row["loss"]):  # diverged: nothing of this chunk is logged or saved
+                mgr.wait_until_finished()
+                raise UsageError(f"the training loss became {row['loss']} by step {step}; the run diverged and "
+                                 "its last checkpoint is kept: lower --learning-rate (or check the demonstrations)")
             with open(metrics_path, "a") as f:
                 f.write(json.dumps(row) + "\n")
             for name, v in row.items():
@@ -365,6 +369,13 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
 
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a BC policy and evaluates it; returns the evaluation report (None without one)."""
+    S.check_impl(args)
+    PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "hidden_sizes", "batch_size", "train_steps",
+                                   "steps_per_call", "checkpoint_every", "max_to_keep", "episode_length"),
+                     nonnegative=("warmup_steps", "eval_episodes", "eval_envs"),
+                     positive=("learning_rate", "device_data_gb", "success_scale"),
+                     finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
+                     fractions=("ema_power", "ema_max", "betas"))
     data, data_name = PE.load_data(args.data)
     demos_dir, demo_set = S.open_demos(args, data, data_name)
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,

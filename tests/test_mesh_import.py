@@ -120,7 +120,7 @@ def test_categories_from_subfolders_or_a_mapping(hull_import, folder):
 def test_wrong_scale_names_the_file_and_the_scale(tmp_path):
     path = tmp_path / "box_mm.stl"
     trimesh.creation.box(extents=np.array(BOX_EXTENTS) / MM).export(path)
-    with pytest.raises(mi.MeshImportError, match=r"box_mm\.stl.*80000\.0 mm.*in millimetres, pass scale=0\.001$"):
+    with pytest.raises(mi.MeshImportError, match=r"box_mm\.stl.*80000\.0 mm.*in millimetres, pass --scale 0\.001$"):
         mi.load_mesh(path)
     np.testing.assert_allclose(sorted(mi.load_mesh(path, scale=MM).extents), sorted(BOX_EXTENTS), atol=1e-9)
 

@@ -1,0 +1,184 @@
+"""Bad input across the scripts: each case is refused in one sentence, before anything is written or compiled,
+and leaves existing files as they were; an unreadable newest checkpoint falls back to the one before it; a
+build's workers end with it. Cheap: nothing here compiles an env."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import mujoco
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+import cluster_ae as AE
+import diffusion_student as S
+import ppo_expert as PE
+from assets import build, dataset, mesh_import
+from baselines import bc as BC
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(("flag", "value", "message"), [
+    ("num_envs", 0, "--num-envs 0: pass at least 1"),
+    ("num_envs", -4, "--num-envs -4: pass at least 1"),
+    ("episode_length", 0, "--episode-length 0: pass at least 1"),
+    ("learning_rate", math.nan, "--learning-rate nan: pass a finite number above 0"),
+    ("gamma", 1.5, r"--gamma 1.5: pass a number in \[0, 1\]"),
+    ("hidden_sizes", (64, 0), "--hidden-sizes 64 0: pass at least 1"),
+    ("rest_start_prob", 2.0, "--rest-start-prob 2.0 is a probability"),
+])
+def test_ppo_refuses_numbers_out_of_range_before_writing(tmp_path, flag, value, message):
+    out = tmp_path / "run"
+    with pytest.raises(PE.UsageError, match=message):
+        PE.main(PE.Args(data=str(tmp_path / "no-data"), out_dir=str(out), **{flag: value}))
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("module", [S, BC])
+@pytest.mark.parametrize(("flag", "value", "message"), [
+    ("batch_size", 0, "--batch-size 0: pass at least 1"),
+    ("learning_rate", math.nan, "--learning-rate nan: pass a finite number above 0"),
+    ("demos", 0, "--demos 0: pass at least 1"),
+    ("demos", -1, "--demos -1: pass at least 1"),
+])
+def test_students_refuse_numbers_out_of_range_before_writing(tmp_path, module, flag, value, message):
+    out = tmp_path / "run"
+    with pytest.raises(PE.UsageError, match=message):
+        module.main(module.Args(data=str(tmp_path / "no-data"), out_dir=str(out), **{flag: value}))
+    assert not out.exists()
+
+
+def test_cluster_ae_refuses_a_non_finite_learning_rate(tmp_path):
+    with pytest.raises(AE.UsageError, match="--learning-rate nan: pass a finite number above 0"):
+        AE.main(AE.Args(data=str(tmp_path / "no-data"), learning_rate=math.nan))
+
+
+def test_a_diverged_run_stops_in_one_sentence():
+    metrics = {"loss/total": np.array([1.0, np.nan])}
+    with pytest.raises(PE.UsageError, match="the PPO loss became non-finite after update 7"):
+        PE.check_finite_loss(metrics, 7, [])
+    PE.check_finite_loss({"loss/total": np.array([1.0, 2.0])}, 7, [])
+
+
+def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path, capsys):
+    like = PE.expert_state_like(6, 2, (8,))
+    ckpt = tmp_path / "checkpoints"
+    mgr = ocp.CheckpointManager(ckpt.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=3))
+    for step in (1, 2):
+        state = like.replace(update=jax.numpy.asarray(step, jax.numpy.int32))
+        PE.save_checkpoint(mgr, state, {"update": step, "env_steps": 10 * step})
+    mgr.wait_until_finished()
+    mgr.close()
+    # truncate every data file of the newest checkpoint (a kill or a full disk mid-write)
+    for f in (ckpt / "2").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0 and "d" in f.parent.name:
+            f.write_bytes(f.read_bytes()[:3])
+    state, meta = PE.restore_checkpoint(ckpt, 2, like, with_meta=True)
+    assert meta["update"] == 1 and int(state.update) == 1
+    assert "checkpoint 2 in" in capsys.readouterr().out
+    for f in (ckpt / "1").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0 and "d" in f.parent.name:
+            f.write_bytes(f.read_bytes()[:3])
+    with pytest.raises(PE.UsageError, match="no checkpoint in .* can be read"):
+        PE.restore_checkpoint(ckpt, 2, like)
+
+
+def test_a_checkpoint_records_its_run_defining_arguments():
+    args = PE.Args(cluster="3", reward="mutual")
+    meta = {"run": PE.run_defining(args)}
+    PE.check_checkpoint_run(meta, "ckpt", args)
+    with pytest.raises(PE.UsageError, match="ckpt was trained with --reward 'mutual', not 'sum'"):
+        PE.check_checkpoint_run(meta, "ckpt", dataclasses.replace(args, reward="sum"))
+    PE.check_checkpoint_run({}, "ckpt", dataclasses.replace(args, reward="sum"))  # older checkpoints: config.json
+
+
+def test_non_finite_object_arrays_are_refused_on_load(tiny_data, tmp_path):
+    root = tmp_path / "tiny"
+    shutil.copytree(tiny_data.root, root)
+    with np.load(root / "objects.npz") as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["points"][1, 5, 0] = np.nan
+    dataset.write_npz(root / "objects.npz", arrays)
+    with pytest.raises(dataset.DatasetError, match=r"array 'points' holds non-finite values \(1 of its"):
+        dataset.load(root)
+
+
+def test_rebuilding_keeps_or_refuses_but_never_silently_drops_clusters(tiny_data, tmp_path):
+    root = tmp_path / "tiny"
+    shutil.copytree(tiny_data.root, root)
+    dataset.save_clusters(root, np.zeros(tiny_data.num_goals, np.int32), source="test")
+    meta = json.loads((root / "meta.json").read_text())
+    stamp = {"preset": "tiny", "seed": 0, "sources": build.source_digest(), "mujoco": mujoco.__version__}
+    # another build's data set with clusters: refused, nothing touched
+    dataset.write_json(root / "meta.json", dict(meta, build_stamp=dict(stamp, seed=1)))
+    with pytest.raises(dataset.DatasetError, match="pass --overwrite to rebuild it"):
+        build.build("tiny", root, workers=1, progress=False)
+    assert (root / "clusters.npz").exists()
+    # this very build: kept as it is, clusters too
+    dataset.write_json(root / "meta.json", dict(meta, build_stamp=stamp))
+    assert build.build("tiny", root, workers=1, progress=False) == root
+    assert (root / "clusters.npz").exists() and not (root / ".partial").exists()
+
+
+_KILLED_BUILD = """
+import concurrent.futures, os, sys, time
+from assets import build
+with concurrent.futures.ProcessPoolExecutor(2, initializer=build._end_with_parent) as pool:
+    pid = pool.submit(os.getpid).result()
+    print(pid, flush=True)
+    pool.submit(time.sleep, 60)
+    time.sleep(60)
+"""
+
+
+def test_build_workers_end_with_a_killed_build():
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_BUILD], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    worker = int(proc.stdout.readline())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    for _ in range(50):
+        if not pathlib.Path(f"/proc/{worker}").exists():
+            break
+        time.sleep(0.1)
+    status = pathlib.Path(f"/proc/{worker}/status")
+    assert not status.exists() or "zombie" in status.read_text()
+
+
+def test_mesh_import_refuses_missing_folders_bad_scales_and_all_skipped(tmp_path):
+    with pytest.raises(mesh_import.MeshImportError, match="no such file or folder"):
+        mesh_import.import_folder(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(mesh_import.MeshImportError, match="no .* files under it"):
+        mesh_import.import_folder(tmp_path / "empty")
+    with pytest.raises(mesh_import.MeshImportError, match="--scale -1: the files' unit in metres"):
+        mesh_import.load_mesh(tmp_path / "x.obj", scale=-1.0)
+    bad = tmp_path / "bad" / "mugs"
+    bad.mkdir(parents=True)
+    (bad / "text.obj").write_text("this is not a mesh\n")
+    run = subprocess.run([sys.executable, "-m", "assets.mesh_import", str(tmp_path / "bad")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert "none of its 1 mesh files could be imported" in run.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.skipif(PE.E.WARP_INSTALLED, reason="warp-lang is installed here")
+def test_impl_warp_without_warp_lang_is_one_sentence_and_the_import_is_quiet(tmp_path):
+    with pytest.raises(PE.UsageError, match=r"--impl warp needs warp-lang, which is not installed: pip install"):
+        PE.main(PE.Args(data=str(tmp_path / "no-data"), impl="warp", out_dir=str(tmp_path / "run")))
+    with pytest.raises(PE.UsageError, match="--impl warp needs warp-lang"):
+        S.main(S.Args(data=str(tmp_path / "no-data"), impl="warp"))
+    run = subprocess.run([sys.executable, "-c", "import env"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and "Failed to import" not in run.stdout + run.stderr
