@@ -829,8 +829,8 @@ class EvalCarry(NamedTuple):
 
 
 def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
-             share: bool = False, distances: bool = False,
-             experts=None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+             share: bool = False, distances: bool = False, experts=None,
+             progress: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
@@ -909,13 +909,20 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
         (reset, step), policy = build_env(), build_policy()
     keys = jax.random.split(key, len(padded))
     success, dist = [], []
+    bar = tqdm(total=len(padded) // batch * env.config.episode_length, desc="evaluating", unit="step",
+               dynamic_ncols=True, disable=not progress)
     for i in range(0, len(padded), batch):
         carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), getattr(env, "settings", None))
         expert = jnp.asarray(which[i:i + batch])
-        for _ in range(env.config.episode_length):
+        for t in range(env.config.episode_length):
             carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs], expert))
+            if progress and t % 10 == 9:  # the bar waits for the step: only every 10th
+                jax.block_until_ready(carry.finished)
+                bar.update(10)
+        bar.update((i // batch + 1) * env.config.episode_length - bar.n)
         success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
         dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
+    bar.close()
     shape = (len(goal_ids), args.eval_episodes)
     rates = np.concatenate(success)[:len(slots)].reshape(shape).mean(axis=1)
     return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
@@ -1470,6 +1477,8 @@ def main_each(args: Args) -> list[dict] | None:
     t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
+        print(f"compiling the update chunk of {X} experts (minutes on a CPU; seconds from the compilation cache)",
+              flush=True)
         chunk, reused = shared(("chunk",) + key, lambda: trainer.update_chunk.lower(runner).compile())
         print("the update chunk is an earlier run's" if reused else f"compiled the update chunk in {time.time() - t0:.0f} s")
         writers = [SummaryWriter(str(e.out_dir)) for e in experts]
@@ -1536,8 +1545,9 @@ def main_each(args: Args) -> list[dict] | None:
     owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
     t0 = time.time()
     eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or X * args.num_envs)
+    print(f"evaluating {X} experts on {len(goal_ids)} goals x {args.eval_episodes} episodes", flush=True)
     success, dist = evaluate(eval_args, eval_env, runner.train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
-                             share=True, distances=True, experts=owner)
+                             share=True, distances=True, experts=owner, progress=args.progress)
     reports = []
     for x, e in enumerate(experts):
         mine = owner == x
@@ -1673,6 +1683,7 @@ def main(args: Args) -> dict | None:
     t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
+        print("compiling the update chunk (about a minute on a CPU; seconds from the compilation cache)", flush=True)
         chunk, reused = shared(("chunk", programs), lambda: trainer.update_chunk.lower(runner).compile())
         print("the update chunk is an earlier run's (same program)" if reused
               else f"compiled the update chunk in {time.time() - t0:.0f} s")
@@ -1726,8 +1737,10 @@ def main(args: Args) -> dict | None:
     eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
                              mj_model=env.mj_model)
     t0 = time.time()
+    print(f"evaluating on {len(goals.train) + len(goals.test)} goals x {args.eval_episodes} episodes", flush=True)
     success, dist = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
-                             jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True)
+                             jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True,
+                             progress=args.progress and logs)
     n = len(goals.train)
     report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
               "train": eval_report(data, goals.train, success[:n], dist[:n]),
