@@ -52,9 +52,9 @@ WARP_INSTALLED = importlib.util.find_spec("warp") is not None  # warp-lang, for 
 with contextlib.redirect_stdout(io.StringIO()) if not WARP_INSTALLED else contextlib.nullcontext():
     from mujoco import mjx
 
-import mutual_reward
-from assets import scene
-from assets.objects import UNUSED_SIZE, ObjectGeometry
+import mutual_reward  # noqa: E402 (after the quiet mjx import)
+from assets import scene  # noqa: E402
+from assets.objects import UNUSED_SIZE, ObjectGeometry  # noqa: E402
 
 ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (PAPER_NOTES.md "Action")
 # The paper's 208-D teacher vector, then the 20 hand actuators' targets (scaled to [-1, 1] by their ranges). Not in
@@ -642,7 +642,8 @@ class PregraspEnv:
         cdf = self.tasks.goal_rest_cdf[goal]
         pose = jnp.minimum(jnp.searchsorted(cdf, jax.random.uniform(k_pose)), cdf.shape[0] - 1)
         yaw = jax.random.uniform(k_yaw, (), minval=-jnp.pi, maxval=jnp.pi)
-        rest = quat_mul(jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)]), self.tasks.goal_rest_quat[goal, pose])
+        turn = jnp.array([jnp.cos(yaw / 2), 0.0, 0.0, jnp.sin(yaw / 2)])
+        rest = quat_mul(turn, self.tasks.goal_rest_quat[goal, pose])
         quat = jnp.where((cdf[-1] > 0) & (jax.random.uniform(k_use) < settings.rest_start_prob), rest, quat)
         xy = jax.random.uniform(k_xy, (2,), minval=-1.0, maxval=1.0) * jnp.asarray(cfg.object_xy_range)
         z = self.table_top + self._lowest_point(obj, quat) + 0.002

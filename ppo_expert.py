@@ -147,6 +147,9 @@ class Args:
     time_limit: float = 0.0
     """Stop after this many seconds of training, with a checkpoint, and skip evaluation; run the same command
     again to continue (for time-limited jobs). 0: no limit."""
+    eval_at_stop: bool = False
+    """With --time-limit: evaluate when the limit stops the run too (eval.json records the update reached), so
+    that a run continued over several GPU slots is measured at the end of each."""
     progress: bool = True
     """Show a tqdm progress bar."""
     distributed: bool = False
@@ -789,9 +792,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 # run whose program key equals an earlier run's reuses that run's jitted functions, whose env differs from its own
 # only in what the programs take as data (the goal pool, env.Settings).
 
-HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed", "stack_seeds",
-                         "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "progress", "distributed",
-                         "eval_episodes", "total_timesteps"})
+HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
+                         "stack_seeds", "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "eval_at_stop",
+                         "progress", "distributed", "eval_episodes", "total_timesteps"})
 # Args fields that change no program main runs (reward: env.Settings; total_timesteps only the length of the
 # whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
 _PROGRAMS: dict[tuple, Any] = {}
@@ -1201,8 +1204,8 @@ def load_record(path: pathlib.Path, like: TrainState, data_digest: str) -> tuple
     if any(k not in arrays or arrays[k].shape != x.shape for k, (_, x) in zip(names, leaves, strict=True)):
         raise UsageError(f"{path} holds another network than this run's (--hidden-sizes, --obs); pass the "
                          "arguments it was trained with")
-    params = jax.tree_util.tree_unflatten(jax.tree.structure(like.params),
-                                          [jnp.asarray(arrays[k], x.dtype) for k, (_, x) in zip(names, leaves)])
+    values = [jnp.asarray(arrays[k], x.dtype) for k, (_, x) in zip(names, leaves, strict=True)]
+    params = jax.tree_util.tree_unflatten(jax.tree.structure(like.params), values)
     obs_norm = RunningMeanStd(jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_var"]),
                               jnp.asarray(arrays["obs_count"]))
     state = like.replace(params=params, obs_norm=obs_norm, lr=jnp.asarray(arrays["lr"]),
@@ -1480,7 +1483,8 @@ def main_each(args: Args) -> list[dict] | None:
         print(f"compiling the update chunk of {X} experts (minutes on a CPU; seconds from the compilation cache)",
               flush=True)
         chunk, reused = shared(("chunk",) + key, lambda: trainer.update_chunk.lower(runner).compile())
-        print("the update chunk is an earlier run's" if reused else f"compiled the update chunk in {time.time() - t0:.0f} s")
+        print("the update chunk is an earlier run's" if reused
+              else f"compiled the update chunk in {time.time() - t0:.0f} s")
         writers = [SummaryWriter(str(e.out_dir)) for e in experts]
         total_per_update = X * trainer.steps_per_update
         bar = tqdm(total=num_updates * total_per_update, initial=X * env_steps, unit="step", unit_scale=True,
@@ -1534,8 +1538,10 @@ def main_each(args: Args) -> list[dict] | None:
         m.close()
 
     if update < num_updates:
-        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue")
-        return None
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
+              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
+        if not args.eval_at_stop:
+            return None
     if args.eval_episodes <= 0:
         return None
     # EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets
@@ -1730,8 +1736,10 @@ def main(args: Args) -> dict | None:
 
     # EVALUATE on the cluster's training goals and, if any, its test goals
     if update < num_updates:
-        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue")
-        return None
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
+              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
+        if not args.eval_at_stop:
+            return None
     if args.eval_episodes <= 0:
         return None
     eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),

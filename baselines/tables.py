@@ -141,10 +141,10 @@ SCALES = {
 
 # arguments that do not change what a run computes (display, bookkeeping, where its evaluation is written);
 # everything else must match config.json for a run to be reused
-FREE_FIELDS = frozenset({"progress", "time_limit", "out_dir", "max_to_keep", "checkpoint_every", "distributed",
-                         "impl", "steps_per_call", "updates_per_call", "eval_file", "eval_envs", "eval_splits",
-                         "eval_episodes", "obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale", "rollout",
-                         "device_data_gb"})
+FREE_FIELDS = frozenset({"progress", "time_limit", "eval_at_stop", "out_dir", "max_to_keep", "checkpoint_every",
+                         "distributed", "impl", "steps_per_call", "updates_per_call", "eval_file", "eval_envs",
+                         "eval_splits", "eval_episodes", "obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale",
+                         "rollout", "device_data_gb"})
 # ... except for the evaluation, whose settings eval.json records itself and which must match the plan
 EVAL_FIELDS = {"eval_episodes": "episodes_per_goal", "obs_noise_pos_cm": "obs_noise_pos_cm",
                "obs_noise_rot_deg": "obs_noise_rot_deg", "success_scale": "success_scale"}
