@@ -539,3 +539,9 @@ def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys
         PE.main(dataclasses.replace(args, cluster="each:0,7"))
     with pytest.raises(PE.UsageError, match="write each, or each: and comma-separated cluster ids"):
         PE.main(dataclasses.replace(args, cluster="eachx"))
+    # the experts of one stacked run move in lockstep: cluster 2's is one update ahead now (the resume above)
+    with pytest.raises(PE.UsageError, match="train in lockstep, but .* at update 2, .* at update 3"):
+        PE.main(dataclasses.replace(args, total_timesteps=128))
+    # --eval-at-stop: a run stopped by --time-limit is still evaluated, at the update it reached
+    stopped = PE.main(dataclasses.replace(args, out_dir=str(tmp_path / "stopped"), time_limit=1e-6, eval_at_stop=True))
+    assert [r["update"] for r in stopped] == [1, 1]
