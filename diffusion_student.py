@@ -982,7 +982,7 @@ def check_args(args: Args) -> None:
     """The flags refused before anything loads or is written (one sentence each)."""
     check_impl(args)
     PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
-                                   "num_train_timesteps", "action_samples", "action_steps", "batch_size",
+                                   "num_train_timesteps", "batch_size",
                                    "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",
                                    "episode_length"),
                      nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs", "point_features"),

@@ -585,14 +585,10 @@ class Args:
 def main(args: Args) -> None:
     base = FAST_DECOMPOSITION if args.fast else DecompositionConfig()
     config = dataclasses.replace(base, threshold=args.threshold, max_hulls=args.max_hulls)
-    with warnings.catch_warnings(record=True) as skipped:
-        warnings.simplefilter("always")
-        _, reports = import_folder(args.directory, scale=args.scale, config=config, on_error="skip")
-    for w in skipped:
-        print(w.message)
-    if not reports:
-        raise MeshImportError(f"{args.directory}: none of its {len(skipped)} mesh files could be imported (each "
-                              "reason above)")
+    _, reports = import_folder(args.directory, scale=args.scale, config=config, on_error="skip")
+    if not reports:  # every file skipped, each with its warning
+        raise MeshImportError(f"{args.directory}: none of its {len(mesh_files(args.directory))} mesh files could be "
+                              "imported (each reason above)")
     print(format_table(reports))
 
 
