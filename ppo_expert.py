@@ -6,6 +6,7 @@
     python ppo_expert.py --cluster all --obs student --objects 9   # PPO-OS (Table II) on 9 objects
     python ppo_expert.py --cluster 3 --init-from runs/experts/default-call-mutual-teacher-s0  # MoEF
     python ppo_expert.py --cluster 3 --reward sum     # PPO-Sum (Table I)
+    python ppo_expert.py --cluster each --num-envs 2048   # every cluster's expert at once, in one program
 
 Hyperparameters are the Args defaults below, each with its source (../shared/PAPER_NOTES.md, "Teacher: PPO
 experts"). Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory
@@ -31,6 +32,12 @@ over K = --updates-per-call PPO updates (rollout scan, GAE, epochs x minibatches
 updates without a host round trip; `main` loops over chunks for logging and checkpoints. `train(key)` is the
 same update scanned over the whole run, one program (PureJaxRL's form; the tests use it). Runs in one process
 (the tables harness, the tests) trace these programs once: `shared` keeps them by `program_key`.
+
+Stacked experts (`--cluster each`). make_train(num_experts=X) stacks X experts' train states (vmap over the
+update); each owns --num-envs env slots drawing goals from its own pool, and all slots step as one batch, so the
+experts of a data set share one compiled program and the batch the simulator is fastest at. main_each writes
+each expert's run directory as main would; the experts move in lockstep (the same update count). Every
+checkpoint also writes a compact record (record.npz, float16 networks) that a run continues from elsewhere.
 
 Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
 steps its own envs and draws its own minibatches; gradients, the KL that drives the learning rate, the
