@@ -607,6 +607,7 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
         return (successes[goals] == 0) & (attempts[goals] >= give_up_after) if give_up_after else np.zeros(
             len(goals), bool)
 
+    rolled_out = False
     for job in jobs:
         while rounds.get(job.label, 0) < max_rounds:
             needy = job.goals[(demos[job.goals] < per_goal) & ~hopeless(job.goals)]
@@ -617,7 +618,11 @@ def collect(root, rollout: Callable, jobs: Sequence[Job], num_goals: int, per_go
             slots = np.resize(needy, num_envs)  # every slot one goal; goals repeat over the slots
             job_key = jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(job.label.encode()) % 2**31)
             key = jax.random.fold_in(job_key, r)  # the same rollout whether or not a run was interrupted before it
+            # a round is one compiled call (the first also compiles it): say what runs while the bar waits
+            bar.set_postfix_str(f"{job.label}, round {r}: {num_envs} envs rolling out"
+                                + ("" if rolled_out else " (compiling the rollout first: minutes on a CPU)"))
             recs = jax.device_get(rollout(job.params, carry, jnp.asarray(slots, jnp.int32), key))
+            rolled_out = True
 
             # KEEP the successful episodes, in slot then time order, until each goal has per_goal
             ep = episodes(recs.done, recs.success, recs.goal)
