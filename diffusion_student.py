@@ -772,6 +772,8 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
         print(f"training on {demos.num_trajectories} demonstrations, {len(actions)} steps, {num_windows} windows "
               f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}")
         writer = SummaryWriter(str(out_dir))
+        if args.progress:
+            print("training (the first chunk of steps compiles first)", flush=True)
         bar = tqdm(total=num_chunks * args.steps_per_call + step, initial=step, unit="step", dynamic_ncols=True,
                    disable=not args.progress)
         for _ in range(num_chunks):
@@ -854,6 +856,9 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
     history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
     history = init_chunk_carry(history, action_steps, action_dim)
     success = []
+    if args.progress:
+        print(f"evaluating {len(goal_ids)} goals x {args.eval_episodes} episodes in {len(padded) // batch} rollout(s) "
+              f"of {batch} envs (the first compiles: minutes on a CPU, seconds from the cache)", flush=True)
     for i in tqdm(range(0, len(padded), batch), desc="evaluating", disable=not args.progress or len(padded) == batch):
         goals = jnp.asarray(padded[i:i + batch])
         recs = rollout((state.ema_params, state.norm), history, goals, jax.random.fold_in(key, i))

@@ -304,6 +304,8 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
         print(f"BC on {demos.num_trajectories} demonstrations, {len(actions)} steps, {num_windows} windows "
               f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}")
         writer = SummaryWriter(str(out_dir))
+        if args.progress:
+            print("training (the first chunk of steps compiles first)", flush=True)
         bar = tqdm(total=num_chunks * args.steps_per_call + step, initial=step, unit="step", dynamic_ncols=True,
                    disable=not args.progress)
         for _ in range(num_chunks):
