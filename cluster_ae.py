@@ -5,7 +5,7 @@ on its latent codes. One PPO expert is later trained per cluster (ppo_expert.py)
     python cluster_ae.py --data tiny --k 3 --epochs 5 # a quick look
     python cluster_ae.py --encoder pointnet           # the plain PointNet encoder (UniDexGrasp++'s)
 
-What is clustered (../shared/PAPER_NOTES.md, "Clustering"): per goal, the object's 512 surface points placed
+What is clustered (the paper, Sec. IV-A and IV-C): per goal, the object's 512 surface points placed
 by the goal pose (p_palm = R(obj_quat) p_obj + obj_pos) and the hand's 512 points at the grasp, both in the
 palm frame, concatenated to a (1024, 3) cloud. An autoencoder (encoder to a 128-D code, MLP decoder back to
 1024 points) is trained on the training goals with the Chamfer distance; K-Means (k-means++ seeding, several
@@ -78,7 +78,7 @@ class Args:
     data: str = "default"
     """Data set: a preset name (tiny, default, paper; built if missing) or a data-set directory."""
     k: int = 20
-    """Number of clusters (the paper's K = 20, PAPER_NOTES.md "Clustering"); at most the number of training
+    """Number of clusters (the paper's K = 20, Sec. IV-C); at most the number of training
     goals."""
     restarts: int = 10
     """K-Means restarts from fresh k-means++ seeds; the one with the lowest inertia is kept (scikit-learn's
@@ -115,7 +115,7 @@ class Args:
     """Show a tqdm progress bar over the epochs."""
 
 
-# Per goal: the object's and the hand's point clouds (PAPER_NOTES.md "Clustering": 512 + 512).
+# Per goal: the object's and the hand's point clouds (the paper, Sec. IV-C: 512 + 512).
 NUM_OBJECT_POINTS = 512
 NUM_HAND_POINTS = dataset.NUM_HAND_POINTS
 NUM_POINTS = NUM_OBJECT_POINTS + NUM_HAND_POINTS
@@ -198,7 +198,7 @@ def pointnet2_grouping(points) -> tuple[Grouping, ...]:
 def chamfer_distance(a, b, chunk: int = CHAMFER_CHUNK):
     """Chamfer distance (B,) between clouds a (B, P, 3) and b (B, Q, 3): the mean over a's points of the
     squared distance to the nearest point of b, plus the same from b to a (pytorch3d's chamfer_distance with
-    mean reductions; UniDexGrasp++'s, PAPER_NOTES.md "Clustering", sums over the points instead: with 1024 points
+    mean reductions; UniDexGrasp++'s code sums over the points instead: with 1024 points
     each way, a constant factor).
 
     The (B, P, Q) squared distances are made in blocks of `chunk` of a's points (`lax.map`); each block gives

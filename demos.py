@@ -1,5 +1,5 @@
-"""Expert demonstrations for the student (Wu et al., RA-L 2024, Sec. IV-C; ../shared/PAPER_NOTES.md "Student:
-diffusion policy": successful rollouts only, up to 20 per goal, student observations and executed actions).
+"""Expert demonstrations for the student (Wu et al., RA-L 2024, Sec. IV-B and IV-C; as the
+authors' code: successful rollouts only, up to 20 per goal, student observations and executed actions).
 
     python demos.py --data default --per-goal 20             # MoE: each cluster's expert on its training goals
     python demos.py --data default --experts single          # the single expert (SE, --cluster all) on every one

@@ -1,7 +1,7 @@
 """The diffusion-policy student (Wu et al., RA-L 2024, Sec. IV-C), after Chi et al.'s diffusion policy (RSS 2023):
 a transformer predicts the noise in a sequence of T_p actions from the last T_o student observations; sampling
-runs the reverse diffusion from Gaussian noise. Facts and numbers: ../shared/PAPER_NOTES.md "Student: diffusion
-policy" (Chi et al.'s lowdim transformer defaults).
+runs the reverse diffusion from Gaussian noise. T_p = 4, T_o = 2, T_a = 1 and "other parameters the same as" Chi
+et al. (the paper, Sec. IV-C): their lowdim transformer's defaults, each Args field naming its value.
 
     python demos.py --per-goal 20                          # first: the experts' demonstrations (runs/demos/...)
     python diffusion_student.py --demos 20                 # train on up to 20 per goal; evaluate train and test goals
@@ -85,7 +85,7 @@ class Args:
     """Pad the training windows at the trajectory start as Chi et al. (pad_before = T_o - 1); off: the paper's
     L - T_p + 1 unpadded windows per trajectory."""
 
-    # MODEL (Chi et al.'s lowdim transformer: PAPER_NOTES.md "Student: diffusion policy")
+    # MODEL (Chi et al.'s lowdim transformer defaults, as the paper keeps them: Sec. IV-C)
     obs_steps: int = 2
     """T_o: observation steps the noise predictor is conditioned on (paper: 2)."""
     horizon: int = 4

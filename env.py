@@ -2,7 +2,7 @@
 
 A UR10e arm with a right ShadowHand must push, roll and reorient one object on a table until the object's
 pose w.r.t. the palm and the 18 actuated finger joints match a functional grasp goal (Wu et al., RA-L 2024,
-Sec. III-A; numbers in ../shared/PAPER_NOTES.md "Task", "Action", "Observations").
+Sec. III and V-A; the action scales and the observation layout are the authors' code's).
 
     env = PregraspEnv(tasks)                       # tasks: objects + goals (make_task_set)
     state = jax.vmap(env.reset)(keys)               # (B,) batch of envs, each its own object and goal
@@ -17,7 +17,8 @@ info["settings"]: `reset(key, settings=...)` sets them as data, and auto-resets 
 One compiled program serves envs holding different objects: the object body is a fixed template of geom
 slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
 mass and inertia gathered from the task set by index. Inside `vmap` those fields become batched, which
-MJX honours for boxes, capsules and spheres (../shared/MJX_FACTS.md).
+MJX honours for boxes, capsules and spheres (measured with mujoco-mjx 3.17; cylinders and ellipsoids against
+boxes or capsules are not).
 
 Timing: observations, distances and success read the kinematics that MJX computed inside the last physics
 substep (positions at its start, 1/60 s old), so palm and object poses are consistent with each other; the
@@ -56,7 +57,7 @@ import mutual_reward  # noqa: E402 (after the quiet mjx import)
 from assets import scene  # noqa: E402
 from assets.objects import UNUSED_SIZE, ObjectGeometry  # noqa: E402
 
-ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (PAPER_NOTES.md "Action")
+ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (the authors' code)
 # The paper's 208-D teacher vector, then the 20 hand actuators' targets (scaled to [-1, 1] by their ranges). Not in
 # the paper: its PhysX hand drives (stiffness 30) keep each joint near its target, where the ShadowHand model's
 # servos (kp 1, under 1 N m) leave a gap of about 0.4 rad (L2, median over the goals' hold targets), larger than
@@ -67,7 +68,7 @@ STUDENT_OBS_DIM = 69 + 20
 STUDENT_SEEN_POSE = slice(37, 44)  # the observed object pose in the palm frame in the student vector (position, quat)
 NUM_FINGER_JOINTS = len(scene.FINGER_JOINTS)  # 18
 
-# Action scales of the authors' code (PAPER_NOTES.md "Action"): translation a * 1 m/s * dt, norm-clipped
+# Action scales of the authors' code: translation a * 1 m/s * dt, norm-clipped
 # to 1/30 m; rotation a * pi * dt; hand targets += a * 20 * dt rad; damped least squares, damping 0.05.
 BASE_SPEED = 1.0
 BASE_MAX_STEP = 0.0333

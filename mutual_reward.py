@@ -44,7 +44,7 @@ def mutual_distance_reward(pos_dist, ori_dist, joint_dist, eps=EPS, weights=WEIG
 
 def authors_distance_reward(pos_dist, ori_dist, joint_dist, eps=EPS):
     """The authors' early code: 0.3 * m * (1/(theta+0.1) + 0.1/(d+0.01) + 2/(e+0.2)), where
-    m = min(psi_theta, psi_p, psi_j) (PAPER_NOTES.md "Mutual reward", code variant)."""
+    m = min(psi_theta, psi_p, psi_j) (the authors' code's variant of the paper's reward)."""
     psi_p, psi_o, psi_j = _normalized(pos_dist, ori_dist, joint_dist, eps)
     scale = jnp.minimum(jnp.minimum(psi_p, psi_o), psi_j)
     return 0.3 * scale * (1.0 / (ori_dist + 0.1) + 0.1 / (pos_dist + 0.01) + 2.0 / (joint_dist + 0.2))

@@ -8,9 +8,10 @@
     python ppo_expert.py --cluster 3 --reward sum     # PPO-Sum (Table I)
     python ppo_expert.py --cluster each --num-envs 2048   # every cluster's expert at once, in one program
 
-Hyperparameters are the Args defaults below, each with its source (../shared/PAPER_NOTES.md, "Teacher: PPO
-experts"). Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory
-(assets/dataset.py save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
+Hyperparameters are the Args defaults below, each with its source (the authors'
+cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml and src/algorithms/ppo/, the paper's Sec. IV-C).
+Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory (assets/dataset.py
+save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
 
 Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, e.g.
 `runs/experts/default-c3-mutual-teacher-s0`; a cluster list is written `c1-4-7`, `--goals 3,5` gives `g3-5` in
@@ -162,7 +163,7 @@ class Args:
     distributed: bool = False
     """Call jax.distributed.initialize() first: one process per host, all hosts' devices in one mesh."""
 
-    # PPO (PAPER_NOTES.md "Teacher: PPO experts": the authors' code)
+    # PPO (the authors' code: cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml, src/algorithms/ppo/)
     num_steps: int = 8
     """Env steps per env per update."""
     num_epochs: int = 5

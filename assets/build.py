@@ -5,7 +5,7 @@
 
 Presets are the scales every later stage and the tables harness use: `tiny` (a handful of objects, for
 tests), `default` (the built-in data set the main job uses), `paper` (about the paper's 1469 objects and
-10k goals, PAPER_NOTES.md "Data in the paper"). The same preset and seed give the same data set: each
+10k goals, the paper's Sec. V-A). The same preset and seed give the same data set: each
 object's objects and grasps come from generators seeded with (seed, object index), whatever the number of
 worker processes.
 

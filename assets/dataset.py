@@ -37,7 +37,7 @@ from assets import objects as objects_lib
 from assets import scene
 
 SCHEMA_VERSION = 1
-INTENTS = ("use", "hold", "lift_up", "hand_over")  # OakInk's intents (PAPER_NOTES.md "Data in the paper")
+INTENTS = ("use", "hold", "lift_up", "hand_over")  # OakInk's intents (the paper, Sec. V-A; the authors' goal files)
 NUM_HAND_POINTS = 512
 
 # name -> (dtype, trailing shape); the leading axis is the goal index.

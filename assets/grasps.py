@@ -2,7 +2,7 @@
 
 The paper's goals are human OakInk grasps retargeted to the ShadowHand, refined for contact and force
 closure (DexGraspNet's refinement), then kept only if the grasp holds the object under gravity in
-simulation (PAPER_NOTES.md "Data in the paper"). OakInk cannot be downloaded here, so we synthesise
+simulation (the paper, Sec. V-A). OakInk cannot be downloaded here, so we synthesise
 grasps on the part that an intent names (a mug's handle for "use", its body for "hold") and keep the
 same test for what counts as a goal. Our stand-in for the refinement is physical: the fingers close in
 simulation until they touch the object, and the object is then let go in zero gravity with the fingers

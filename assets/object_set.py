@@ -1,6 +1,6 @@
 """A procedural set of everyday objects, in categories modelled on OakInk's.
 
-The paper's objects are OakInk's scanned meshes (PAPER_NOTES.md "Data in the paper": 30+ categories),
+The paper's objects are OakInk's scanned meshes (the paper, Sec. V-A: 30+ categories),
 which cannot be downloaded here. This module stands in for them: each category is a short recipe that
 turns a few randomised real-world dimensions into a compound of primitives, and `make_object` (objects.py)
 turns that into an object with its frame at the centre of mass, its mass, inertia and surface points.
@@ -287,7 +287,7 @@ def _lotion_pump(d):
     ]
 
 
-# Tools and utensils (thin and slender ones first: the paper's hardest, PAPER_NOTES.md Fig. 5) ----------------
+# Tools and utensils (thin and slender ones first: the paper's hardest, its Fig. 5) ---------------------------
 
 
 @_category("knife", intents={"use": ("handle",), "hold": ("handle",), "lift_up": ("handle",), "hand_over": ("blade",)},

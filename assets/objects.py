@@ -2,7 +2,7 @@
 
 An object is a list of parts, each a box (half-extents) or a capsule (radius, half-length; a capsule
 of zero half-length is a sphere) with a pose in the object's frame. `make_object` moves the frame to
-the centre of mass (the goal is the centre of mass's pose w.r.t. the palm, PAPER_NOTES.md "Task"),
+the centre of mass (the goal is the centre of mass's pose w.r.t. the palm, as in the authors' code),
 computes mass and inertia with MuJoCo's own compiler at the authors' density of 1000 kg/m^3, and
 samples the surface point cloud with trimesh.
 """
@@ -16,7 +16,7 @@ import numpy as np
 import trimesh
 
 DENSITY = 1000.0  # kg/m^3, the authors' object density before mass randomisation
-NUM_POINTS = 512  # points per object cloud (PAPER_NOTES.md "Clustering")
+NUM_POINTS = 512  # points per object cloud (the paper, Sec. IV-C)
 UNUSED_SIZE = 1e-4  # an unused slot: a speck at the centre of mass, inside the object
 
 

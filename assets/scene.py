@@ -4,10 +4,11 @@ a table, and one free object made of a fixed template of primitive geom slots.
 Everything is built with `mujoco.MjSpec`, so the MJCF is generated, never hand-edited. The object's
 geoms are *slots* (a few boxes and capsules; a capsule of zero half-length is a sphere): their sizes,
 poses and the body's mass and inertia are overwritten per environment by `env.py`, which keeps one
-compiled MJX program for a batch of different objects (see ../shared/MJX_FACTS.md: box, capsule and
+compiled MJX program for a batch of different objects (measured with mujoco-mjx 3.17: box, capsule and
 sphere sizes are honoured under `vmap`; cylinders and ellipsoids are not, against boxes/capsules).
 
-Collision is filtered for speed (../shared/MJX_FACTS.md: collision is ~78% of an MJX step):
+Collision is filtered for speed (collision and contact solving were ~78% of an MJX step of a hand and a block,
+measured on an H100):
   * hand geoms collide with the object and with the table plane, never with each other;
   * object geoms collide with the hand and with the table box;
   * the table is two geoms at the same top surface: a box that supports the object (so that an object
@@ -31,7 +32,7 @@ ASSETS = pathlib.Path(__file__).resolve().parent
 HAND_XML = ASSETS / "shadow_hand" / "hand.xml"
 
 # ---------------------------------------------------------------------------------------------
-# Table (the authors' code: a 1.0 x 0.8 x 0.05 m box at z 0.3; PAPER_NOTES.md "Task").
+# Table (the authors' code: a 1.0 x 0.8 x 0.05 m box at z 0.3).
 TABLE_SIZE = (1.0, 0.8, 0.05)
 TABLE_CENTER = (0.0, 0.0, 0.3)
 TABLE_TOP_Z = TABLE_CENTER[2] + TABLE_SIZE[2] / 2
@@ -66,7 +67,7 @@ ARM_ARMATURE = (2.0, 2.0, 1.0, 0.3, 0.3, 0.3)
 
 # The 24 hand joints in the OpenAI model's naming (its J0 is the Shadow distal joint J1, coupled to J1
 # by a tendon), the 20 actuated ones (2 wrist + 18 finger), and the 18 actuated finger joints that a
-# goal's joint distance is measured on (PAPER_NOTES.md "Task").
+# goal's joint distance is measured on (the paper, Sec. III).
 HAND_JOINTS = ("WRJ1", "WRJ0", "FFJ3", "FFJ2", "FFJ1", "FFJ0", "MFJ3", "MFJ2", "MFJ1", "MFJ0",
                "RFJ3", "RFJ2", "RFJ1", "RFJ0", "LFJ4", "LFJ3", "LFJ2", "LFJ1", "LFJ0",
                "THJ4", "THJ3", "THJ2", "THJ1", "THJ0")
@@ -82,7 +83,7 @@ TABLE_BOX_BITS = (4, 1)  # supports the object only
 TABLE_PLANE_BITS = (8, 2)  # supports the robot only
 ARM_BITS = (2, 0)  # arm links: the table plane only
 
-# Physics. Control at 30 Hz with 2 substeps, as the authors' code (PAPER_NOTES.md "Task").
+# Physics. Control at 30 Hz with 2 substeps, as the authors' code.
 CTRL_DT = 1.0 / 30.0
 N_SUBSTEPS = 2
 # Constraint solver (Newton) iterations. At 4, MJX's solver sometimes stops unconverged when a light, slender
@@ -196,7 +197,7 @@ def _add_hand(spec: mujoco.MjSpec, flange: mujoco.MjsSite) -> None:
     hand = mujoco.MjSpec.from_file(str(HAND_XML))
     for sensor in list(hand.sensors):  # the env reads no sensors; each costs time
         hand.delete(sensor)
-    for pair in list(hand.pairs):  # hand-hand contacts off (MJX_FACTS.md: halves the step time)
+    for pair in list(hand.pairs):  # hand-hand contacts off (measured: about halves the step time)
         hand.delete(pair)
     for exclude in list(hand.excludes):
         hand.delete(exclude)
@@ -356,7 +357,7 @@ def _new_spec(name: str) -> mujoco.MjSpec:
     return spec
 
 
-# The start pose (PAPER_NOTES.md "Reset": clear of the object): palm 22 cm above the table top, facing
+# The start pose (clear of the object, as the authors' code): palm 22 cm above the table top, facing
 # down, fingers pointing away from the arm (+x), the hand open.
 HOME_PALM_POS = (-0.12, 0.0, TABLE_TOP_Z + 0.22)
 HOME_PALM_MAT = ((0, 0, 1), (1, 0, 0), (0, 1, 0))  # palm z (fingers) -> +x, palm y (back of hand) -> +z

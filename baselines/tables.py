@@ -9,7 +9,7 @@ cell from the runs' eval.json files and writes the table in markdown with the pa
     python -m baselines.tables --table all --report-only       # tables from finished runs only ("-" elsewhere)
     python -m baselines.tables --table 3 --expert-updates 1500  # longer experts: finished ones continue
 
-Tables (PAPER_NOTES.md "Results to reproduce"):
+Tables (the paper, Sec. VI):
     1  teachers on the training goals: PPO-Sum, Ours-SE, Table I's sub experiments (baselines/ppo_variants.py's
        rule), Ours (MoE, all). A mixture's success is over all its goals, each run by its cluster's expert.
     2  PPO-OS (student observations, one stage) on 1, 9, 100 and all training objects.
@@ -17,7 +17,7 @@ Tables (PAPER_NOTES.md "Results to reproduce"):
        also the headline (Ours, 20 demos, training and test goals weighted by goal count: the paper's 72.6).
     4  geometry in the student's observation (5 demos): pose + point cloud, pose + bounding box, pose.
     5  Ours (20 demos) on the test goals under Gaussian object-pose noise (0, 2 cm + 2 deg, 5 cm + 5 deg), with the
-       success thresholds x1, x2, x3 (our reading of the columns; PAPER_NOTES.md).
+       success thresholds x1, x2, x3 (our reading of the columns, whose headers the paper's source lost).
     fig5  Ours (20 demos) per object category, PNG; learning curves of Table I's experts and Table III's
        students, PNG.
 
@@ -62,7 +62,7 @@ from baselines import ppo_variants as PV
 from ppo_expert import UsageError
 
 # ----------------------------------------------------------------------------------------------------------
-# THE PAPER'S NUMBERS (PAPER_NOTES.md "Results to reproduce"; success rates in %)
+# THE PAPER'S NUMBERS (its Tables I-V, Sec. VI; success rates in %)
 
 PAPER_T1 = {"PPO-Sum": 0.0, "Ours-SE": 58.0, "Ours-SE (sub)": 55.2, "Ours-MoEF (sub)": 63.9, "Ours (sub)": 67.4,
             "Ours (MoE, all)": 75.0}
