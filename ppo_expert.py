@@ -236,6 +236,14 @@ def check_numbers(args, counts=(), nonnegative=(), positive=(), finite=(), fract
                 raise UsageError(f"--{name.replace('_', '-')} {shown}: pass {what}")
 
 
+def check_impl(impl: str) -> None:
+    """--impl warp without warp-lang, as one sentence (env.check_impl's; every script's)."""
+    try:
+        E.check_impl(impl)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
 def check_nominal_prob(p: float) -> float:
     """--nominal-orientation-prob, refused outside [0, 1] (ppo_expert.py's and the students')."""
     if not 0.0 <= p <= 1.0:
@@ -1347,6 +1355,76 @@ class ToyEnv:
 
 
 # ----------------------------------------------------------------------------------------------------------
+# RUN PIECES SHARED BY main AND main_each
+
+
+def write_config(out_dir: pathlib.Path, args: Args, data: dataset.Dataset, digest: str, goals: GoalSelection,
+                 trainer: Trainer, **extra) -> None:
+    """A run directory's config.json: every argument, the data set (path and content digest), the goals and
+    objects trained on, the devices."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dataset.write_json(out_dir / "config.json", {
+        "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()), "data_digest": digest,
+        "train_goals": goals.train.tolist(), "test_goals": goals.test.tolist(),
+        "objects": [data.objects[o].name for o in goals.objects], "devices": [str(d) for d in jax.devices()],
+        "steps_per_update": trainer.steps_per_update, **extra})
+
+
+def log_chunk(metrics: dict, env_steps: int, steps_per_update: int, sps: float, pool_goals,
+              metrics_path: pathlib.Path | None = None, writer=None) -> tuple[int, float | None]:
+    """One chunk's metrics (K,) as K metrics.jsonl rows and TensorBoard scalars (when a path and writer are
+    given); returns the env steps after it and the success rate of the episodes that ended in it (None if
+    none ended)."""
+    rows = []
+    for i in range(len(metrics["update"])):
+        env_steps += steps_per_update
+        rows.append({"global_step": env_steps, **scalars(metrics, i, pool_goals), "sps": sps})
+    if metrics_path is not None:
+        with open(metrics_path, "a") as f:
+            f.write("".join(json.dumps(row) + "\n" for row in rows))
+        for row in rows:
+            for name, v in row.items():
+                if v is not None and name not in ("global_step", "update"):
+                    writer.add_scalar(name, v, row["global_step"])
+    episodes = float(np.sum(metrics["episodes"]))
+    success = float(np.nansum(metrics["success_rate"] * metrics["episodes"])) / episodes if episodes else None
+    return env_steps, success
+
+
+def checkpoint_due(args: Args, previous: int, update: int, num_updates: int, out_of_time: bool) -> bool:
+    """Whether the chunk that took the run from `previous` to `update` updates ends with a checkpoint."""
+    return (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
+            or out_of_time)
+
+
+def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
+    """Whether a run that trained to `update` evaluates: finished (or stopped with --eval-at-stop), with
+    --eval-episodes; says so when the time limit stopped it."""
+    if update < num_updates:
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
+              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
+        if not args.eval_at_stop:
+            return False
+    return args.eval_episodes > 0
+
+
+def evaluation_env(tasks: E.TaskSet, config: E.EnvConfig, env: E.PregraspEnv) -> E.PregraspEnv:
+    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets."""
+    return E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
+                         mj_model=env.mj_model)
+
+
+def expert_report(data: dataset.Dataset, goals: GoalSelection, update: int, env_steps: int, args: Args,
+                  success: np.ndarray, dist: np.ndarray) -> dict:
+    """eval.json of one expert: success and distances on its training goals, then its test goals (the rows of
+    `success` and `dist`, in that order)."""
+    n = len(goals.train)
+    return {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
+            "train": eval_report(data, goals.train, success[:n], dist[:n]),
+            "test": eval_report(data, goals.test, success[n:], dist[n:]) if len(goals.test) else None}
+
+
+# ----------------------------------------------------------------------------------------------------------
 # EVERY CLUSTER'S EXPERT IN ONE PROGRAM (--cluster each)
 
 
@@ -1402,15 +1480,10 @@ def stacked_pool(experts: list[StackedExpert], num_goals: int) -> E.GoalPool:
     return E.GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
 
 
-def main_each(args: Args) -> list[dict] | None:
+def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     """Trains (or resumes) one expert per cluster side by side in one compiled program (make_train's
-    num_experts), each written to its own run directory as a single-expert run writes it; evaluates them."""
-    mesh = data_mesh()
-    if args.updates_per_call > 1 and mesh.devices.flat[0].platform == "cpu":
-        args = dataclasses.replace(args, updates_per_call=1)  # as main: XLA:CPU miscompiles longer chunks
-    if args.num_envs % mesh.size:
-        raise UsageError(f"--num-envs {args.num_envs} (each expert's) does not split evenly over {mesh.size} "
-                         f"devices; use a multiple of {mesh.size}")
+    num_experts), each written to its own run directory as a single-expert run writes it; evaluates them.
+    main has checked the arguments and made the mesh."""
     data, data_name = load_data(args.data)
     experts = stacked_experts(args, data, data_name)
     X = len(experts)
@@ -1433,13 +1506,13 @@ def main_each(args: Args) -> list[dict] | None:
             check_same_run(e.out_dir / "config.json", e.args)
         found.append(ckpt)
     like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
-    starts = []
-    for e, ckpt in zip(experts, found, strict=True):
+    starts, records = [], {}
+    for x, (e, ckpt) in enumerate(zip(experts, found, strict=True)):
         if ckpt is not None:
             starts.append(("checkpoint", int(ckpt[1]["update"]), int(ckpt[1]["env_steps"])))
         elif (e.out_dir / RECORD_FILE).exists():
-            meta = load_record(e.out_dir / RECORD_FILE, like, digest)[1]
-            starts.append(("record", int(meta["update"]), int(meta["env_steps"])))
+            records[x] = load_record(e.out_dir / RECORD_FILE, like, digest)  # read once, used below
+            starts.append(("record", int(records[x][1]["update"]), int(records[x][1]["env_steps"])))
         else:
             starts.append(("new", 0, 0))
     if len({s[1:] for s in starts}) > 1:
@@ -1449,13 +1522,8 @@ def main_each(args: Args) -> list[dict] | None:
     update, env_steps = starts[0][1], starts[0][2]
 
     for e in experts:
-        e.out_dir.mkdir(parents=True, exist_ok=True)
-        dataset.write_json(e.out_dir / "config.json", {
-            "args": dataclasses.asdict(e.args), "data_root": str(data.root.resolve()), "data_digest": digest,
-            "train_goals": e.goals.train.tolist(), "test_goals": e.goals.test.tolist(),
-            "objects": [data.objects[o].name for o in e.goals.objects], "devices": [str(d) for d in jax.devices()],
-            "steps_per_update": trainer.steps_per_update,
-            "stacked": {"experts": [x.out_dir.name for x in experts], "command_cluster": args.cluster}})
+        write_config(e.out_dir, e.args, data, digest, e.goals, trainer,
+                     stacked={"experts": [x.out_dir.name for x in experts], "command_cluster": args.cluster})
         dataset.trim_jsonl(e.out_dir / "metrics.jsonl", "update", update)
     print(f"{X} experts in one program ({', '.join(f'c{e.args.cluster}/s{e.args.seed}' for e in experts)}), "
           f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
@@ -1467,8 +1535,8 @@ def main_each(args: Args) -> list[dict] | None:
     runner = trainer.init(keys, stacked_pool(experts, tasks.num_goals), settings)
     if update > 0:
         states = []
-        for e, ckpt in zip(experts, found, strict=True):
-            one = jax.tree.map(lambda x: x[0], runner.train)
+        one = jax.tree.map(lambda v: v[0], runner.train)  # one expert's structure, shapes and shardings
+        for x, (e, ckpt) in enumerate(zip(experts, found, strict=True)):
             if ckpt is not None:
                 state, meta = restore_checkpoint(e.out_dir / "checkpoints", ckpt[0], one, with_meta=True)
                 if int(meta["update"]) != update:  # an unreadable newest checkpoint: fell back to an older one
@@ -1477,7 +1545,7 @@ def main_each(args: Args) -> list[dict] | None:
                                      "to that update first")
                 states.append(state)
             else:
-                states.append(load_record(e.out_dir / RECORD_FILE, one, digest)[0])
+                states.append(records[x][0])
         runner = runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states))
         print(f"resuming {X} experts from update {update} ({', '.join(sorted({s[0] for s in starts}))})")
 
@@ -1506,27 +1574,16 @@ def main_each(args: Args) -> list[dict] | None:
             rates = []
             for x, e in enumerate(experts):
                 mine = jax.tree.map(lambda v, x=x: v[:, x], metrics)
-                steps = env_steps
-                rows = []
-                for i in range(args.updates_per_call):
-                    steps += trainer.steps_per_update
-                    rows.append({"global_step": steps, **scalars(mine, i, e.goals.train), "sps": sps})
-                with open(e.out_dir / "metrics.jsonl", "a") as f:
-                    f.write("".join(json.dumps(row) + "\n" for row in rows))
-                for row in rows:
-                    for name, v in row.items():
-                        if v is not None and name not in ("global_step", "update"):
-                            writers[x].add_scalar(name, v, row["global_step"])
-                episodes = float(np.sum(mine["episodes"]))
-                rates.append(float(np.nansum(mine["success_rate"] * mine["episodes"])) / max(episodes, 1.0))
-            env_steps += args.updates_per_call * trainer.steps_per_update
+                steps, rate = log_chunk(mine, env_steps, trainer.steps_per_update, sps, e.goals.train,
+                                        e.out_dir / "metrics.jsonl", writers[x])
+                rates.append(rate or 0.0)
+            env_steps = steps
             previous, update = update, int(metrics["update"][-1, 0])
             bar.update(args.updates_per_call * total_per_update)
             bar.set_postfix(sps=f"{sps:.3g}", success=f"{np.mean(rates):.3f}",
                             learning=f"{sum(r > 0 for r in rates)}/{X}")
             out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
-            if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
-                    or out_of_time):
+            if checkpoint_due(args, previous, update, num_updates, out_of_time):
                 if not args.progress:
                     print(f"update {update}: {X * env_steps} env steps, {sps:.3g}/s, {time.time() - t_start:.0f} s; "
                           f"training success {np.mean(rates):.3f} (mean over the experts), "
@@ -1545,16 +1602,10 @@ def main_each(args: Args) -> list[dict] | None:
         m.wait_until_finished()
         m.close()
 
-    if update < num_updates:
-        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
-              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
-        if not args.eval_at_stop:
-            return None
-    if args.eval_episodes <= 0:
+    if not evaluates_now(args, update, num_updates):
         return None
     # EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets
-    eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
-                             mj_model=env.mj_model)
+    eval_env = evaluation_env(tasks, config, env)
     goal_ids = np.concatenate([np.concatenate([e.goals.train, e.goals.test]) for e in experts])
     owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
     t0 = time.time()
@@ -1565,10 +1616,8 @@ def main_each(args: Args) -> list[dict] | None:
     reports = []
     for x, e in enumerate(experts):
         mine = owner == x
-        s, d, n = success[mine], dist[mine], len(e.goals.train)
-        report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
-                  "train": eval_report(data, e.goals.train, s[:n], d[:n]),
-                  "test": eval_report(data, e.goals.test, s[n:], d[n:]) if len(e.goals.test) else None}
+        report = expert_report(data, e.goals, update, env_steps, args, success[mine], dist[mine])
+        n = len(e.goals.train)
         dataset.write_json(e.out_dir / "eval.json", report)
         reports.append(report)
         print(f"c{e.args.cluster} s{e.args.seed}: {report['train']['success']:.3f} on {n} training goals"
@@ -1586,10 +1635,7 @@ def main_each(args: Args) -> list[dict] | None:
 def check_args(args: Args) -> None:
     """The flags main refuses before anything loads or is written."""
     check_nominal_prob(args.nominal_orientation_prob)
-    try:
-        E.check_impl(args.impl)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
+    check_impl(args.impl)
     if not 0.0 <= args.rest_start_prob <= 1.0:
         raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
     check_numbers(args, counts=("num_envs", "num_steps", "num_epochs", "num_minibatches", "updates_per_call",
@@ -1614,8 +1660,9 @@ def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[E.
 def main(args: Args) -> dict | None:
     """Trains (or resumes) one expert and evaluates it; returns the eval report (None without evaluation)."""
     check_args(args)
-    if args.cluster.startswith("each"):
-        return main_each(args)
+    each = args.cluster.startswith("each")
+    if each and args.distributed:
+        raise UsageError("--cluster each runs in one process: leave out --distributed")
     if args.distributed:
         jax.distributed.initialize()
     mesh = data_mesh()
@@ -1628,6 +1675,8 @@ def main(args: Args) -> dict | None:
     if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
         raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
                          f"use a multiple of {mesh.size}")
+    if each:
+        return main_each(args, mesh)
     data, data_name = load_data(args.data)
     goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
@@ -1660,13 +1709,7 @@ def main(args: Args) -> dict | None:
     digest = dataset.content_digest(data)
 
     if logs:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        dataset.write_json(out_dir / "config.json", {
-            "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()),
-            "data_digest": digest,
-            "train_goals": goals.train.tolist(), "test_goals": goals.test.tolist(),
-            "objects": [data.objects[o].name for o in goals.objects], "devices": [str(d) for d in jax.devices()],
-            "steps_per_update": trainer.steps_per_update})
+        write_config(out_dir, args, data, digest, goals, trainer)
     print(f"expert on {len(goals.train)} training goals ({len(goals.objects)} objects), {len(goals.test)} test "
           f"goals; {args.num_envs} envs on {mesh.size} device(s); writing {out_dir}")
 
@@ -1711,25 +1754,13 @@ def main(args: Args) -> dict | None:
             metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)
             check_finite_loss(metrics, update, [mgr])
             sps = args.updates_per_call * trainer.steps_per_update / (time.time() - t0)
-            rows = []
-            for i in range(args.updates_per_call):
-                env_steps += trainer.steps_per_update
-                rows.append({"global_step": env_steps, **scalars(metrics, i, goals.train), "sps": sps})
-            if logs:
-                with open(metrics_path, "a") as f:
-                    f.write("".join(json.dumps(row) + "\n" for row in rows))
-                for row in rows:
-                    for name, v in row.items():
-                        if v is not None and name not in ("global_step", "update"):
-                            writer.add_scalar(name, v, row["global_step"])
+            env_steps, success = log_chunk(metrics, env_steps, trainer.steps_per_update, sps, goals.train,
+                                           metrics_path if logs else None, writer)
             previous, update = update, int(metrics["update"][-1])
-            episodes = float(np.sum(metrics["episodes"]))
-            success = float(np.nansum(metrics["success_rate"] * metrics["episodes"])) / max(episodes, 1.0)
             bar.update(args.updates_per_call * trainer.steps_per_update)
-            bar.set_postfix(sps=f"{sps:.3g}", success=f"{success:.3f}" if episodes else "-")
+            bar.set_postfix(sps=f"{sps:.3g}", success="-" if success is None else f"{success:.3f}")
             out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
-            if (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
-                    or out_of_time):
+            if checkpoint_due(args, previous, update, num_updates, out_of_time):
                 meta = checkpoint_meta(args, trainer, update, env_steps)
                 save_checkpoint(mgr, runner.train, meta)
                 if logs:
@@ -1743,24 +1774,15 @@ def main(args: Args) -> dict | None:
     mgr.close()
 
     # EVALUATE on the cluster's training goals and, if any, its test goals
-    if update < num_updates:
-        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
-              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
-        if not args.eval_at_stop:
-            return None
-    if args.eval_episodes <= 0:
+    if not evaluates_now(args, update, num_updates):
         return None
-    eval_env = E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
-                             mj_model=env.mj_model)
+    eval_env = evaluation_env(tasks, config, env)
     t0 = time.time()
     print(f"evaluating on {len(goals.train) + len(goals.test)} goals x {args.eval_episodes} episodes", flush=True)
     success, dist = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
                              jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True,
                              progress=args.progress and logs)
-    n = len(goals.train)
-    report = {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
-              "train": eval_report(data, goals.train, success[:n], dist[:n]),
-              "test": eval_report(data, goals.test, success[n:], dist[n:]) if len(goals.test) else None}
+    report = expert_report(data, goals, update, env_steps, args, success, dist)
     final = report["train"]["final_distance_median"]
     print(f"evaluated in {time.time() - t0:.0f} s: success {report['train']['success']:.3f} on training goals"
           + (f", {report['test']['success']:.3f} on test goals" if report["test"] else "")

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import gzip
 import json
 import pathlib
 
@@ -27,6 +26,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from assets import dataset  # noqa: E402
+from baselines.tables import read_metrics  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -45,12 +45,6 @@ class Args:
     """The commands that made the runs, for the JSON."""
     single_expert: str = ""
     """A --cluster all run directory (Ours-SE) for the JSON's single_expert entry."""
-
-
-def read_rows(run: pathlib.Path) -> list[dict]:
-    path = run / "metrics.jsonl"
-    text = path.read_text() if path.exists() else gzip.decompress((run / "metrics.jsonl.gz").read_bytes()).decode()
-    return [json.loads(line) for line in text.splitlines() if line.strip()]
 
 
 def experts_of(out: pathlib.Path) -> list[dict]:
@@ -76,7 +70,8 @@ def training_curve(experts: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndar
     """(env steps per expert, GPU minutes of training, goal-weighted training success rate of the episodes that
     ended) per update; the minutes add up each update's env steps of all experts over the logged total
     throughput (sps), so compiling, checkpoints and evaluation are not in them."""
-    rows = [read_rows(e["run"]) for e in experts]
+    rows = [read_metrics(e["run"] / "metrics.jsonl") if (e["run"] / "metrics.jsonl").exists()
+            else read_metrics(e["run"] / "metrics.jsonl.gz") for e in experts]
     n = min(len(r) for r in rows)
     steps = np.array([r["global_step"] for r in rows[0][:n]], float)
     sps = np.array([r["sps"] for r in rows[0][:n]], float)

@@ -182,3 +182,8 @@ def test_impl_warp_without_warp_lang_is_one_sentence_and_the_import_is_quiet(tmp
         S.main(S.Args(data=str(tmp_path / "no-data"), impl="warp"))
     run = subprocess.run([sys.executable, "-c", "import env"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0 and "Failed to import" not in run.stdout + run.stderr
+
+
+def test_stacked_experts_refuse_distributed(tmp_path):
+    with pytest.raises(PE.UsageError, match="--cluster each runs in one process: leave out --distributed"):
+        PE.main(PE.Args(data=str(tmp_path / "no-data"), cluster="each", distributed=True))
