@@ -975,17 +975,9 @@ def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Pat
     return demos_dir, demo_set
 
 
-def check_impl(args) -> None:
-    """--impl warp without warp-lang, in one sentence (the students' and BC's)."""
-    try:
-        E.check_impl(args.impl)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-
-
 def check_args(args: Args) -> None:
     """The flags refused before anything loads or is written (one sentence each)."""
-    check_impl(args)
+    PE.check_impl(args.impl)
     PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
                                    "num_train_timesteps", "batch_size",
                                    "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",

@@ -371,7 +371,7 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
 
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a BC policy and evaluates it; returns the evaluation report (None without one)."""
-    S.check_impl(args)
+    PE.check_impl(args.impl)
     PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "hidden_sizes", "batch_size", "train_steps",
                                    "steps_per_call", "checkpoint_every", "max_to_keep", "episode_length"),
                      nonnegative=("warmup_steps", "eval_episodes", "eval_envs"),
