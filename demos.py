@@ -724,9 +724,9 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
     jobs = []
     for cluster, goals in groups:
         run = pathlib.Path(experts_dir) / PE.default_out_dir(PE.Args(cluster=cluster, seed=expert_seed), data_name).name
-        if PE.latest_checkpoint(run / "checkpoints") is None:
+        if not PE.has_weights(run):
             what = "no single expert (SE)" if cluster == "all" else f"no expert for cluster {cluster}"
-            raise UsageError(f"{what} ({run} holds no checkpoint); train it with `python ppo_expert.py "
+            raise UsageError(f"{what} ({run} holds no checkpoint nor record); train it with `python ppo_expert.py "
                              f"--data {data_name} --cluster {cluster} --seed {expert_seed}`"
                              + ("" if cluster == "all" else " or collect with --experts single"))
         config = run / "config.json"

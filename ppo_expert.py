@@ -130,7 +130,7 @@ class Args:
     """Parallel envs in total, split evenly over the devices (paper: 12000 per expert)."""
     updates_per_call: int = 10
     """PPO updates per jitted call (one lax.scan); logging and checkpoints happen between calls. On a CPU each
-    call runs one update (XLA:CPU miscompiles longer chunks: README, Known problems)."""
+    call runs one update (XLA:CPU miscompiles longer chunks: docs/known_problems.md)."""
     checkpoint_every: int = 100
     """Save a checkpoint every this many updates (checked after each call) and at the end."""
     max_to_keep: int = 3
@@ -164,10 +164,12 @@ class Args:
     """Call jax.distributed.initialize() first: one process per host, all hosts' devices in one mesh."""
 
     # PPO (the authors' code: cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml, src/algorithms/ppo/)
-    num_steps: int = 8
-    """Env steps per env per update."""
-    num_epochs: int = 5
-    """Passes over each rollout."""
+    num_steps: int = 12
+    """Env steps per env per update (the authors' `nsteps: 12`; this project used 8 until 2026-12-24, and the
+    runs kept under results/ before then name theirs in their config.json)."""
+    num_epochs: int = 2
+    """Passes over each rollout (the authors' `noptepochs: 2`; their comment names 5 as the alternative, which
+    this project used until 2026-12-24)."""
     num_minibatches: int = 4
     """Minibatches per epoch."""
     learning_rate: float = 3e-4
@@ -888,7 +890,7 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     def reset_local(keys, goals, settings) -> EvalCarry:
         no = jnp.zeros(goals.shape, bool)
         return EvalCarry(state=jax.vmap(lambda k, g: _reset(env, k, g, None, settings))(keys, goals), finished=no,
-                         success=no, distance=jnp.full(goals.shape + (3,), jnp.nan))
+                         success=no, distance=jnp.full(goals.shape + (3,), jnp.nan, jnp.float32))
 
     def policy_local(actor_params, obs_norm, obs):
         return actor.apply(actor_params, normalize(obs_norm, obs))[0]  # the Gaussian's mean
@@ -1152,7 +1154,9 @@ def check_same_run(config_path: pathlib.Path, args: Args) -> None:
         return
     before = json.loads(config_path.read_text())["args"]
     now = dataclasses.asdict(args)
-    changed = [k for k in RUN_DEFINING if k in before and json.loads(json.dumps(now[k])) != before[k]]
+    # a fine-tuned run continues without its --init-from (its own checkpoint or record holds what it learnt)
+    changed = [k for k in RUN_DEFINING if k in before and json.loads(json.dumps(now[k])) != before[k]
+               and not (k == "init_from" and now[k] is None)]
     if changed:
         k = changed[0]
         raise UsageError(f"{config_path.parent} is a run with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; "
@@ -1257,19 +1261,38 @@ def expert_state_like(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int]
                       lr=jnp.asarray(3e-4, jnp.float32), update=jnp.zeros((), jnp.int32), key=k_train)
 
 
+def has_weights(run_dir) -> bool:
+    """Whether an expert run directory holds a checkpoint or a compact record (what load_expert reads)."""
+    run_dir = pathlib.Path(run_dir)
+    return latest_checkpoint(run_dir / "checkpoints") is not None or (run_dir / RECORD_FILE).exists()
+
+
 def load_expert(run_dir) -> Expert:
-    """The policy of an expert run directory (ppo_expert.py's --out-dir), from its latest checkpoint."""
+    """The policy of an expert run directory (ppo_expert.py's --out-dir), from its latest checkpoint, or from
+    its compact record where it has no checkpoint (a run brought from another machine)."""
     run_dir = pathlib.Path(run_dir)
     config_path, ckpt_dir = run_dir / "config.json", run_dir / "checkpoints"
     if not config_path.exists():
         raise UsageError(f"{run_dir} is not an expert run (no config.json); train one with python ppo_expert.py")
-    found = latest_checkpoint(ckpt_dir)
-    if found is None:
-        raise UsageError(f"{run_dir} holds no checkpoint yet; train it with python ppo_expert.py --out-dir {run_dir}")
-    step, meta = found
     args = json.loads(config_path.read_text())["args"]
-    like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
-    state = restore_checkpoint(ckpt_dir, step, like)
+    found = latest_checkpoint(ckpt_dir)
+    if found is None and (run_dir / RECORD_FILE).exists():  # the caller checks the data set (config.json)
+        try:
+            with np.load(run_dir / RECORD_FILE) as f:
+                meta = json.loads(str(f["meta"]))
+            like = {k: meta[k] for k in ("obs_dim", "action_dim", "hidden_sizes", "obs", "update")}
+        except (OSError, ValueError, KeyError) as e:
+            raise UsageError(f"{run_dir / RECORD_FILE} is not a readable compact record ({e}); delete it, or copy "
+                             "it again") from None
+        like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
+        state, meta = load_record(run_dir / RECORD_FILE, like, meta.get("data_digest"))
+        step = meta["update"]
+    elif found is None:
+        raise UsageError(f"{run_dir} holds no checkpoint yet; train it with python ppo_expert.py --out-dir {run_dir}")
+    else:
+        step, meta = found
+        like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
+        state = restore_checkpoint(ckpt_dir, step, like)
     return Expert(actor_params=state.params["actor"], obs_norm=state.obs_norm, args=args, obs=meta["obs"],
                   step=int(step))
 
@@ -1670,7 +1693,7 @@ def main(args: Args) -> dict | None:
         # XLA:CPU (jax 0.6.2) miscompiles a scan of several updates: about 40% of the envs launch their object
         # from the first step (results/RESULTS.md); one update per call computes the right physics
         print(f"on the CPU, --updates-per-call {args.updates_per_call} -> 1 (XLA:CPU miscompiles a chunk of several "
-              "updates; README, Known problems)")
+              "updates; docs/known_problems.md)")
         args = dataclasses.replace(args, updates_per_call=1)
     if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
         raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
@@ -1691,10 +1714,15 @@ def main(args: Args) -> dict | None:
     # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
     resume = latest_checkpoint(ckpt_dir)
     finetune = None
+    # a compact record brought from another machine (save_record) continues the run it belongs to, whatever
+    # that run was fine-tuned from
+    record = out_dir / RECORD_FILE if resume is None and (out_dir / RECORD_FILE).exists() else None
     if resume is not None:
         check_compatible(resume[1], ckpt_dir, trainer, args)
         check_same_run(out_dir / "config.json", args)
         check_checkpoint_run(resume[1], ckpt_dir, args)
+    elif record is not None:
+        check_same_run(out_dir / "config.json", args)
     elif args.init_from:
         path = pathlib.Path(args.init_from)
         path = path / "checkpoints" if (path / "checkpoints").is_dir() else path
@@ -1702,10 +1730,6 @@ def main(args: Args) -> dict | None:
         if finetune is None:
             raise UsageError(f"--init-from {args.init_from}: no checkpoint there; give an expert's run directory")
         check_compatible(finetune[1], path, trainer, args)
-    record = out_dir / RECORD_FILE if resume is None and (out_dir / RECORD_FILE).exists() else None
-    if record is not None:  # a compact record brought from another machine (save_record)
-        check_same_run(out_dir / "config.json", args)
-        finetune = None
     digest = dataset.content_digest(data)
 
     if logs:

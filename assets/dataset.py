@@ -229,6 +229,28 @@ def save(root, objs: list[objects_lib.ObjectGeometry], instances, splits, goals:
     return root
 
 
+def subset(data: Dataset, names, root, **meta) -> pathlib.Path:
+    """Writes the objects called `names` (in the data set's order) with all their goals to `root` as a data set
+    of its own; its meta.json records the source (preset, seed, digest) and `meta`. The goals keep their
+    fields and their order; their ids are renumbered from 0 (meta["source_goal_ids"] has the old ones)."""
+    names = set(names)
+    keep = np.array([o.name in names for o in data.objects])
+    if missing := names - {o.name for o in data.objects}:
+        raise DatasetError(f"{data.root} has no object called {', '.join(sorted(missing))}; name objects of "
+                           "its objects.json")
+    new_id = np.cumsum(keep) - 1
+    mask = keep[data.goals["object_id"]]
+    goals = data.select(mask)
+    goals["object_id"] = new_id[goals["object_id"]].astype(np.int32)
+    source = {k: data.meta.get(k) for k in ("preset", "seed", "generator_version")}
+    kept, split = np.where(keep)[0], data.goal_split()[mask]
+    info = dict(data.meta, **meta, source=dict(source, digest=content_digest(data)),
+                categories=sorted({data.objects[i].category for i in kept}), source_goal_ids=np.where(mask)[0].tolist(),
+                num_train_goals=int(np.sum(split == "train")), num_test_goals=int(np.sum(split == "test")))
+    return save(root, [data.objects[i] for i in kept], data.object_instance[kept], data.object_split[kept],
+                goals, info)
+
+
 # ------------------------------------------------------------------------------------------------------
 # Reading
 

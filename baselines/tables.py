@@ -104,7 +104,8 @@ SCALES = {
     # 4 envs everywhere, the end-to-end tests' sizes (tests/test_ppo_expert.py, test_demos.py, ...), so that the
     # env programs those tests compile serve this scale's runs from the persistent compilation cache
     "tiny": Scale(
-        ppo={"num_envs": 4, "updates_per_call": 1, "episode_length": 8, "hidden_sizes": (32, 32),
+        ppo={"num_envs": 4, "num_steps": 8, "num_epochs": 5, "updates_per_call": 1, "episode_length": 8,
+             "hidden_sizes": (32, 32),
              "total_timesteps": 64, "eval_episodes": 1, "checkpoint_every": 1, "progress": False},
         os_objects=(1, 2, 0),
         demos={"per_goal": 3, "num_envs": 4, "max_rounds": 2, "episode_length": 3, "success_scale": 1e4,
@@ -117,18 +118,20 @@ SCALES = {
                 "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
                 "progress": False},
         demo_counts=(1, 2, 3), table4_demos=1, clusters={"k": 5, "epochs": 5, "progress": False}),
-    # the built-in data set on one H100 with --impl warp: 4096 envs, 600 PPO updates per expert (19.7M steps). Measured
-    # there (results/RESULTS.md section 6): an expert takes 48-64 s with its evaluation, 93-116 s for the first of a
-    # process (compiling; all clusters' experts then share the program), so Table II took 4.2 minutes, Table III's
-    # 20 cluster experts take about 18 and Table I's 28 experts about 25 (7 after Table III). Learning takes off
-    # after 340-560 updates where it does, so most experts are far from converged (11 of the first 15 cluster
-    # experts at 0%); more updates would cost proportionally more time. Students: 20000 steps (the paper's 8 x 256
-    # diffusion student's loss falls from 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000 within one run,
-    # results/student_union_warp/); the diffusion student is evaluated on 2 episodes per goal: its DDPM 100 steps
-    # cost 0.38-0.41 s a control step at 4096 envs (results/RESULTS.md section 5), so 2 x 1151 goals take one
-    # 4096-env rollout of 300 steps, about 2.5 minutes. Table III's students and Tables IV and V are not timed yet.
+    # the built-in data set on one H100 with --impl warp: 4096 envs, 400 PPO updates of the authors' 12 steps per env
+    # (19.7M steps per expert). Measured there at 600 updates of 8 steps and 5 epochs, the same env steps and 2.5x
+    # the gradient passes (results/RESULTS.md section 6): an expert takes 48-64 s with its evaluation, 93-116 s for
+    # the first of a process (compiling; all clusters' experts then share the program), so Table II took 4.2
+    # minutes, Table III's 20 cluster experts take about 18 and Table I's 28 experts about 25 (7 after Table III).
+    # Learning takes off after 340-560 of those updates where it does, so most experts are far from converged (11
+    # of the first 15 cluster experts at 0%); more updates would cost proportionally more time. Students: 20000
+    # steps (the paper's 8 x 256 diffusion student's loss falls from 0.36 at 2000 steps to 0.24 at 20000 and 0.22
+    # at 50000 within one run, results/student_union_warp/); the diffusion student is evaluated on 2 episodes per
+    # goal: its DDPM 100 steps cost 0.38-0.41 s a control step at 4096 envs (results/RESULTS.md section 5), so 2 x
+    # 1151 goals take one 4096-env rollout of 300 steps, about 2.5 minutes. Table III's students and Tables IV and
+    # V are not timed yet.
     "default": Scale(
-        ppo={"num_envs": 4096, "total_timesteps": 4096 * 8 * 600, "eval_episodes": 4, "checkpoint_every": 100},
+        ppo={"num_envs": 4096, "total_timesteps": 4096 * 12 * 400, "eval_episodes": 4, "checkpoint_every": 100},
         os_objects=(1, 9, 100, 0),
         demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
         student={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 2},
@@ -159,9 +162,10 @@ class Args:
     data: str | None = None
     """Another data set directory instead of the scale's preset (the budgets stay the scale's)."""
     expert_updates: int | None = None
-    """PPO updates per expert instead of the scale's (`default`: 600, too few for most clusters to learn: README).
-    Experts finished with fewer are continued from their last checkpoints (ppo_expert.py resumes a run at a
-    larger --total-timesteps), so raising it costs only the added updates; the students downstream retrain."""
+    """PPO updates per expert instead of the scale's (`default`: 400, too few for most clusters to learn:
+    results/RESULTS.md section 6). Experts finished with fewer are continued from their last checkpoints
+    (ppo_expert.py resumes a run at a larger --total-timesteps), so raising it costs only the added updates; the
+    students downstream retrain."""
     impl: Literal["jax", "warp"] = "jax"
     """MJX backend of every run: jax, or warp (MuJoCo Warp, NVIDIA GPUs; `pip install -e ".[warp]"`). A run
     trained on either backend is reused by the other (as ppo_expert.py resumes across backends)."""

@@ -1,4 +1,4 @@
-"""Checks the XLA miscompilation behind ppo_expert.py's one-update-per-call rule on a CPU (README, Known problems).
+"""Checks the XLA miscompilation behind ppo_expert.py's one-update-per-call rule on a CPU (docs/known_problems.md).
 
 The env is stepped with random actions as PPO's update chunk steps it: an outer lax.scan (the updates) around a
 scan of env steps (the rollout), the goal pool passed in as data, goals resampled at auto-reset. With an outer

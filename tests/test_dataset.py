@@ -180,3 +180,21 @@ def test_content_digest_names_the_content_not_the_path(tiny_data, tmp_path):
     assert dataset.made_from(copy, {"data_root": "/elsewhere", "data_digest": digest})
     assert not dataset.made_from(moved, {"data_root": "/elsewhere", "data_digest": digest})
     assert not dataset.made_from(copy, {"data_root": "/elsewhere"})
+
+
+def test_subset_keeps_the_chosen_objects_and_all_their_goals(tiny_data, tmp_path):
+    """dataset.subset (how assets/first/data was made from the default data set): the chosen objects with
+    their splits and every goal of theirs, field for field, goal ids renumbered and the old ones recorded."""
+    names = [tiny_data.objects[i].name for i in (0, len(tiny_data.objects) - 1)]
+    sub = dataset.load(dataset.subset(tiny_data, names, tmp_path / "sub", preset="mine"))
+    assert [o.name for o in sub.objects] == names
+    old = np.array(sub.meta["source_goal_ids"])
+    assert np.isin(tiny_data.goals["object_id"][old], [0, len(tiny_data.objects) - 1]).all()
+    assert sub.num_goals == len(old) == np.isin(tiny_data.goals["object_id"], [0, len(tiny_data.objects) - 1]).sum()
+    for k in dataset.GOAL_FIELDS.keys() - {"object_id"}:
+        np.testing.assert_array_equal(sub.goals[k], tiny_data.goals[k][old])
+    assert (sub.goal_split() == tiny_data.goal_split()[old]).all()
+    assert sub.meta["preset"] == "mine" and sub.meta["source"]["digest"] == dataset.content_digest(tiny_data)
+    assert sub.meta["num_train_goals"] + sub.meta["num_test_goals"] == sub.num_goals
+    with pytest.raises(dataset.DatasetError, match="has no object called nothing"):
+        dataset.subset(tiny_data, ["nothing"], tmp_path / "none")

@@ -24,8 +24,9 @@ from assets import dataset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-# A small PPO for the toy env: the paper's hyperparameters, smaller networks, a handful of envs.
-TOY = PE.Args(num_envs=64, total_timesteps=64 * 8 * 40, hidden_sizes=(64, 64), eval_episodes=8)
+# A small PPO for the toy env: the paper's hyperparameters but 8 steps x 5 epochs, smaller networks, few envs.
+TOY = PE.Args(num_envs=64, num_steps=8, num_epochs=5, total_timesteps=64 * 8 * 40, hidden_sizes=(64, 64),
+              eval_episodes=8)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -222,10 +223,12 @@ def clustered_data(tiny_data, tmp_path_factory) -> pathlib.Path:
 
 
 def _tiny_args(data, out_dir, **kw) -> PE.Args:
-    """4 envs, 8-step rollouts (the paper's), 8-step episodes, small networks: one update is 32 env steps,
-    and every env times out once in every rollout (so the truncation bootstrap is on the path): the first
-    episodes, staggered, after a random 1-8 steps, the later ones at the last step of each rollout."""
-    return PE.Args(data=str(data), cluster="0", num_envs=4, updates_per_call=1, episode_length=8,
+    """4 envs, 8-step rollouts and 5 epochs (not the authors' 12 and 2: shorter to compile), 8-step episodes,
+    small networks: one update is 32 env steps, and every env times out once in every rollout (so the
+    truncation bootstrap is on the path): the first episodes, staggered, after a random 1-8 steps, the later
+    ones at the last step of each rollout."""
+    return PE.Args(data=str(data), cluster="0", num_envs=4, updates_per_call=1, episode_length=8, num_steps=8,
+                   num_epochs=5,
                    hidden_sizes=(32, 32), out_dir=str(out_dir), progress=False, checkpoint_every=1, **kw)
 
 
@@ -247,7 +250,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     cluster0 = np.flatnonzero(data.goals["object_id"] < 2)
     out = tmp_path / "run"
     # asked for chunks of two updates, which XLA:CPU miscompiles (objects launched off the table, episodes ending
-    # after 2-3 steps: README, Known problems), the script runs one update per call on the CPU
+    # after 2-3 steps: docs/known_problems.md), the script runs one update per call on the CPU
     capsys.readouterr()
     report = PE.main(dataclasses.replace(_tiny_args(clustered_data, out, total_timesteps=64, eval_episodes=2),
                                          updates_per_call=2))
@@ -319,6 +322,32 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     kernel = lambda state: np.asarray(state["params"]["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"])  # noqa: E731
     # one update away from the expert's weights; a fresh initialisation would be about sqrt(2) of their norm away
     assert np.linalg.norm(kernel(tuned) - kernel(source)) < 0.5 * np.linalg.norm(kernel(source))
+    # the fine-tuned run's compact record continues it on a machine that lacks the run it was fine-tuned from
+    # (how the first run's shipped expert travels: README)
+    moved = tmp_path / "ft-moved"
+    moved.mkdir()
+    for name in ("config.json", PE.RECORD_FILE):
+        shutil.copy(ft / name, moved / name)
+    out.rename(tmp_path / "run-gone")
+    capsys.readouterr()
+    PE.main(_tiny_args(clustered_data, moved, total_timesteps=64, eval_episodes=0, init_from=str(out)))
+    assert "continuing from the compact record" in capsys.readouterr().out
+    PE.main(_tiny_args(clustered_data, moved, total_timesteps=96, eval_episodes=0))  # no --init-from needed
+    with pytest.raises(PE.UsageError, match="is a run with --init-from"):  # another one is refused
+        PE.main(_tiny_args(clustered_data, moved, total_timesteps=128, eval_episodes=0, init_from=str(ft)))
+    rows = [json.loads(ln) for ln in (moved / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["update"], r["global_step"]) for r in rows] == [(2, 64), (3, 96)]
+    (tmp_path / "run-gone").rename(out)
+    # demos, DAgger and videos read an expert from its record where it has no checkpoint (float16 weights)
+    only = tmp_path / "record-only"
+    only.mkdir()
+    for name in ("config.json", PE.RECORD_FILE):
+        shutil.copy(ft / name, only / name)
+    assert PE.has_weights(only) and not PE.has_weights(tmp_path / "st")
+    expert = PE.load_expert(only)
+    assert expert.step == 1 and expert.obs == "teacher"
+    np.testing.assert_allclose(np.asarray(expert.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"]),
+                               kernel(tuned), rtol=1e-2, atol=1e-3)
     # a student-observation run cannot fine-tune from this expert (checked before anything compiles)
     with pytest.raises(PE.UsageError, match=f"228-D observations .* {E.STUDENT_OBS_DIM}-D"):
         PE.main(_tiny_args(clustered_data, tmp_path / "st", total_timesteps=32, obs="student", init_from=str(out)))
