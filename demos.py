@@ -40,9 +40,9 @@ Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
 
 `load(path) -> Demos` reads them memory-mapped; `windows(demos, T_o, T_p)` gives the training slices.
 
-Collection is generic over the env (reset/step/observations/State as env.PregraspEnv and ppo_expert.ToyEnv) and
-the policy (`act(params, obs, carry, first, key) -> (action, carry)`, see make_rollout), so the tests drive it with
-ToyEnv.
+Collection is generic over the env (reset/step/observations/State as env.PregraspEnv) and the policy
+(`act(params, obs, carry, first, key) -> (action, carry)`, see make_rollout), so the tests drive it with
+tests/toy_env.py's ToyEnv.
 """
 
 from __future__ import annotations
@@ -248,7 +248,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
 
     Args:
       env: reset(key, goal) / step(state, action) for one env and observations(state) (env.PregraspEnv,
-        ppo_expert.ToyEnv).
+        tests/toy_env.py's ToyEnv).
       act: act(params, obs, carry, first, key) -> (action (B, A), carry), on the batch: obs is the env's batched
         observation dict, carry the policy's memory (any pytree, e.g. an observation history), first (B,) bool
         marks slots whose observation starts an episode.

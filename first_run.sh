@@ -35,16 +35,20 @@ python ppo_expert.py --data "$DATA" --goals 31 --nominal-orientation-prob 1.0 --
     --eval-episodes $EPISODES --eval-envs $ENVS --out-dir "$OUT/expert"
 
 say "4/7 demonstrations: the expert's successful episodes, student observations and actions (demos.py)"
-python demos.py --data "$DATA" --expert-run "$OUT/expert" --per-goal 20 --num-envs $ENVS --out-dir "$OUT/demos"
+python demos.py --data "$DATA" --expert-run "$OUT/expert" --per-goal 50 --num-envs $ENVS --max-rounds 2 \
+    --out-dir "$OUT/demos"
 
-say "5/7 the diffusion-policy student on 20 demos, then evaluated (diffusion_student.py)"
-python diffusion_student.py --data "$DATA" --demos-dir "$OUT/demos" --demos 20 --n-layer 2 --n-emb 128 \
-    --batch-size 128 --learning-rate 1e-3 --warmup-steps 200 --train-steps 1500 --steps-per-call 250 \
+say "5/7 the diffusion-policy student on 50 demos, then evaluated (diffusion_student.py)"
+# Chi et al.'s transformer at 2 layers of 128 (the paper's: 8 of 256) for 3000 steps: what 2 cores train in about
+# 3 minutes. That is about a tenth of what this goal's student needs to succeed (4 x 128 for 12000 steps: 44-48%,
+# results/RESULTS.md section 4), so here it does not yet; on a GPU, train it at the paper's size.
+python diffusion_student.py --data "$DATA" --demos-dir "$OUT/demos" --demos 50 --n-layer 2 --n-emb 128 \
+    --batch-size 128 --learning-rate 1e-3 --warmup-steps 200 --train-steps 3000 --steps-per-call 500 \
     --sampler ddim --inference-steps 10 --eval-splits train --eval-episodes $EPISODES --eval-envs $ENVS \
     --out-dir "$OUT/student"
 
-say "6/7 BC on the same 20 demos, the same evaluation (baselines/bc.py)"
-python -m baselines.bc --data "$DATA" --demos-dir "$OUT/demos" --demos 20 --train-steps 3000 \
+say "6/7 BC on the same 50 demos, the same evaluation (baselines/bc.py)"
+python -m baselines.bc --data "$DATA" --demos-dir "$OUT/demos" --demos 50 --train-steps 5000 --warmup-steps 500 \
     --eval-splits train --eval-episodes $EPISODES --eval-envs $ENVS --out-dir "$OUT/bc"
 
 say "7/7 a small table and one video of the student (videos.py)"
@@ -52,8 +56,8 @@ python - "$OUT" <<'EOF'
 import json, math, pathlib, sys
 out = pathlib.Path(sys.argv[1])
 rows = ["| policy | run | success on goal 31 (95% interval) |", "| --- | --- | --- |"]
-for name, run in (("PPO expert (teacher)", "expert"), ("diffusion student, 20 demos", "student"),
-                  ("BC, 20 demos", "bc")):
+for name, run in (("PPO expert (teacher)", "expert"), ("diffusion student, 50 demos", "student"),
+                  ("BC, 50 demos", "bc")):
     report = json.loads((out / run / "eval.json").read_text())
     p, n = report["train"]["success"], report["episodes_per_goal"] * report["train"]["num_goals"]
     half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")

@@ -513,7 +513,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
       args: the run's settings (Args).
       env: an env with `reset(key, goal=None, pool=None) -> State`, `step(state, action, pool=None) -> State`
         for one env and a default `goal_pool` (an env.GoalPool), auto-resetting, with `metrics["success"]`,
-        `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or ToyEnv below); `env.action_dim` if
+        `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or the tests' ToyEnv); `env.action_dim` if
         it has one, else env.ACTION_DIM.
       mesh: a 1-D mesh with axis "data".
       num_experts: None: one expert, its train state and goal pool as they are. X: X experts trained side by
@@ -1311,70 +1311,6 @@ def expert_action(expert: Expert, obs) -> jax.Array:
     actor = Actor(action_dim, tuple(expert.args["hidden_sizes"]), expert.args["init_std"])
     mean, _ = actor.apply(expert.actor_params, normalize(expert.obs_norm, x))
     return mean
-
-
-# ----------------------------------------------------------------------------------------------------------
-# TOY ENV (tests and smoke runs)
-
-
-class ToyEnv:
-    """Reach a target point in the plane: the PregraspEnv interface on a task PPO solves in seconds.
-
-    A point starts uniformly in [-1, 1]^2; goal k is the target 0.6 (cos 2 pi k / K, sin 2 pi k / K); an
-    action in [-1, 1]^2 moves the point by 0.2 a. Reward: progress towards the target in units of one full
-    step, plus 5 on success (within 0.1). Done on success or after config.episode_length steps (a
-    truncation); done envs reset, the goal resampled if config.resample_goal. Observations: "teacher"
-    (position, target, offset; 6-D) and "student" (position, target; 4-D).
-    """
-
-    action_dim = 2
-    step_size = 0.2
-    radius = 0.1
-    default_config = E.EnvConfig(episode_length=25)
-
-    def __init__(self, num_goals: int = 4, config: E.EnvConfig = default_config):
-        self.config = config
-        angle = 2 * np.pi * np.arange(num_goals) / num_goals
-        self.targets = jnp.asarray(0.6 * np.stack([np.cos(angle), np.sin(angle)], -1), jnp.float32)
-        self.num_goals = num_goals
-        self.goal_pool = E.make_goal_pool(np.arange(num_goals), num_goals)
-
-    def _obs(self, pos, goal):
-        target = self.targets[goal]
-        return {"teacher": jnp.concatenate([pos, target, target - pos]), "student": jnp.concatenate([pos, target])}
-
-    def reset(self, key, goal=None, pool: E.GoalPool | None = None) -> E.State:
-        k_goal, k_pos, k_next = jax.random.split(key, 3)
-        goal = E.draw_goal(k_goal, self.goal_pool if pool is None else pool) if goal is None else goal
-        pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
-        obs = self._obs(pos, goal)
-        info = {"goal": goal, "step": jnp.zeros((), jnp.int32), "rng": k_next, "truncation": jnp.zeros(()),
-                "final_obs": obs}
-        return E.State(data=pos, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
-                       metrics={"success": jnp.zeros(()), "reward/total": jnp.zeros(())}, info=info)
-
-    def step(self, state: E.State, action, pool: E.GoalPool | None = None) -> E.State:
-        info, goal = state.info, state.info["goal"]
-        target = self.targets[goal]
-        pos = jnp.clip(state.data + self.step_size * jnp.clip(action, -1.0, 1.0), -1.5, 1.5)
-        dist_before, dist = jnp.linalg.norm(state.data - target), jnp.linalg.norm(pos - target)
-        success = dist < self.radius
-        reward = (dist_before - dist) / self.step_size + 5.0 * success
-        step = info["step"] + 1
-        timeout = step >= self.config.episode_length
-        done = success | timeout
-        obs = self._obs(pos, goal)
-        k_reset, k_next = jax.random.split(info["rng"])
-        fresh = self.reset(k_reset, None if self.config.resample_goal else goal, pool)
-        stepped = E.State(data=pos, obs=obs, reward=reward, done=done.astype(jnp.float32),
-                          metrics={"success": success.astype(jnp.float32), "reward/total": reward},
-                          info=dict(info, step=step, rng=k_next))
-        out = E.select(done, fresh, stepped)
-        info = dict(out.info, truncation=(timeout & ~success).astype(jnp.float32), final_obs=obs)
-        return out.replace(reward=stepped.reward, done=stepped.done, metrics=stepped.metrics, info=info)
-
-    def observations(self, state: E.State) -> dict:
-        return state.obs
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -350,7 +350,7 @@ def run(args: Args, env, jobs: Sequence[D.Job], expert: Callable, out_dir, num_g
 
     Args:
       env: reset(key, goal) / step(state, action) for one env, keeping its goal at auto-reset (demos.make_env,
-        ppo_expert.ToyEnv with resample_goal off).
+        tests/toy_env.py's ToyEnv with resample_goal off).
       jobs: one per expert: its label, parameters (expert's first argument) and the training goals it labels.
       expert: expert(params, obs, key) -> actions on the env's observation dict (demos.expert_policy).
       num_goals: goal ids run from 0 to num_goals - 1.

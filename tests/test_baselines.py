@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import tyro
+from toy_env import ToyEnv
 
 import demos as D
 import diffusion_student as S
@@ -41,7 +42,7 @@ TOY_SETTINGS = {"data_root": "toy", "obs_keys": ["student"], "expert_obs": "teac
 def straight(params, obs, key):
     """Scripted unimodal toy expert: straight at the target, landing on it once within a step (the env clips)."""
     del params, key
-    return obs["teacher"][..., 4:6] / PE.ToyEnv.step_size
+    return obs["teacher"][..., 4:6] / ToyEnv.step_size
 
 
 def toy_teacher(student_obs):
@@ -76,7 +77,7 @@ def test_bc_learns_toy_targets_resumes_and_restores(tmp_path):
     """20 demos per goal of the straight-line expert; 600 steps: the loss falls tenfold and the EMA policy reaches
     its target in at least 90% of the episodes, through diffusion_student.evaluate (untrained: few). A run cut after
     its step-400 checkpoint resumes to the same parameters; load_policy restores the policy."""
-    env = PE.ToyEnv(config=TOY_CONFIG)
+    env = ToyEnv(config=TOY_CONFIG)
     rollout = D.make_rollout(env, D.stateless(straight), 25, ("student",), "scan")
     D.collect(tmp_path / "demos", rollout, [D.Job("all", None, np.arange(4), "scripted")], num_goals=4, per_goal=20,
               num_envs=64, max_rounds=3, settings={"data_root": "toy", "obs_keys": ["student"]}, progress=False)
@@ -198,7 +199,7 @@ def label_explained(data: D.Demos, trajectories) -> float:
     moves = []
     for start, n in zip(data.traj_start[trajectories], data.traj_len[trajectories], strict=True):
         pos, target = obs[start:start + n, :2], obs[start:start + n, 2:]
-        after = np.clip(pos + PE.ToyEnv.step_size * labels[start:start + n], -1.5, 1.5)
+        after = np.clip(pos + ToyEnv.step_size * labels[start:start + n], -1.5, 1.5)
         moves.append(np.all(np.abs(after[:-1] - pos[1:]) < 1e-5, axis=-1))
         assert np.all(np.abs(target - target[0]) < 1e-6)  # one goal per trajectory
     return float(np.mean(np.concatenate(moves)))
@@ -210,7 +211,7 @@ TOY_DAGGER = DG.Args(iterations=5, episodes_per_goal=2, num_envs=4, hidden_sizes
 
 
 def toy_dagger(out_dir, args=TOY_DAGGER, **kw):
-    env = PE.ToyEnv(config=TOY_CONFIG)
+    env = ToyEnv(config=TOY_CONFIG)
     jobs = [D.Job("c0", None, np.array([0, 1]), "scripted"), D.Job("c1", None, np.array([2, 3]), "scripted")]
     return DG.run(args, env, jobs, straight, out_dir, 4, TOY_SETTINGS, **kw)
 

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 import pytest
+from toy_env import ToyEnv
 
 import demos as D
 import env as E
@@ -36,7 +37,7 @@ def reach(params, obs, key):
     x = obs["teacher"]
     offset, target = x[..., 4:6], x[..., 2:4]
     away = -offset / jnp.maximum(jnp.linalg.norm(offset, axis=-1, keepdims=True), 1e-6)
-    return jnp.where(target[..., 1:] < -0.5, away, offset / PE.ToyEnv.step_size)
+    return jnp.where(target[..., 1:] < -0.5, away, offset / ToyEnv.step_size)
 
 
 def toy_jobs(params=None):
@@ -44,7 +45,7 @@ def toy_jobs(params=None):
 
 
 def toy_collect(root, per_goal=5, policy=reach, max_rounds=3, **kw):
-    env = PE.ToyEnv(config=TOY_CONFIG)
+    env = ToyEnv(config=TOY_CONFIG)
     rollout = D.make_rollout(env, D.stateless(policy), TOY_CONFIG.episode_length, ("student",), "scan")
     return D.collect(root, rollout, toy_jobs(), num_goals=4, per_goal=per_goal, num_envs=8, max_rounds=max_rounds,
                      settings={"data_root": "toy", "obs_keys": ["student"]}, progress=False, **kw)
@@ -58,7 +59,7 @@ def test_load_expert_restores_a_toy_run(tmp_path):
     """A 3-update PPO run on the toy env, checkpointed as ppo_expert.main does: load_expert gives back its actor
     and normaliser without building an env, and expert_action is the deterministic policy on normalised obs."""
     args = PE.Args(num_envs=16, total_timesteps=16 * 8 * 3, hidden_sizes=(16, 16))
-    runner, _ = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    runner, _ = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
     dataset.write_json(tmp_path / "config.json", {"args": dataclasses.asdict(args)})
     with ocp.CheckpointManager((tmp_path / "checkpoints").resolve()) as mgr:
         PE.save_checkpoint(mgr, runner.train, {"update": 3, "env_steps": 384, "obs": "teacher", "obs_dim": 6,
@@ -71,7 +72,7 @@ def test_load_expert_restores_a_toy_run(tmp_path):
     np.testing.assert_array_equal(np.asarray(expert.obs_norm.mean), np.asarray(runner.train.obs_norm.mean))
     assert float(expert.obs_norm.count) > 1  # trained statistics, not the prior
 
-    obs = PE.ToyEnv().reset(jax.random.PRNGKey(5)).obs
+    obs = ToyEnv().reset(jax.random.PRNGKey(5)).obs
     actor = PE.Actor(2, (16, 16), args.init_std)
     expected, _ = actor.apply(runner.train.params["actor"], PE.normalize(runner.train.obs_norm, obs["teacher"]))
     np.testing.assert_allclose(np.asarray(PE.expert_action(expert, obs)), np.asarray(expected), rtol=1e-6)
@@ -141,10 +142,10 @@ def test_episodes_split_a_rollout():
 def test_a_controller_on_the_state_acts_as_the_policy_on_observations(mode):
     """make_rollout(observe=...) hands the policy the whole State (a scripted controller reads the true pose): a
     controller on the toy env's true position and goal takes the actions `reach` takes from the observations."""
-    env = PE.ToyEnv(config=TOY_CONFIG)
+    env = ToyEnv(config=TOY_CONFIG)
 
     def on_state(params, state, carry, first, key):
-        return (env.targets[state.info["goal"]] - state.data) / PE.ToyEnv.step_size, carry
+        return (env.targets[state.info["goal"]] - state.data) / ToyEnv.step_size, carry
 
     goals, key = jnp.array([0, 1, 2, 0, 1, 2]), jax.random.PRNGKey(3)
     by_state = D.make_rollout(env, on_state, 25, ("student",), mode, observe=lambda s: s)(None, None, goals, key)
@@ -157,13 +158,13 @@ def test_a_controller_on_the_state_acts_as_the_policy_on_observations(mode):
 def test_action_noise_moves_the_env_not_the_recorded_action():
     """DART: the env steps on the perturbed action, the record keeps the policy's own (reach's, on the
     observation it was recorded with)."""
-    env = PE.ToyEnv(config=TOY_CONFIG)
+    env = ToyEnv(config=TOY_CONFIG)
     goals, key = jnp.array([0, 1, 2, 0]), jax.random.PRNGKey(4)
     recs = D.make_rollout(env, D.stateless(reach), 25, ("teacher",), "scan", action_noise=0.3)(None, None, goals, key)
     np.testing.assert_allclose(recs.action, np.clip(reach(None, {"teacher": recs.obs["teacher"]}, None), -1, 1),
                                atol=1e-5)
     pos, action, done = np.asarray(recs.obs["teacher"][..., :2]), np.asarray(recs.action), np.asarray(recs.done)
-    gap = np.linalg.norm(pos[1:] - np.clip(pos[:-1] + PE.ToyEnv.step_size * action[:-1], -1.5, 1.5), axis=-1)
+    gap = np.linalg.norm(pos[1:] - np.clip(pos[:-1] + ToyEnv.step_size * action[:-1], -1.5, 1.5), axis=-1)
     assert np.median(gap[~done[:-1]]) > 0.01  # the steps were not the recorded actions'
 
 
@@ -181,18 +182,18 @@ def test_collect_keeps_only_successes_and_caps_per_goal(tmp_path):
     assert np.bincount(demos.traj_goal, minlength=4).tolist() == [5, 5, 5, 0]
     assert demos.obs["student"].shape == (int(demos.traj_len.sum()), 4) and demos.actions.shape[1] == 2
     assert np.array_equal(demos.traj_start, np.cumsum(demos.traj_len) - demos.traj_len)
-    targets = np.asarray(PE.ToyEnv().targets)
+    targets = np.asarray(ToyEnv().targets)
     for s, n, g in zip(demos.traj_start, demos.traj_len, demos.traj_goal, strict=True):
         obs, action = demos.obs["student"][s:s + n], demos.actions[s:s + n]
         pos, target = obs[:, :2], obs[:, 2:]
         np.testing.assert_allclose(target, np.broadcast_to(targets[g], target.shape), atol=1e-6)  # the goal's
         assert np.all(np.abs(action) <= 1.0)  # executed actions are clipped
-        after = np.clip(pos + PE.ToyEnv.step_size * action, -1.5, 1.5)
+        after = np.clip(pos + ToyEnv.step_size * action, -1.5, 1.5)
         # each step's observation follows from the previous step's observation and action ...
         np.testing.assert_allclose(after[:-1], pos[1:], atol=1e-5)
         # ... the trajectory ends on the target and not before (every stored demo ends in success)
         dist = np.linalg.norm(after - target, axis=-1)
-        assert dist[-1] < PE.ToyEnv.radius and np.all(dist[:-1] >= PE.ToyEnv.radius)
+        assert dist[-1] < ToyEnv.radius and np.all(dist[:-1] >= ToyEnv.radius)
 
     # a rerun with a larger N continues from the shards; with the same N it only reassembles
     again = toy_collect(tmp_path, per_goal=5)
@@ -249,7 +250,7 @@ def test_collect_bad_input(tmp_path):
     with pytest.raises(PE.UsageError, match="no successful demonstrations"):
         toy_collect(tmp_path / "none", policy=never)
     toy_collect(tmp_path / "ok", per_goal=1)
-    env = PE.ToyEnv(config=TOY_CONFIG)
+    env = ToyEnv(config=TOY_CONFIG)
     rollout = D.make_rollout(env, D.stateless(reach), 25, ("student",), "scan")
     with pytest.raises(PE.UsageError, match="holds demonstrations of the data set toy, not other; pass another"):
         D.collect(tmp_path / "ok", rollout, toy_jobs(), 4, 1, 8, 1, {"data_root": "other", "obs_keys": ["student"]},

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from toy_env import ToyEnv
 
 import demos as D
 import diffusion_student as S
@@ -235,13 +236,13 @@ def bimodal_reach(params, obs, key):
     s = jnp.where(jax.random.bernoulli(key, 0.5, dist.shape), 1.0, -1.0) * np.sin(np.pi / 4)
     c = np.cos(np.pi / 4)
     turned = jnp.concatenate([c * u[..., :1] - s * u[..., 1:], s * u[..., :1] + c * u[..., 1:]], axis=-1)
-    return jnp.where(dist < 0.3, offset / PE.ToyEnv.step_size, turned)
+    return jnp.where(dist < 0.3, offset / ToyEnv.step_size, turned)
 
 
 def test_student_reaches_toy_targets_closed_loop_and_resumes(tmp_path):
     """20 demos per goal of the scripted expert; 600 steps: the EMA student reaches its target in at least 80% of
     episodes (untrained: few). A run cut after its step-400 checkpoint resumes to the same parameters."""
-    env = PE.ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
+    env = ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
     rollout = D.make_rollout(env, D.stateless(bimodal_reach), 25, ("student",), "scan")
     D.collect(tmp_path / "demos", rollout, [D.Job("all", None, np.arange(4), "scripted")], num_goals=4, per_goal=20,
               num_envs=64, max_rounds=3, settings={"data_root": "toy", "obs_keys": ["student"]}, progress=False)

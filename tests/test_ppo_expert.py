@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from toy_env import ToyEnv
 
 import env as E
 import ppo_expert as PE
@@ -128,7 +129,7 @@ def test_normalizer_matches_numpy_over_batches():
 def test_ppo_learns_toy_task():
     """make_train's code path, on the 2-D reaching env: the deterministic policy reaches its target in at
     least 80% of episodes after 40 updates; untrained (mean action about zero) in almost none."""
-    trainer = PE.make_train(TOY, PE.ToyEnv())
+    trainer = PE.make_train(TOY, ToyEnv())
     runner, metrics = trainer.train(jax.random.PRNGKey(0))
     assert metrics["update"].shape == (trainer.num_updates,) == (40,)
     assert int(metrics["update"][-1]) == 40 and int(runner.train.update) == 40
@@ -145,7 +146,7 @@ def test_ppo_learns_toy_task():
     row = PE.scalars(metrics, 39, pool_goals=[0, 1, 2, 3])
     assert "goal/episodes" not in row and row["goal/2/episodes"] == by_goal[39, 2]
     assert "goal/0/episodes" not in PE.scalars(metrics, 39, pool_goals=np.arange(PE.GOAL_SLOTS + 1))
-    eval_env = PE.ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
+    eval_env = ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
     goals = np.arange(4)
     untrained = PE.evaluate(TOY, eval_env, trainer.init(jax.random.PRNGKey(0)).train, goals, jax.random.PRNGKey(1))
     trained = PE.evaluate(TOY, eval_env, runner.train, goals, jax.random.PRNGKey(1))
@@ -157,9 +158,9 @@ def test_ppo_learns_toy_task():
 def test_staggered_starts_spread_the_first_time_outs():
     """--stagger-starts (default): the envs' first episodes start at random steps of the time limit;
     without it every env starts at step 0."""
-    steps = np.asarray(PE.make_train(TOY, PE.ToyEnv()).init(jax.random.PRNGKey(0)).env_state.info["step"])
+    steps = np.asarray(PE.make_train(TOY, ToyEnv()).init(jax.random.PRNGKey(0)).env_state.info["step"])
     assert steps.min() >= 0 and steps.max() < 25 and len(np.unique(steps)) > 10
-    flat = PE.make_train(dataclasses.replace(TOY, stagger_starts=False), PE.ToyEnv()).init(jax.random.PRNGKey(0))
+    flat = PE.make_train(dataclasses.replace(TOY, stagger_starts=False), ToyEnv()).init(jax.random.PRNGKey(0))
     assert not np.any(np.asarray(flat.env_state.info["step"]))
 
 
@@ -172,11 +173,11 @@ PE.E.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", ".jax_
 from test_ppo_expert import TOY
 assert jax.device_count() == 2, jax.devices()
 args = PE.dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
-runner, metrics = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+runner, metrics = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
 obs = runner.env_state.obs["teacher"]
 kernel = runner.train.params["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"]
 try:
-    PE.make_train(PE.dataclasses.replace(TOY, num_envs=5), PE.ToyEnv())
+    PE.make_train(PE.dataclasses.replace(TOY, num_envs=5), ToyEnv())
     error = None
 except PE.UsageError as e:
     error = str(e)
@@ -200,7 +201,7 @@ def test_data_parallel_on_two_cpu_devices():
     assert out["env_shards"] == [[32, 6], [32, 6]]
     assert out["param_copies_equal"] and out["finite"]
     args = dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
-    _, metrics = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    _, metrics = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
     assert out["shapes"] == {k: list(np.shape(v)) for k, v in metrics.items()}
     assert out["shapes"]["success_rate"] == [5]
     assert out["error"].startswith("--num-envs 5 does not split evenly over 2 devices")
@@ -459,7 +460,7 @@ def test_stacked_experts_learn_their_own_goals():
     """make_train(num_experts=2) on the toy env: each expert's envs draw only its pool's goals (one shared ids
     array, its own start and count), metrics get an experts axis, both experts learn; one expert of the
     stacked form is the single-expert trainer (same key, same pool: the same metrics)."""
-    env = PE.ToyEnv()
+    env = ToyEnv()
     pool = E.GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
                       start=jnp.asarray([0, 2], jnp.int32))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
@@ -477,7 +478,7 @@ def test_stacked_experts_learn_their_own_goals():
     _, single = PE.make_train(TOY, env).train(keys[0], E.make_goal_pool([0, 1], 4))
     np.testing.assert_allclose(np.asarray(stacked["loss/total"])[:, 0], np.asarray(single["loss/total"]), rtol=1e-5)
     # the stacked evaluation: each goal with its own expert's policy
-    eval_env = PE.ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
+    eval_env = ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
     rates = PE.evaluate(TOY, eval_env, runner.train, np.arange(4), jax.random.PRNGKey(1), experts=[0, 0, 1, 1])
     wrong = PE.evaluate(TOY, eval_env, runner.train, np.arange(4), jax.random.PRNGKey(1), experts=[1, 1, 0, 0])
     assert rates.mean() >= 0.8 and wrong.mean() < rates.mean()
@@ -487,11 +488,11 @@ def test_clip_separately_clips_each_network_alone():
     """--clip-separately: each network's gradient is clipped alone (the joint scale is the same for both);
     with it the curriculum's schedule (--rest-start-prob, annealed over --rest-start-updates) is logged."""
     args = dataclasses.replace(TOY, total_timesteps=64 * 8 * 3, max_grad_norm=1e-3)
-    _, joint = PE.make_train(args, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    _, joint = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
     schedule = dataclasses.replace(args, clip_separately=True, rest_start_prob=0.6, rest_start_updates=2)
-    _, annealed = PE.make_train(schedule, PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    _, annealed = PE.make_train(schedule, ToyEnv()).train(jax.random.PRNGKey(0))
     np.testing.assert_allclose(np.asarray(annealed["rest_start_prob"]), [0.6, 0.3, 0.0], atol=1e-6)
-    _, apart = PE.make_train(dataclasses.replace(args, clip_separately=True), PE.ToyEnv()).train(jax.random.PRNGKey(0))
+    _, apart = PE.make_train(dataclasses.replace(args, clip_separately=True), ToyEnv()).train(jax.random.PRNGKey(0))
     np.testing.assert_allclose(np.asarray(joint["grad_clip_scale"]), np.asarray(joint["grad_clip_scale/critic"]))
     # alone, the actor's (smaller) gradient is scaled less than by the joint norm
     assert np.all(np.asarray(apart["grad_clip_scale"])[:1] > np.asarray(joint["grad_clip_scale"])[:1])
