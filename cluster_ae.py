@@ -69,7 +69,9 @@ import tyro
 from flax import struct
 from jax import lax
 
+import common
 from assets import build, dataset
+from common import UsageError
 
 
 @dataclasses.dataclass
@@ -132,10 +134,6 @@ POINTNET_MLP = (64, 128, 256)  # UniDexGrasp++'s PointNet: a shared per-point ML
 DECODER_MLP = (256, 512, 1024)  # latent -> ... -> N x 3
 CHAMFER_CHUNK = 32  # query points per distance block (module docstring, "Memory"; 32 was fastest on a CPU)
 EVAL_BATCH = 64  # clouds per block when encoding or evaluating every goal
-
-
-class UsageError(ValueError):
-    """A flag or input the user can fix; main reports it as one sentence."""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -771,6 +769,7 @@ def main(args: Args) -> dict:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -65,10 +65,11 @@ import numpy as np
 import tyro
 from tqdm import tqdm
 
+import common
 import env as E
 import ppo_expert as PE
 from assets import dataset
-from ppo_expert import UsageError
+from common import UsageError
 
 
 @dataclasses.dataclass
@@ -316,7 +317,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         return jax.jit(reset), jax.jit(step)
 
     if hasattr(env, "program_key"):
-        (reset_j, step_j), _ = PE.shared(("rollout", env.program_key()), env_programs)
+        (reset_j, step_j), _ = common.shared(("rollout", env.program_key()), env_programs)
     else:
         reset_j, step_j = env_programs()
     policy_j = jax.jit(policy_step)
@@ -716,9 +717,9 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
     if experts == "single":
         groups = [("all", train)]
     else:
-        labels = PE.read_clusters(data)
+        labels = common.read_clusters(data)
         if labels is None:
-            raise UsageError(f"{data.root} has no {PE.CLUSTERS_FILE}: run `python cluster_ae.py` first, or collect "
+            raise UsageError(f"{data.root} has no {common.CLUSTERS_FILE}: run `python cluster_ae.py` first, or collect "
                              "from the single expert with --experts single")
         groups = [(str(k), train[labels[train] == k]) for k in np.unique(labels[train])]
     jobs = []
@@ -774,7 +775,7 @@ def main(args: Args) -> dict:
     """Collects (or continues collecting) the demonstrations; returns meta.json's contents."""
     if args.per_goal < 1 or args.num_envs < 1 or args.episode_length < 1:
         raise UsageError("--per-goal, --num-envs and --episode-length must be positive")
-    data, data_name = PE.load_data(args.data)
+    data, data_name = common.load_data(args.data)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(data_name, args.experts,
                                                                                  args.expert_run)
     check_data_root(out_dir, str(data.root.resolve()))
@@ -813,7 +814,7 @@ def main(args: Args) -> dict:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

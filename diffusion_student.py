@@ -60,11 +60,11 @@ from flax import struct
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
+import common
 import demos as D
 import env as E
-import ppo_expert as PE
 from assets import dataset
-from ppo_expert import UsageError
+from common import UsageError
 
 
 @dataclasses.dataclass
@@ -743,10 +743,10 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
                                               "num_train_timesteps", "point_features", "pad")},
              **schedule_check(args)}
     state = trainer.init(jax.random.PRNGKey(args.seed), norm)
-    resume = PE.latest_checkpoint(ckpt_dir)
+    resume = common.latest_checkpoint(ckpt_dir)
     if resume is not None:
         check_resumable(ckpt_dir, resume[1], check)
-        state = PE.restore_checkpoint(ckpt_dir, resume[0], state)
+        state = common.restore_checkpoint(ckpt_dir, resume[0], state)
         print(f"resuming from step {int(state.step)}")
     step = int(state.step)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -903,7 +903,7 @@ def evaluate_splits(args: Args, env, state: TrainState, data: dataset.Dataset, e
     success = evaluate(args, env, state, ids, key, action_dim, policy)
     reports, i = {"train": None, "test": None}, 0
     for n in names:
-        reports[n] = PE.eval_report(data, eval_goals[n], success[i:i + len(eval_goals[n])])
+        reports[n] = common.eval_report(data, eval_goals[n], success[i:i + len(eval_goals[n])])
         i += len(eval_goals[n])
     return reports
 
@@ -921,7 +921,7 @@ def load_student(run_dir) -> Student:
     """The EMA policy of a student run directory, from its latest checkpoint."""
     run_dir = pathlib.Path(run_dir)
     config_path = run_dir / "config.json"
-    found = PE.latest_checkpoint(run_dir / "checkpoints")
+    found = common.latest_checkpoint(run_dir / "checkpoints")
     if not config_path.exists() or found is None:
         raise UsageError(f"{run_dir} holds no trained student; train one with python diffusion_student.py")
     config = json.loads(config_path.read_text())
@@ -934,7 +934,7 @@ def load_student(run_dir) -> Student:
     trainer = make_train(args, config["obs_dim"], config["action_dim"], num_points)
     norm = Norms(obs=identity_normalizer(config["obs_dim"]), action=identity_normalizer(config["action_dim"]),
                  points=identity_normalizer(3))
-    state = PE.restore_checkpoint(run_dir / "checkpoints", found[0], trainer.init(jax.random.PRNGKey(0), norm))
+    state = common.restore_checkpoint(run_dir / "checkpoints", found[0], trainer.init(jax.random.PRNGKey(0), norm))
     return Student(policy=make_policy(args, config["action_dim"]), params=state.ema_params, norm=state.norm, args=args)
 
 
@@ -945,7 +945,7 @@ def load_student(run_dir) -> Student:
 def eval_nominal_prob(args, demo_set: D.Demos) -> float:
     """--nominal-orientation-prob, by default the demonstrations' (demos.py records it) or the authors' 0.2."""
     if args.nominal_orientation_prob is not None:
-        return PE.check_nominal_prob(args.nominal_orientation_prob)
+        return common.check_nominal_prob(args.nominal_orientation_prob)
     return float(demo_set.meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob))
 
 
@@ -977,21 +977,22 @@ def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Pat
 
 def check_args(args: Args) -> None:
     """The flags refused before anything loads or is written (one sentence each)."""
-    PE.check_impl(args.impl)
-    PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
-                                   "num_train_timesteps", "batch_size",
-                                   "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",
-                                   "episode_length"),
-                     nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs", "point_features"),
-                     positive=("learning_rate", "device_data_gb", "success_scale"),
-                     finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
-                     fractions=("p_drop_emb", "p_drop_attn", "ema_power", "ema_max", "betas"))
+    common.check_impl(args.impl)
+    common.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
+                                       "num_train_timesteps", "batch_size",
+                                       "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",
+                                       "episode_length"),
+                         nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs",
+                                      "point_features"),
+                         positive=("learning_rate", "device_data_gb", "success_scale"),
+                         finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
+                         fractions=("p_drop_emb", "p_drop_attn", "ema_power", "ema_max", "betas"))
 
 
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
     check_args(args)
-    data, data_name = PE.load_data(args.data)
+    data, data_name = common.load_data(args.data)
     demos_dir, demo_set = open_demos(args, data, data_name)
     if args.action_samples < 1:
         raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
@@ -1034,7 +1035,7 @@ def main(args: Args) -> dict | None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -38,7 +38,6 @@ import functools
 import hashlib
 import importlib.util
 import io
-import os
 from typing import Any, NamedTuple
 
 import jax
@@ -341,44 +340,6 @@ class State:
     info: dict[str, Any]
 
 
-# XLA's while-loop simplifier takes a third to a half of an MJX program's compile time on a CPU (2 cores: this
-# scene's batched step 57 -> 37 s, a tiny PPO update chunk 126 -> 63 s, the tiny expert run 218 -> 137 s) and
-# changes neither the run time nor the results beyond float rounding. Its effect on GPU programs is unmeasured, so
-# it is skipped only where jax has no accelerator plugin to use.
-CPU_XLA_FLAGS = "--xla_disable_hlo_passes=simplify-while-loops"
-
-
-def _cpu_only() -> bool:
-    """Whether jax can run on the CPU alone: JAX_PLATFORMS says so, or no accelerator plugin is installed."""
-    platforms = jax.config.jax_platforms or os.environ.get("JAX_PLATFORMS", "")
-    if platforms:
-        return platforms == "cpu"
-    import importlib.metadata
-    import pkgutil
-    try:
-        import jax_plugins
-        if any(True for _ in pkgutil.iter_modules(jax_plugins.__path__)):
-            return False
-    except ImportError:
-        pass
-    return not importlib.metadata.entry_points(group="jax_plugins")
-
-
-def enable_compilation_cache(path: str | None = None) -> str:
-    """Keep compiled programs on disk (JAX's persistent compilation cache), so a rerun, a resumed run or another
-    cluster's expert skips compiling: in `path`, else $JAX_COMPILATION_CACHE_DIR, else ~/.cache/dexfunpregrasp/jax.
-    Where jax runs on the CPU alone, also adds CPU_XLA_FLAGS to $XLA_FLAGS (read when jax starts its backend, so
-    call this before the first computation). The scripts call it when run from the command line; returns the
-    directory."""
-    path = path or os.environ.get("JAX_COMPILATION_CACHE_DIR") or os.path.expanduser("~/.cache/dexfunpregrasp/jax")
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    flags = os.environ.get("XLA_FLAGS", "")
-    if CPU_XLA_FLAGS not in flags and _cpu_only():
-        os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAGS}".strip()
-    return path
-
-
 # ----------------------------------------------------------------------------------------------------------
 # Quaternions (w, x, y, z)
 
@@ -610,7 +571,7 @@ class PregraspEnv:
         """What programs closing over this env depend on: its task set and MuJoCo model (by content), its config
         less the fields that are data (SETTINGS_FIELDS) and, unless the programs take the pool as an argument
         (pool_as_data), its goal pool. Programs built on envs with equal keys compute the same thing, so one
-        process may trace them once (ppo_expert.shared)."""
+        process may trace them once (common.shared)."""
         if self._program_key is None:
             model = np.zeros(mujoco.mj_sizeModel(self.mj_model), np.uint8)
             mujoco.mj_saveModel(self.mj_model, None, model)

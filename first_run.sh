@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole method once, at a tiny scale, on a CPU (about 12 minutes on 2 cores from nothing; README):
+# The whole method once, at a tiny scale, on a CPU (13 minutes on 2 cores from a fresh clone, install included):
 #   data -> goal clusters -> a PPO expert -> its demonstrations -> the diffusion student (and BC beside it)
 #   -> their evaluation on the same goals and resets -> a small table and a video.
 # Every step is one of the scripts a GPU-scale run uses, with small settings; rerunning continues or reuses.
@@ -15,7 +15,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 OUT=runs/first
 DATA=data/first
-EPISODES=64  # evaluation episodes per goal, the same resets for expert, student and BC (seeded)
+EPISODES=64  # evaluation episodes per goal (seeded: student and BC see the same resets)
 ENVS=64      # one env batch for every rollout: the env step compiles once and is reused (compilation cache)
 mkdir -p "$OUT" data
 t0=$SECONDS
@@ -51,7 +51,7 @@ say "6/7 BC on the same 50 demos, the same evaluation (baselines/bc.py)"
 python -m baselines.bc --data "$DATA" --demos-dir "$OUT/demos" --demos 50 --train-steps 5000 --warmup-steps 500 \
     --eval-splits train --eval-episodes $EPISODES --eval-envs $ENVS --out-dir "$OUT/bc"
 
-say "7/7 a small table and one video of the student (videos.py)"
+say "7/7 a small table, and a video of the expert and of the student (videos.py)"
 python - "$OUT" <<'EOF'
 import json, math, pathlib, sys
 out = pathlib.Path(sys.argv[1])
@@ -65,14 +65,16 @@ for name, run in (("PPO expert (teacher)", "expert"), ("diffusion student, 50 de
 (out / "table.md").write_text("\n".join(rows) + "\n")
 print("\n".join(rows))
 EOF
-python videos.py "$OUT/student" --goals 31 --episodes 1 --out-dir "$OUT/videos"
+python videos.py "$OUT/expert" --goals 31 --episodes 1 --out-dir "$OUT/videos/expert"
+python videos.py "$OUT/student" --goals 31 --episodes 1 --out-dir "$OUT/videos/student"
 
 say "done in $((SECONDS - t0)) s. Open:"
 cat <<EOF
-  $OUT/table.md                 expert, student and BC on the same 64 resets of goal 31
-  $OUT/videos/                  an episode of the diffusion student (MP4)
-  $OUT/*/eval.json              per-goal success and final distances
-  runs/cluster_ae/first/        the goal clusters' table and a PCA picture of the autoencoder's codes
-  tensorboard --logdir runs     training curves (pip install -e ".[tensorboard]")
+  $OUT/table.md              expert, diffusion student and BC, 64 episodes each on goal 31
+  $OUT/videos/expert/        an episode of the expert (MP4; the goal grasp drawn as a green ghost hand)
+  $OUT/videos/student/       an episode of the diffusion student
+  $OUT/*/eval.json           per-goal success and final distances to the goal
+  runs/cluster_ae/first/     the goal clusters' table and a PCA picture of the autoencoder's codes
+  tensorboard --logdir runs  training curves (pip install -e ".[tensorboard]")
 Next, the default data set and the GPU-scale commands: README, "The design card's three commands".
 EOF

@@ -58,7 +58,7 @@ import math
 import pathlib
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Literal, NamedTuple
+from typing import Literal, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -74,8 +74,23 @@ from jax.sharding import PartitionSpec as P
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
+import common
 import env as E
-from assets import build, dataset
+from assets import dataset
+from common import (  # noqa: F401
+    CLUSTERS_FILE,
+    UsageError,
+    check_impl,
+    check_nominal_prob,
+    check_numbers,
+    eval_report,
+    latest_checkpoint,
+    load_data,
+    read_clusters,
+    restore_checkpoint,
+    save_checkpoint,
+    shared,
+)
 
 try:  # jax.shard_map (jax 0.6.2, the CPU pin, and later)
     from jax import shard_map as _shard_map
@@ -213,44 +228,7 @@ LR_FACTOR = 1.5
 LR_MIN, LR_MAX = 1e-5, 1e-2
 NORM_CLIP = 5.0  # normalised observations are clipped to +-5 (rl_games)
 AXIS = "data"  # the mesh axis the envs are split along
-CLUSTERS_FILE = "clusters.npz"
 GOAL_SLOTS = 16  # metrics.jsonl splits episodes and successes by goal for goal pools of at most this many goals
-
-
-class UsageError(ValueError):
-    """A flag or input file the user can fix; main reports it as one sentence."""
-
-
-def check_numbers(args, counts=(), nonnegative=(), positive=(), finite=(), fractions=()) -> None:
-    """Refuses, in one sentence, a numeric flag outside its range: `counts` >= 1 (integers), `nonnegative` >= 0,
-    `positive` finite and > 0, `finite` finite and >= 0, `fractions` in [0, 1]. Fields holding tuples are checked
-    element by element."""
-    rules = [(counts, lambda v: v >= 1, "at least 1"), (nonnegative, lambda v: v >= 0, "0 or more"),
-             (positive, lambda v: math.isfinite(v) and v > 0, "a finite number above 0"),
-             (finite, lambda v: math.isfinite(v) and v >= 0, "a finite number, 0 or more"),
-             (fractions, lambda v: 0.0 <= v <= 1.0, "a number in [0, 1]")]
-    for fields, ok, what in rules:
-        for name in fields:
-            value = getattr(args, name)
-            values = value if isinstance(value, (tuple, list)) else (value,)
-            if not all(ok(v) for v in values):
-                shown = " ".join(map(str, values))
-                raise UsageError(f"--{name.replace('_', '-')} {shown}: pass {what}")
-
-
-def check_impl(impl: str) -> None:
-    """--impl warp without warp-lang, as one sentence (env.check_impl's; every script's)."""
-    try:
-        E.check_impl(impl)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-
-
-def check_nominal_prob(p: float) -> float:
-    """--nominal-orientation-prob, refused outside [0, 1] (ppo_expert.py's and the students')."""
-    if not 0.0 <= p <= 1.0:
-        raise UsageError(f"--nominal-orientation-prob {p} is a probability; pass one in [0, 1]")
-    return p
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -815,22 +793,11 @@ HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", 
                          "progress", "distributed", "eval_episodes", "total_timesteps"})
 # Args fields that change no program main runs (reward: env.Settings; total_timesteps only the length of the
 # whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
-_PROGRAMS: dict[tuple, Any] = {}
-
-
 def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool = True) -> tuple:
     """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key; the training
     programs take the goal pool as data) and the mesh's devices."""
     fields = tuple((k, v) for k, v in sorted(dataclasses.asdict(args).items()) if k not in HOST_FIELDS)
     return fields, env.program_key(pool_as_data), tuple(d.id for d in mesh.devices.flat)
-
-
-def shared(key: tuple, build: Callable[[], Any]) -> tuple[Any, bool]:
-    """(build(), False) the first time `key` is asked for in this process, (that same result, True) after."""
-    if key in _PROGRAMS:
-        return _PROGRAMS[key], True
-    _PROGRAMS[key] = build()
-    return _PROGRAMS[key], False
 
 
 def _reset(env, key, goal, pool, settings):
@@ -949,36 +916,6 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
 
 
-def eval_report(data: dataset.Dataset, goal_ids, success, distance=None) -> dict:
-    """Overall, per-category (goal-weighted) and per-goal success for eval.json; with `distance` (goals,
-    episodes, 3) also the median position (m), orientation (rad) and finger-joint (rad) distance at the end of
-    the episodes, overall and per goal, over the episodes whose end distances are finite (their number is
-    "final_distance_episodes"): an episode whose physics went non-finite ends unsuccessful and with NaN
-    distances, and is left out of the median, not allowed to turn it into NaN."""
-    goal_ids = np.asarray(goal_ids)
-    objs = data.goals["object_id"][goal_ids]
-    categories = np.array([data.objects[o].category for o in objs])
-
-    def final_distances(d):  # the medians over the episodes with finite end distances, and their number
-        d = d.reshape(-1, 3)
-        d = d[np.all(np.isfinite(d), axis=1)]
-        values = np.median(d, axis=0).round(4) if len(d) else np.full(3, np.nan)
-        return {"final_distance_median": dict(zip(("pos", "ori", "joint"), values.tolist(), strict=True)),
-                "final_distance_episodes": len(d)}
-
-    per_goal = [{"goal": int(g), "object": data.objects[o].name, "category": str(c),
-                 "intent": dataset.INTENTS[int(data.goals["intent"][g])], "success": float(s)}
-                for g, o, c, s in zip(goal_ids, objs, categories, success, strict=True)]
-    report = {"success": float(np.mean(success)), "num_goals": len(goal_ids),
-              "per_category": {str(c): float(np.mean(success[categories == c])) for c in np.unique(categories)},
-              "per_goal": per_goal}
-    if distance is not None:
-        report.update(final_distances(distance))
-        for row, d in zip(per_goal, distance, strict=True):
-            row.update(final_distances(d))
-    return report
-
-
 # ----------------------------------------------------------------------------------------------------------
 # GOALS, CHECKPOINTS, LOGS
 
@@ -988,18 +925,6 @@ class GoalSelection:
     train: np.ndarray  # goal ids the expert trains on
     test: np.ndarray  # the same clusters' test goals (whatever --objects), for evaluation
     objects: np.ndarray  # ids of the objects trained on
-
-
-load_data = build.load  # --data -> (data set, the name runs are filed under); a preset is built if missing
-
-
-def read_clusters(data: dataset.Dataset) -> np.ndarray | None:
-    """The per-goal cluster ids (G,) of the data set's clusters.npz (dataset.load_clusters), or None."""
-    labels = dataset.load_clusters(data.root)
-    if labels is not None and (labels.shape != (data.num_goals,) or labels.min() < 0):
-        raise UsageError(f"{data.root / CLUSTERS_FILE} does not hold one cluster id >= 0 per goal "
-                         f"({data.num_goals}); rerun python cluster_ae.py")
-    return labels
 
 
 def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, objects_seed: int = 0,
@@ -1063,17 +988,6 @@ def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
     return pathlib.Path("runs") / "experts" / name
 
 
-def latest_checkpoint(path: pathlib.Path) -> tuple[int, dict] | None:
-    """The last step of an orbax checkpoint directory and its JSON part, or None if it holds none."""
-    if not path.is_dir():
-        return None
-    with ocp.CheckpointManager(path.resolve()) as mgr:
-        step = mgr.latest_step()
-        if step is None:
-            return None
-        return step, dict(mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
-
-
 def check_finite_loss(metrics: dict, update: int, managers: Sequence[ocp.CheckpointManager]) -> None:
     """Stops a run whose PPO loss went non-finite (diverged), before that chunk is logged or checkpointed (the
     checkpoints being written are finished first)."""
@@ -1101,36 +1015,12 @@ def check_checkpoint_run(meta: dict, where, args: Args) -> None:
     """Refuses to resume a checkpoint trained with other run-defining arguments (the reward, the goals, ...)
     than `args`; checkpoints from before they were recorded pass (config.json is checked for them)."""
     before, now = meta.get("run", {}), run_defining(args)
-    changed = [k for k in RUN_DEFINING if k in before and before[k] != now[k]]
+    changed = [k for k in RUN_DEFINING if k in before and before[k] != now[k]
+               and not (k == "init_from" and now[k] is None)]  # as check_same_run
     if changed:
         k = changed[0]
         raise UsageError(f"{where} was trained with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; pass the "
                          "same arguments to resume it, or another --out-dir")
-
-
-def save_checkpoint(mgr: ocp.CheckpointManager, train: TrainState, meta: dict) -> None:
-    """The train state, and a JSON part with the counts and what a restore checks, as step meta["update"]."""
-    items = ocp.args.Composite(state=ocp.args.StandardSave(train), meta=ocp.args.JsonSave(meta))
-    mgr.save(meta["update"], args=items)
-
-
-def restore_checkpoint(path: pathlib.Path, step: int, like, with_meta: bool = False):
-    """The train state of checkpoint `step`, with `like`'s structure, shapes and shardings (with `with_meta`,
-    also the JSON part of the checkpoint it came from). A checkpoint that cannot be read (a truncated or
-    missing file) is reported in one line and the newest older one is used instead; none readable is a
-    UsageError."""
-    target = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding), like)
-    with ocp.CheckpointManager(path.resolve()) as mgr:
-        for s in sorted((s for s in mgr.all_steps() if s <= step), reverse=True):
-            try:
-                got = mgr.restore(s, args=ocp.args.Composite(state=ocp.args.StandardRestore(target),
-                                                             meta=ocp.args.JsonRestore()))
-            except Exception as e:  # noqa: BLE001 (orbax and tensorstore raise many kinds)
-                print(f"checkpoint {s} in {path} cannot be read ({type(e).__name__}); trying the one before it",
-                      flush=True)
-                continue
-            return (got.state, dict(got.meta)) if with_meta else got.state
-    raise UsageError(f"no checkpoint in {path} can be read; delete that directory to start the run afresh")
 
 
 def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
@@ -1755,7 +1645,7 @@ def main(args: Args) -> dict | None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

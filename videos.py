@@ -22,9 +22,13 @@ import dataclasses
 import json
 import os
 import pathlib
+import warnings
 from collections.abc import Callable
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# imageio-ffmpeg starts ffmpeg with fork + exec; Python warns about any fork in a process with threads (JAX's),
+# which does not apply to a fork that execs at once
+warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
 
 import imageio.v2 as imageio  # noqa: E402
 import jax  # noqa: E402
@@ -33,11 +37,12 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 
+import common  # noqa: E402
 import demos as D  # noqa: E402
 import env as E  # noqa: E402
 import ppo_expert as PE  # noqa: E402
 from assets import dataset, scene  # noqa: E402
-from ppo_expert import UsageError  # noqa: E402
+from common import UsageError  # noqa: E402
 
 GHOST_RGBA = (0.2, 0.85, 0.3, 0.35)
 
@@ -66,6 +71,9 @@ class Args:
     """The data set (default: the directory the run recorded); pass a copy of it for a run made elsewhere."""
     seed: int = 0
     """Seed of the resets and of the student's sampling."""
+    nominal_orientation_prob: float | None = None
+    """Share of resets with the object upright (default: the run's own, as its evaluation uses: an expert's
+    training resets, a student's demonstrations'; else the authors' 0.2)."""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -80,6 +88,7 @@ class Policy:
     record: dict  # what names the run's data set (data_root, data_digest): its config.json or its demos' meta.json
     goals: dict[str, list[int]] | None  # default goals per split; None: the data set's
     point_cloud: bool
+    nominal: float  # share of upright resets the run is evaluated with
 
 
 def load_policy(run) -> Policy:
@@ -93,7 +102,8 @@ def load_policy(run) -> Policy:
         expert = PE.load_expert(run)
         return Policy(act=D.stateless(D.expert_policy(expert)), params=(expert.actor_params, expert.obs_norm),
                       carry=lambda env, batch: (), record=config,
-                      goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False)
+                      goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False,
+                      nominal=float(args.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob)))
     if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
 
@@ -109,9 +119,13 @@ def load_policy(run) -> Policy:
                                     jax.random.PRNGKey(0))
             return {k: jnp.zeros((batch, student.args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
 
+        demos_meta = json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text())
+        nominal = args.get("nominal_orientation_prob")
+        nominal = demos_meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob) if nominal is None \
+            else nominal
         return Policy(act=DS.history_act(student.policy, student.args.geometry), params=(student.params, student.norm),
-                      carry=carry, record=json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text()),
-                      goals=None, point_cloud=student.args.geometry == "pose+pointcloud")
+                      carry=carry, record=demos_meta, goals=None,
+                      point_cloud=student.args.geometry == "pose+pointcloud", nominal=float(nominal))
     raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
                      "diffusion_student.py or baselines/bc.py run directory")
 
@@ -258,7 +272,10 @@ def main(args: Args) -> list[dict]:
     else:
         goals = default_goals(policy, data, args.split, args.episodes)
     slots = np.resize(np.asarray(goals, np.int32), args.episodes)
-    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud)
+    nominal = policy.nominal if args.nominal_orientation_prob is None else \
+        common.check_nominal_prob(args.nominal_orientation_prob)
+    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud,
+                     nominal_orientation_prob=nominal)
     recs = rollout(env, policy, slots, jax.random.PRNGKey(args.seed))
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else pathlib.Path(args.run) / "videos"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -289,7 +306,7 @@ def main(args: Args) -> list[dict]:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

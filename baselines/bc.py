@@ -51,12 +51,12 @@ import tyro
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
+import common
 import demos as D
 import diffusion_student as S
 import env as E
-import ppo_expert as PE
 from assets import dataset
-from ppo_expert import UsageError
+from common import UsageError
 
 
 @dataclasses.dataclass
@@ -277,10 +277,10 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
              "hidden_sizes": list(args.hidden_sizes),
              **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}, **S.schedule_check(args)}
     state = trainer.init(jax.random.PRNGKey(args.seed), norm)
-    resume = PE.latest_checkpoint(ckpt_dir)
+    resume = common.latest_checkpoint(ckpt_dir)
     if resume is not None:
         S.check_resumable(ckpt_dir, resume[1], check)
-        state = PE.restore_checkpoint(ckpt_dir, resume[0], state)
+        state = common.restore_checkpoint(ckpt_dir, resume[0], state)
         print(f"resuming from step {int(state.step)}")
     step = int(state.step)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -345,7 +345,7 @@ def load_policy(run_dir) -> S.Student:
     """The EMA policy of a BC run directory, from its latest checkpoint (as diffusion_student.load_student)."""
     run_dir = pathlib.Path(run_dir)
     config_path = run_dir / "config.json"
-    found = PE.latest_checkpoint(run_dir / "checkpoints")
+    found = common.latest_checkpoint(run_dir / "checkpoints")
     if not config_path.exists() or found is None or found[1].get("model") != "bc":
         raise UsageError(f"{run_dir} holds no trained BC policy; train one with python -m baselines.bc")
     config = json.loads(config_path.read_text())
@@ -356,7 +356,7 @@ def load_policy(run_dir) -> S.Student:
     norm = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
                    points=S.identity_normalizer(3))
     like = make_train(args, obs_dim, action_dim).init(jax.random.PRNGKey(0), norm)
-    state = PE.restore_checkpoint(run_dir / "checkpoints", found[0], like)
+    state = common.restore_checkpoint(run_dir / "checkpoints", found[0], like)
     return S.Student(policy=make_policy(args, action_dim), params=state.ema_params, norm=state.norm, args=args)
 
 
@@ -371,14 +371,14 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
 
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a BC policy and evaluates it; returns the evaluation report (None without one)."""
-    PE.check_impl(args.impl)
-    PE.check_numbers(args, counts=("demos", "obs_steps", "horizon", "hidden_sizes", "batch_size", "train_steps",
-                                   "steps_per_call", "checkpoint_every", "max_to_keep", "episode_length"),
-                     nonnegative=("warmup_steps", "eval_episodes", "eval_envs"),
-                     positive=("learning_rate", "device_data_gb", "success_scale"),
-                     finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
-                     fractions=("ema_power", "ema_max", "betas"))
-    data, data_name = PE.load_data(args.data)
+    common.check_impl(args.impl)
+    common.check_numbers(args, counts=("demos", "obs_steps", "horizon", "hidden_sizes", "batch_size", "train_steps",
+                                       "steps_per_call", "checkpoint_every", "max_to_keep", "episode_length"),
+                         nonnegative=("warmup_steps", "eval_episodes", "eval_envs"),
+                         positive=("learning_rate", "device_data_gb", "success_scale"),
+                         finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
+                         fractions=("ema_power", "ema_max", "betas"))
+    data, data_name = common.load_data(args.data)
     demos_dir, demo_set = S.open_demos(args, data, data_name)
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_set.meta.get("goals"))
@@ -414,7 +414,7 @@ def main(args: Args) -> dict | None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -69,13 +69,13 @@ import tyro
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
+import common
 import demos as D
 import diffusion_student as S
 import env as E
-import ppo_expert as PE
 from assets import dataset
 from baselines import bc as BC
-from ppo_expert import UsageError
+from common import UsageError
 
 
 @dataclasses.dataclass
@@ -476,7 +476,7 @@ def main(args: Args) -> dict | None:
     if args.obs_steps > args.horizon:
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
-    data, data_name = PE.load_data(args.data)
+    data, data_name = common.load_data(args.data)
     found, experts, nominal = D.find_experts(data, data_name, args, "DAgger")
     template = experts[0]
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
@@ -498,7 +498,7 @@ def main(args: Args) -> dict | None:
     print(f"DAgger ({args.student} student) with {len(jobs)} expert(s) on {sum(len(j.goals) for j in jobs)} training "
           f"goals, {args.iterations} iterations of {args.episodes_per_goal} episodes per goal; writing {out_dir}")
     result = run(args, env, jobs, D.expert_policy(template), out_dir, data.num_goals, settings,
-                 report=lambda goals, success: PE.eval_report(data, goals, success))
+                 report=lambda goals, success: common.eval_report(data, goals, success))
 
     # EVALUATE the last student on the training goals and the test goals (unseen objects)
     if args.eval_episodes <= 0:
@@ -515,7 +515,7 @@ def main(args: Args) -> dict | None:
         if name in eval_goals:
             success = student_success(result.collector, jobs[0].params, result.student, eval_goals[name],
                                       args.eval_episodes, jax.random.fold_in(key, int(name == "test")))
-            ev[name] = PE.eval_report(data, eval_goals[name], success)
+            ev[name] = common.eval_report(data, eval_goals[name], success)
         else:
             ev[name] = None
     print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
@@ -526,7 +526,7 @@ def main(args: Args) -> dict | None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

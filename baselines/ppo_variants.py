@@ -42,9 +42,10 @@ from typing import Literal
 import numpy as np
 import tyro
 
+import common
 import ppo_expert as PE
 from assets import build, dataset
-from ppo_expert import UsageError
+from common import UsageError
 
 
 @dataclasses.dataclass
@@ -220,10 +221,10 @@ def main(args: Args) -> dict:
     clusters, success = None, None
     sub = args.variant in ("sub", "se-sub", "moe-sub", "moef-sub")
     if sub or (args.cluster == "each" and args.variant in ("moe", "moef")):
-        data, _ = PE.load_data(args.data)
-        labels = PE.read_clusters(data)
+        data, _ = common.load_data(args.data)
+        labels = common.read_clusters(data)
         if labels is None:
-            raise UsageError(f"{data.root} has no {PE.CLUSTERS_FILE}: run `python cluster_ae.py` first")
+            raise UsageError(f"{data.root} has no {common.CLUSTERS_FILE}: run `python cluster_ae.py` first")
         if not sub:
             clusters = np.unique(labels[data.goal_split() == "train"]).tolist()
         else:
@@ -249,7 +250,7 @@ def main(args: Args) -> dict:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    PE.E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -52,6 +52,7 @@ import numpy as np
 import tyro
 
 import cluster_ae as AE
+import common
 import demos as D
 import diffusion_student as S
 import ppo_expert as PE
@@ -59,7 +60,7 @@ from assets import build, dataset
 from baselines import bc as BC
 from baselines import dagger as DG
 from baselines import ppo_variants as PV
-from ppo_expert import UsageError
+from common import UsageError
 
 # ----------------------------------------------------------------------------------------------------------
 # THE PAPER'S NUMBERS (its Tables I-V, Sec. VI; success rates in %)
@@ -249,7 +250,7 @@ def stackable_groups(runs: list[Run], data_name: str) -> list[list[Run]]:
             continue
         if r.out_dir.name != PE.default_out_dir(a, data_name).name:
             continue
-        found = PE.latest_checkpoint(r.out_dir / "checkpoints")
+        found = common.latest_checkpoint(r.out_dir / "checkpoints")
         rest = json.dumps(_json({**dataclasses.asdict(a), "cluster": None}), sort_keys=True)
         groups.setdefault((rest, str(r.out_dir.parent), found and found[0]), []).append(r)
     return [g for g in groups.values() if len(g) > 1]
@@ -388,7 +389,7 @@ class Harness:
                 build.default_root(args.scale) / "meta.json").exists():
             raise UsageError(f"the {args.scale} data set is not built and --dry-run / --report-only build nothing; "
                              f"build it with python -m assets --preset {args.scale}")
-        self.dataset, data_name = PE.load_data(self.data_spec)
+        self.dataset, data_name = common.load_data(self.data_spec)
         self.split = self.dataset.goal_split()
         self.has_test = bool((self.split == "test").any())
         self.plan = Plan(self.scale, self.data_spec, data_name, args.seed,
@@ -433,16 +434,17 @@ class Harness:
                          "seconds": round(time.monotonic() - start, 1)})
 
     def labels(self) -> np.ndarray:
-        labels = PE.read_clusters(self.dataset)
+        labels = common.read_clusters(self.dataset)
         if labels is None:
             options = {"data": str(self.dataset.root), **self.scale.clusters}
             if not self.execute:
                 flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items() if k != "progress")
-                raise UsageError(f"{self.dataset.root} has no {PE.CLUSTERS_FILE} and --dry-run / --report-only run "
+                raise UsageError(f"{self.dataset.root} has no {common.CLUSTERS_FILE} and --dry-run / --report-only run "
                                  f"nothing; cluster its goals with python cluster_ae.py {flags}")
-            print(f"{self.dataset.root} has no {PE.CLUSTERS_FILE}: clustering its goals (cluster_ae.py)", flush=True)
+            print(f"{self.dataset.root} has no {common.CLUSTERS_FILE}: clustering its goals (cluster_ae.py)",
+                  flush=True)
             AE.main(AE.Args(**options))
-            labels = PE.read_clusters(self.dataset)
+            labels = common.read_clusters(self.dataset)
         return labels
 
     def experts(self) -> dict[str, list[Run]]:
@@ -726,7 +728,7 @@ def main(args: Args) -> dict[str, str]:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    PE.E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
     except (UsageError, dataset.DatasetError) as e:

@@ -32,6 +32,7 @@ import tyro
 from mujoco.mjx._src import collision_driver
 from record import stamp, write_report  # benchmarks/record.py, beside this script
 
+import common
 import env as E
 from assets import build
 
@@ -220,5 +221,5 @@ def main(args: Args) -> dict:
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
     jax.config.update("jax_enable_x64", cli_args.x64)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     main(cli_args)

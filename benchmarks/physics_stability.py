@@ -21,6 +21,7 @@ import numpy as np
 import tyro
 from record import append_rows, set_matmul_precision, stamp  # benchmarks/record.py, beside this script
 
+import common
 import env as E
 from assets import build
 
@@ -74,5 +75,5 @@ def main(args: Args) -> None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     main(cli_args)

@@ -19,7 +19,7 @@ import tempfile
 import tyro
 from record import append_rows, stamp  # benchmarks/record.py, beside this script
 
-import env as E
+import common
 import ppo_expert as PE
 
 
@@ -70,5 +70,5 @@ def main(args: Args) -> None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     main(cli_args)

@@ -18,6 +18,7 @@ import jax
 import numpy as np
 import tyro
 
+import common
 import env as E
 import ppo_expert as PE
 
@@ -53,7 +54,7 @@ def fall_rates(env: E.PregraspEnv, args: Args, outer: int) -> np.ndarray:
 
 
 def main(args: Args) -> None:
-    data, _ = PE.load_data(args.data)
+    data, _ = common.load_data(args.data)
     env = E.PregraspEnv(E.tasks_from_dataset(data), E.EnvConfig(), goal_ids=[args.goal])
     one, many = fall_rates(env, args, 1), fall_rates(env, args, args.outer)
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
@@ -66,8 +67,8 @@ def main(args: Args) -> None:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     try:
         main(cli_args)
-    except (PE.UsageError, PE.dataset.DatasetError) as e:
+    except (common.UsageError, PE.dataset.DatasetError) as e:
         raise SystemExit(f"scan_miscompile.py: {e}") from None

@@ -49,6 +49,7 @@ import numpy as np
 import tyro
 from record import stamp, write_report  # benchmarks/record.py, beside this script
 
+import common
 import demos as D
 import env as E
 from assets import build
@@ -273,5 +274,5 @@ def main(args: Args) -> dict:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     main(cli_args)

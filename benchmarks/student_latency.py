@@ -20,6 +20,7 @@ import numpy as np
 import tyro
 from record import append_rows, stamp  # benchmarks/record.py, beside this script
 
+import common
 import diffusion_student as S
 import env as E
 from baselines import bc as BC
@@ -82,5 +83,5 @@ def main(args: Args) -> list[dict]:
 
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
-    E.enable_compilation_cache()
+    common.enable_compilation_cache()
     main(cli_args)

@@ -22,9 +22,9 @@ import numpy as np
 import tyro
 from record import stamp, write_report  # benchmarks/record.py, beside this script
 
+import common
 import demos as D
 import diffusion_student as S
-import ppo_expert as PE
 from baselines import bc as BC
 
 
@@ -47,7 +47,7 @@ def load(run: str) -> S.Student:
     """A BC policy or a diffusion student, whichever the run directory holds."""
     try:
         return BC.load_policy(run)
-    except PE.UsageError:
+    except common.UsageError:
         return S.load_student(run)
 
 

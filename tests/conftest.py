@@ -19,11 +19,12 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (videos.py); read when mujoco is first imported
 
+import common  # noqa: E402
 import env as E  # noqa: E402
 from assets import build, dataset, objects  # noqa: E402
 
-# the persistent cache, and XLA:CPU's faster compiles (env.CPU_XLA_FLAGS), before jax starts its backend
-E.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache")))
+# the persistent cache, and XLA:CPU's faster compiles (common.CPU_XLA_FLAGS), before jax starts its backend
+common.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache")))
 
 BATCH = 4  # every batched test uses this many envs, so that one compiled program serves all
 NUM_PRIMITIVES = len(objects.primitive_objects())  # goals 0..5: placeholders on the primitive objects
@@ -80,8 +81,8 @@ def _fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> path
     dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args)})
     state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))
     with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
-        PE.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
-                                        "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": cluster})
+        common.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
+                                            "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": cluster})
         mgr.wait_until_finished()
     return run
 

@@ -22,6 +22,7 @@ import orbax.checkpoint as ocp
 import pytest
 
 import cluster_ae as AE
+import common
 import diffusion_student as S
 import ppo_expert as PE
 from assets import build, dataset, mesh_import
@@ -78,21 +79,21 @@ def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path, 
     mgr = ocp.CheckpointManager(ckpt.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=3))
     for step in (1, 2):
         state = like.replace(update=jax.numpy.asarray(step, jax.numpy.int32))
-        PE.save_checkpoint(mgr, state, {"update": step, "env_steps": 10 * step})
+        common.save_checkpoint(mgr, state, {"update": step, "env_steps": 10 * step})
     mgr.wait_until_finished()
     mgr.close()
     # truncate every data file of the newest checkpoint (a kill or a full disk mid-write)
     for f in (ckpt / "2").rglob("*"):
         if f.is_file() and f.stat().st_size > 0 and "d" in f.parent.name:
             f.write_bytes(f.read_bytes()[:3])
-    state, meta = PE.restore_checkpoint(ckpt, 2, like, with_meta=True)
+    state, meta = common.restore_checkpoint(ckpt, 2, like, with_meta=True)
     assert meta["update"] == 1 and int(state.update) == 1
     assert "checkpoint 2 in" in capsys.readouterr().out
     for f in (ckpt / "1").rglob("*"):
         if f.is_file() and f.stat().st_size > 0 and "d" in f.parent.name:
             f.write_bytes(f.read_bytes()[:3])
     with pytest.raises(PE.UsageError, match="no checkpoint in .* can be read"):
-        PE.restore_checkpoint(ckpt, 2, like)
+        common.restore_checkpoint(ckpt, 2, like)
 
 
 def test_a_checkpoint_records_its_run_defining_arguments():

@@ -20,6 +20,7 @@ import orbax.checkpoint as ocp
 import pytest
 from toy_env import ToyEnv
 
+import common
 import demos as D
 import env as E
 import ppo_expert as PE
@@ -58,12 +59,12 @@ def toy_collect(root, per_goal=5, policy=reach, max_rounds=3, **kw):
 def test_load_expert_restores_a_toy_run(tmp_path):
     """A 3-update PPO run on the toy env, checkpointed as ppo_expert.main does: load_expert gives back its actor
     and normaliser without building an env, and expert_action is the deterministic policy on normalised obs."""
-    args = PE.Args(num_envs=16, total_timesteps=16 * 8 * 3, hidden_sizes=(16, 16))
+    args = PE.Args(num_envs=16, num_steps=8, num_epochs=5, total_timesteps=16 * 8 * 3, hidden_sizes=(16, 16))
     runner, _ = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
     dataset.write_json(tmp_path / "config.json", {"args": dataclasses.asdict(args)})
     with ocp.CheckpointManager((tmp_path / "checkpoints").resolve()) as mgr:
-        PE.save_checkpoint(mgr, runner.train, {"update": 3, "env_steps": 384, "obs": "teacher", "obs_dim": 6,
-                                               "action_dim": 2, "hidden_sizes": [16, 16], "cluster": "all"})
+        common.save_checkpoint(mgr, runner.train, {"update": 3, "env_steps": 384, "obs": "teacher", "obs_dim": 6,
+                                                   "action_dim": 2, "hidden_sizes": [16, 16], "cluster": "all"})
         mgr.wait_until_finished()
     expert = PE.load_expert(tmp_path)
     assert expert.obs == "teacher" and expert.step == 3 and expert.args["hidden_sizes"] == [16, 16]
@@ -369,7 +370,7 @@ def test_expert_run_collects_on_its_own_goals(tiny_data, tmp_path, fake_expert):
 def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):
     fake_expert(tmp_path / "experts", "0")
     with pytest.raises(PE.UsageError, match=r"no expert for cluster 2 \(.*tiny-c2-mutual-teacher-s0 holds no "
-                       r"checkpoint\); train it with `python ppo_expert.py --data tiny --cluster 2"):
+                       r"checkpoint nor record\); train it with `python ppo_expert.py --data tiny --cluster 2"):
         D.main(tiny_args(clustered_data, tmp_path))
     with pytest.raises(PE.UsageError, match="no clusters.npz: run `python cluster_ae.py` first, or collect from the "
                                             "single expert with --experts single"):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from conftest import BATCH
 
+import common
 import env as E
 import mutual_reward
 from assets import objects, scene
@@ -298,17 +299,17 @@ def test_settings_are_data_of_the_compiled_programs(env, tasks, fns):
 
 
 def test_cpu_compile_flags_only_where_jax_runs_on_the_cpu_alone(monkeypatch):
-    """enable_compilation_cache adds env.CPU_XLA_FLAGS to $XLA_FLAGS once when jax may use the CPU alone, and
+    """enable_compilation_cache adds common.CPU_XLA_FLAGS to $XLA_FLAGS once when jax may use the CPU alone, and
     leaves the flags of a process that may use an accelerator as they are."""
     if jax.config.jax_platforms:
         pytest.skip("jax_platforms is set for this session; the test sets $JAX_PLATFORMS")
     cache = jax.config.jax_compilation_cache_dir  # unchanged: the session's cache
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
     monkeypatch.setenv("JAX_PLATFORMS", "cuda")
-    E.enable_compilation_cache(cache)
+    common.enable_compilation_cache(cache)
     assert os.environ["XLA_FLAGS"] == "--xla_force_host_platform_device_count=1"
     monkeypatch.setenv("JAX_PLATFORMS", "cpu")
-    E.enable_compilation_cache(cache)
-    E.enable_compilation_cache(cache)
-    assert os.environ["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=1 {E.CPU_XLA_FLAGS}"
+    common.enable_compilation_cache(cache)
+    common.enable_compilation_cache(cache)
+    assert os.environ["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=1 {common.CPU_XLA_FLAGS}"
     assert jax.config.jax_compilation_cache_dir == cache

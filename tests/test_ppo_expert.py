@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from toy_env import ToyEnv
 
+import common
 import env as E
 import ppo_expert as PE
 from assets import dataset
@@ -168,9 +169,11 @@ _TWO_DEVICES = """
 import json, os
 os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
 import jax, numpy as np
+import common
 import ppo_expert as PE
-PE.E.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", ".jax_cache"))
+common.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", ".jax_cache"))
 from test_ppo_expert import TOY
+from toy_env import ToyEnv
 assert jax.device_count() == 2, jax.devices()
 args = PE.dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
 runner, metrics = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
@@ -292,7 +295,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     assert all(set(g["final_distance_median"]) == set(final) for g in ev["train"]["per_goal"])
 
     # PPO-SUM beside it: the reward kind is data of the programs (env.Settings), so this run traces nothing anew
-    # (ppo_expert.shared) and plays the same first rollout (same seed and goals), rewarded by the sum reward
+    # (common.shared) and plays the same first rollout (same seed and goals), rewarded by the sum reward
     capsys.readouterr()
     PE.main(_tiny_args(clustered_data, tmp_path / "sum", total_timesteps=64, eval_episodes=2, reward="sum"))
     assert "the update chunk is an earlier run's" in capsys.readouterr().out
@@ -358,7 +361,7 @@ def test_eval_report_leaves_non_finite_episodes_out_of_the_distance_medians(tiny
     # goal 0: an episode whose physics went non-finite (NaN distances, unsuccessful) beside two measured ones;
     # goal 1: none measured
     distance = np.array([[[0.01, 0.1, 0.2], [np.nan] * 3, [0.03, 0.3, 0.4]], [[np.nan] * 3] * 3])
-    report = PE.eval_report(tiny_data, [0, 1], np.array([2 / 3, 0.0]), distance)
+    report = common.eval_report(tiny_data, [0, 1], np.array([2 / 3, 0.0]), distance)
     first, second = report["per_goal"]
     assert first["final_distance_median"] == {"pos": 0.02, "ori": 0.2, "joint": 0.3}
     assert first["final_distance_episodes"] == 2 and second["final_distance_episodes"] == 0
@@ -388,7 +391,7 @@ def test_experts_of_different_clusters_share_one_compiled_chunk(clustered_data):
 
 
 def test_program_keys_name_what_the_programs_depend_on(clustered_data):
-    """Runs share traced programs (ppo_expert.shared) exactly when their program keys are equal: settings, goal
+    """Runs share traced programs (common.shared) exactly when their program keys are equal: settings, goal
     pool, seed and cluster are data; episode length, task set and network sizes are not."""
     data = dataset.load(clustered_data)
     tasks = E.tasks_from_dataset(data)

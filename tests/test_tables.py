@@ -17,6 +17,7 @@ import shutil
 import numpy as np
 import pytest
 
+import common
 import ppo_expert as PE
 from assets import dataset
 from baselines import tables as T
@@ -74,7 +75,7 @@ def write_run(run: T.Run, data: dataset.Dataset, labels, success=fake_success) -
             report[field] = getattr(a, field)
     for s in ("train", "test"):
         ids = goals.get(s)
-        report[s] = (PE.eval_report(data, ids, np.array([success(run, int(g)) for g in ids]))
+        report[s] = (common.eval_report(data, ids, np.array([success(run, int(g)) for g in ids]))
                      if ids is not None and len(ids) else None)
     dataset.write_json(run.out_dir / run.eval_file, report)
 
@@ -255,7 +256,7 @@ def test_bad_input_gets_one_sentence(world):
     root, _, _ = world
     with pytest.raises(PE.UsageError, match="pass one"):
         T.main(T.Args(scale="tiny", data=str(root), dry_run=True, report_only=True))
-    (root / PE.CLUSTERS_FILE).unlink()
+    (root / common.CLUSTERS_FILE).unlink()
     with pytest.raises(PE.UsageError, match="cluster_ae.py"):
         T.main(T.Args(table="1", scale="tiny", data=str(root), report_only=True))
 
@@ -264,7 +265,7 @@ def test_a_data_set_without_clusters_is_clustered_first(world, monkeypatch):
     """Run for real, the harness clusters a data set that has no clusters.npz (cluster_ae.py with the scale's
     settings) before it plans the experts; --report-only names that command instead (above)."""
     root, labels, calls = world
-    (root / PE.CLUSTERS_FILE).unlink()
+    (root / common.CLUSTERS_FILE).unlink()
     clustered = []
 
     def fake_cluster_ae(args):
@@ -284,7 +285,7 @@ def test_tiny_scale_for_real(tiny_data, tmp_path, monkeypatch, capsys):
     BC and DAgger run of the plan trains and evaluates through its script's main, and every cell of Tables I-V
     is filled from their reports; a second run finds every run finished and trains nothing."""
     root = tiny_with_a_test_object(tiny_data, tmp_path, monkeypatch)
-    (root / PE.CLUSTERS_FILE).unlink(missing_ok=True)
+    (root / common.CLUSTERS_FILE).unlink(missing_ok=True)
     written = T.main(T.Args(table="all", scale="tiny", data=str(root)))
     assert dataset.load_clusters(root) is not None
     assert_filled(written)

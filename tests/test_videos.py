@@ -13,6 +13,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
+import common
 import env as E
 import ppo_expert as PE
 import videos as V
@@ -27,8 +28,9 @@ def _expert(run, data_root, train_goals):
                                              "train_goals": train_goals, "test_goals": []})
     state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(0))
     with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
-        PE.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
-                                        "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": "all"})
+        common.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher",
+                                            "obs_dim": E.TEACHER_OBS_DIM, "action_dim": E.ACTION_DIM,
+                                            "hidden_sizes": [32, 32], "cluster": "all"})
         mgr.wait_until_finished()
     return run
 
@@ -43,6 +45,11 @@ def test_a_run_made_elsewhere_renders_with_a_copy_of_its_data_set(tiny_data, tmp
     config = json.loads((run / "config.json").read_text())
     dataset.write_json(run / "config.json", dict(config, data_digest=dataset.content_digest(tiny_data)))
     assert V.load_data(V.load_policy(run), str(copy)).num_goals == tiny_data.num_goals
+    # its episodes start as its training's did: an expert trained from upright resets is shown from upright ones
+    assert V.load_policy(run).nominal == PE.Args().nominal_orientation_prob
+    config = json.loads((run / "config.json").read_text())
+    dataset.write_json(run / "config.json", dict(config, args=dict(config["args"], nominal_orientation_prob=1.0)))
+    assert V.load_policy(run).nominal == 1.0
 
 
 def test_expert_episodes_become_mp4s_with_a_ghost(tiny_data, tmp_path):
