@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole method once, at a tiny scale, on a CPU (13 minutes on 2 cores from a fresh clone, install included):
+# The whole method once, at a tiny scale, on a CPU (12 minutes on 2 cores from a fresh clone, install included):
 #   data -> goal clusters -> a PPO expert -> its demonstrations -> the diffusion student (and BC beside it)
 #   -> their evaluation on the same goals and resets -> a small table and a video.
 # Every step is one of the scripts a GPU-scale run uses, with small settings; rerunning continues or reuses.
@@ -74,7 +74,7 @@ cat <<EOF
   $OUT/videos/expert/        an episode of the expert (MP4; the goal grasp drawn as a green ghost hand)
   $OUT/videos/student/       an episode of the diffusion student
   $OUT/*/eval.json           per-goal success and final distances to the goal
-  runs/cluster_ae/first/     the goal clusters' table and a PCA picture of the autoencoder's codes
-  tensorboard --logdir runs  training curves (pip install -e ".[tensorboard]")
+  runs/cluster_ae/first/          the goal clusters' table and a PCA picture of the autoencoder's codes
+  tensorboard --logdir runs       training curves (pip install -e ".[tensorboard]")
 Next, the default data set and the GPU-scale commands: README, "The design card's three commands".
 EOF
