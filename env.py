@@ -565,6 +565,19 @@ class PregraspEnv:
         return -jnp.minimum(box_z.min(), cap_z.min())
 
     # ------------------------------------------------------------------------------------------------------
+    # ids a renderer or a scripted controller needs (videos.py)
+
+    @property
+    def object_geoms(self) -> tuple[np.ndarray, np.ndarray]:
+        """Geom ids of the object's box slots and capsule slots in the model, in the task set's slot order."""
+        return self._box_geoms, self._cap_geoms
+
+    @property
+    def object_qpos_adr(self) -> int:
+        """Where the object's free joint starts in qpos: position (3), then quaternion (4, w x y z)."""
+        return self._obj_qpos
+
+    # ------------------------------------------------------------------------------------------------------
     # reset / step
 
     def program_key(self, pool_as_data: bool = False) -> tuple:

@@ -186,9 +186,9 @@ class Renderer:
     def set_object(self, obj: int) -> None:
         t = self.env.tasks
         m = self.model
-        for slots, size, pos, quat in ((self.env._box_geoms, np.asarray(t.box_size[obj]), t.box_pos, t.box_quat),
-                                       (self.env._cap_geoms, np.asarray(t.capsule_size[obj]), t.capsule_pos,
-                                        t.capsule_quat)):
+        boxes, capsules = self.env.object_geoms
+        for slots, size, pos, quat in ((boxes, np.asarray(t.box_size[obj]), t.box_pos, t.box_quat),
+                                       (capsules, np.asarray(t.capsule_size[obj]), t.capsule_pos, t.capsule_quat)):
             m.geom_size[slots, :size.shape[1]] = size
             m.geom_pos[slots] = np.asarray(pos[obj])
             m.geom_quat[slots] = np.asarray(quat[obj])
@@ -207,7 +207,7 @@ class Renderer:
         mujoco.mj_kinematics(self.model, self.mjdata)
         self.renderer.update_scene(self.mjdata, self.camera)
         # where the palm must be for the object's current pose to be the goal pose
-        a = self.env._obj_qpos
+        a = self.env.object_qpos_adr
         palm_pos, palm_quat = np.zeros(3), np.zeros(4)
         mujoco.mju_mulPose(palm_pos, palm_quat, qpos[a:a + 3], qpos[a + 3:a + 7], *self._palm_in_obj)
         palm_rot = np.zeros(9)
