@@ -84,6 +84,10 @@ class Args:
     pad: bool = True
     """Pad the training windows at the trajectory start as Chi et al. (pad_before = T_o - 1); off: the paper's
     L - T_p + 1 unpadded windows per trajectory."""
+    pad_end: bool = False
+    """Ours: also pad the windows at the trajectory end by T_p - T_o (the last step repeated), so that every
+    executed step of a demonstration, its last (success) step among them, is trained as the executed action
+    (index T_o - 1); off: Chi et al.'s pad_after = T_a - 1 = 0, whose windows never execute the last T_p - T_o."""
 
     # MODEL (Chi et al.'s lowdim transformer defaults, as the paper keeps them: Sec. IV-C)
     obs_steps: int = 2
@@ -717,13 +721,20 @@ def write_config(out_dir: pathlib.Path, args, check: dict, num_steps: int, step:
                                   "devices": [str(d) for d in jax.devices()]})
 
 
+def pad_after(args) -> int:
+    """Steps the training windows run past a trajectory's end (Args.pad, Args.pad_end; the students' and BC's)."""
+    if args.pad_end:
+        return args.horizon - args.obs_steps
+    return ACTION_STEPS - 1 if args.pad else 0
+
+
 def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
     Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
     out_dir = pathlib.Path(out_dir)
     feats, actions, start, length = demo_arrays(demos, args.geometry)
     win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
-                    pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=ACTION_STEPS - 1 if args.pad else 0)
+                    pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=pad_after(args))
     num_windows = len(win.traj)
     if num_windows == 0:
         raise UsageError(f"the {demos.num_trajectories} demonstrations give no training window of {args.horizon} "

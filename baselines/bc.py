@@ -75,6 +75,10 @@ class Args:
     pad: bool = True
     """Pad the training windows at the trajectory start as the diffusion student does (pad_before = T_o - 1);
     off: the paper's L - T_p + 1 unpadded windows per trajectory."""
+    pad_end: bool = False
+    """Ours: also pad the windows at the trajectory end by T_p - T_o (the last step repeated), so that every
+    executed step of a demonstration, its last (success) step among them, is trained as the executed action
+    (index T_o - 1); off: Chi et al.'s pad_after = T_a - 1 = 0, whose windows never execute the last T_p - T_o."""
 
     # MODEL (ours: the paper gives no BC architecture)
     obs_steps: int = 2
@@ -258,8 +262,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
     out_dir = pathlib.Path(out_dir)
     feats, actions, start, length = S.demo_arrays(demos, args.geometry)
     win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
-                    pad_before=args.obs_steps - 1 if args.pad else 0,
-                    pad_after=S.ACTION_STEPS - 1 if args.pad else 0)
+                    pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=S.pad_after(args))
     num_windows = len(win.traj)
     if num_windows == 0:
         raise UsageError(f"the {demos.num_trajectories} demonstrations give no training window of {args.horizon} "
