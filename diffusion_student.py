@@ -953,11 +953,12 @@ def load_student(run_dir) -> Student:
 # MAIN
 
 
-def eval_nominal_prob(args, demo_set: D.Demos) -> float:
-    """--nominal-orientation-prob, by default the demonstrations' (demos.py records it) or the authors' 0.2."""
+def eval_nominal_prob(args, demos_meta: dict) -> float:
+    """--nominal-orientation-prob, by default the demonstrations' (demos.py records it in their meta.json) or the
+    authors' 0.2."""
     if args.nominal_orientation_prob is not None:
         return common.check_nominal_prob(args.nominal_orientation_prob)
-    return float(demo_set.meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob))
+    return float(demos_meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob))
 
 
 def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
@@ -1014,7 +1015,7 @@ def main(args: Args) -> dict | None:
                          f"{args.horizon - args.obs_steps + 1}, or raise --horizon")
     eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                demo_set.meta.get("goals"))
-    nominal = eval_nominal_prob(args, demo_set)
+    nominal = eval_nominal_prob(args, demo_set.meta)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale,
                      args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)

@@ -1011,12 +1011,20 @@ def run_defining(args: Args) -> dict:
     return json.loads(json.dumps({k: getattr(args, k) for k in RUN_DEFINING}))
 
 
+def changed_run_args(before: dict, args: Args) -> list[str]:
+    """The RUN_DEFINING arguments whose recorded JSON values (`before`: a config's or a checkpoint's) differ from
+    `args`'; a fine-tuned run continues without its --init-from (its own checkpoint or record holds what it
+    learnt), so a missing --init-from is no change."""
+    now = run_defining(args)
+    return [k for k in RUN_DEFINING if k in before and before[k] != now[k]
+            and not (k == "init_from" and now[k] is None)]
+
+
 def check_checkpoint_run(meta: dict, where, args: Args) -> None:
     """Refuses to resume a checkpoint trained with other run-defining arguments (the reward, the goals, ...)
     than `args`; checkpoints from before they were recorded pass (config.json is checked for them)."""
     before, now = meta.get("run", {}), run_defining(args)
-    changed = [k for k in RUN_DEFINING if k in before and before[k] != now[k]
-               and not (k == "init_from" and now[k] is None)]  # as check_same_run
+    changed = changed_run_args(before, args)
     if changed:
         k = changed[0]
         raise UsageError(f"{where} was trained with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; pass the "
@@ -1044,9 +1052,7 @@ def check_same_run(config_path: pathlib.Path, args: Args) -> None:
         return
     before = json.loads(config_path.read_text())["args"]
     now = dataclasses.asdict(args)
-    # a fine-tuned run continues without its --init-from (its own checkpoint or record holds what it learnt)
-    changed = [k for k in RUN_DEFINING if k in before and json.loads(json.dumps(now[k])) != before[k]
-               and not (k == "init_from" and now[k] is None)]
+    changed = changed_run_args(before, args)
     if changed:
         k = changed[0]
         raise UsageError(f"{config_path.parent} is a run with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; "
@@ -1097,16 +1103,27 @@ def save_record(out_dir: pathlib.Path, train: TrainState, meta: dict, data_diges
     dataset.write_npz(out_dir / RECORD_FILE, arrays)
 
 
-def load_record(path: pathlib.Path, like: TrainState, data_digest: str) -> tuple[TrainState, dict]:
-    """The train state of a compact record (save_record), in `like`'s structure, with `like`'s optimizer
-    state (a fresh one), and the record's meta; refused if it was made on another data set."""
+def read_record(path: pathlib.Path) -> tuple[dict, dict]:
+    """A compact record's arrays and its meta (the checkpoint meta and the data digest), refused in one sentence
+    when it cannot be read."""
     try:
         with np.load(path) as f:
             arrays = {k: f[k] for k in f.files}
         meta = json.loads(str(arrays["meta"]))
+        if missing := {"update", "obs", "obs_dim", "action_dim", "hidden_sizes"} - meta.keys():
+            raise KeyError(", ".join(sorted(missing)))
     except (OSError, ValueError, KeyError) as e:
         raise UsageError(f"{path} is not a readable compact record ({e}); delete it, or copy it again") from None
-    if meta.get("data_digest") != data_digest:
+    return arrays, meta
+
+
+def load_record(path: pathlib.Path, like: TrainState, data_digest: str | None,
+                record: tuple[dict, dict] | None = None) -> tuple[TrainState, dict]:
+    """The train state of a compact record (save_record), in `like`'s structure, with `like`'s optimizer
+    state (a fresh one), and the record's meta; refused if it was made on another data set (data_digest None:
+    the caller checks the data set). `record`: the file as read_record already read it."""
+    arrays, meta = read_record(path) if record is None else record
+    if data_digest is not None and meta.get("data_digest") != data_digest:
         raise UsageError(f"{path} was trained on another data set (digest {str(meta.get('data_digest'))[:12]}, this "
                          f"one {data_digest[:12]}); pass the --data it was made with, or another --out-dir")
     leaves = jax.tree_util.tree_leaves_with_path(like.params)
@@ -1166,16 +1183,12 @@ def load_expert(run_dir) -> Expert:
         raise UsageError(f"{run_dir} is not an expert run (no config.json); train one with python ppo_expert.py")
     args = json.loads(config_path.read_text())["args"]
     found = latest_checkpoint(ckpt_dir)
-    if found is None and (run_dir / RECORD_FILE).exists():  # the caller checks the data set (config.json)
-        try:
-            with np.load(run_dir / RECORD_FILE) as f:
-                meta = json.loads(str(f["meta"]))
-            like = {k: meta[k] for k in ("obs_dim", "action_dim", "hidden_sizes", "obs", "update")}
-        except (OSError, ValueError, KeyError) as e:
-            raise UsageError(f"{run_dir / RECORD_FILE} is not a readable compact record ({e}); delete it, or copy "
-                             "it again") from None
+    if found is None and (run_dir / RECORD_FILE).exists():
+        record = read_record(run_dir / RECORD_FILE)
+        meta = record[1]
         like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
-        state, meta = load_record(run_dir / RECORD_FILE, like, meta.get("data_digest"))
+        # the caller checks the data set (config.json)
+        state, _ = load_record(run_dir / RECORD_FILE, like, None, record)
         step = meta["update"]
     elif found is None:
         raise UsageError(f"{run_dir} holds no checkpoint yet; train it with python ppo_expert.py --out-dir {run_dir}")

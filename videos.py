@@ -120,12 +120,10 @@ def load_policy(run) -> Policy:
             return {k: jnp.zeros((batch, student.args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
 
         demos_meta = json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text())
-        nominal = args.get("nominal_orientation_prob")
-        nominal = demos_meta.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob) if nominal is None \
-            else nominal
         return Policy(act=DS.history_act(student.policy, student.args.geometry), params=(student.params, student.norm),
                       carry=carry, record=demos_meta, goals=None,
-                      point_cloud=student.args.geometry == "pose+pointcloud", nominal=float(nominal))
+                      point_cloud=student.args.geometry == "pose+pointcloud",
+                      nominal=DS.eval_nominal_prob(student.args, demos_meta))
     raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
                      "diffusion_student.py or baselines/bc.py run directory")
 

@@ -385,7 +385,7 @@ def main(args: Args) -> dict | None:
     demos_dir, demo_set = S.open_demos(args, data, data_name)
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_set.meta.get("goals"))
-    nominal = S.eval_nominal_prob(args, demo_set)
+    nominal = S.eval_nominal_prob(args, demo_set.meta)
     env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)
