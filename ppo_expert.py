@@ -206,6 +206,11 @@ class Args:
     clip_separately: bool = False
     """Ours: clip the actor's and the critic's gradients to --max-grad-norm each, so that a large value error
     does not shrink the actor's step (off: the authors' one joint norm; both scales are logged)."""
+    normalize_value: bool = False
+    """Ours (rl_games' `normalize_value`, which the authors' config leaves off): the critic regresses the
+    value targets standardised by their running mean and std (per expert, updated from each rollout's
+    targets before its epochs), and its output is de-standardised where GAE reads it. The returns here are
+    O(100-1000) with the +800 success bonus; off: the critic regresses them as they are (the paper's)."""
     clip_value_loss: bool = False
     """Clip the value update to +-clip_eps around the rollout's value. Off as in the authors' PPO
     (use_clipped_value_loss defaults to False there): returns here are unnormalised, O(100-1000), and a
@@ -297,6 +302,7 @@ class TrainState:
     params: dict  # {"actor": ..., "critic": ...}
     opt_state: optax.OptState
     obs_norm: RunningMeanStd
+    value_norm: RunningMeanStd  # () statistics of the value targets (--normalize-value; else mean 0, var 1)
     lr: jax.Array  # () the adaptive learning rate
     update: jax.Array  # () int32 PPO updates done
     key: jax.Array  # PRNG key, the same on every device
@@ -343,7 +349,8 @@ class Minibatch(NamedTuple):
     value: jax.Array  # (B,)
     mean: jax.Array  # (B, A)
     advantage: jax.Array  # (B,) normalised over the whole rollout
-    target: jax.Array  # (B,) the critic's regression target (advantage + value, unnormalised)
+    target: jax.Array  # (B,) the critic's regression target (advantage + value; standardised with
+    # --normalize-value, as the critic's output and `value` then are)
 
 
 class LossTerms(NamedTuple):
@@ -463,6 +470,15 @@ def normalize(norm: RunningMeanStd, x):
     return jnp.clip((x - norm.mean) / jnp.sqrt(norm.var + 1e-8), -NORM_CLIP, NORM_CLIP)
 
 
+def standardize(norm: RunningMeanStd, x):
+    """x in units of norm's std around its mean, unclipped (the value targets of --normalize-value)."""
+    return (x - norm.mean) / jnp.sqrt(norm.var + 1e-8)
+
+
+def destandardize(norm: RunningMeanStd, x):
+    return x * jnp.sqrt(norm.var + 1e-8) + norm.mean
+
+
 def shard_map(f, mesh: Mesh, in_specs, out_specs):
     """jax's shard_map without its replication check. The train state stays identical on every device
     because the update averages every gradient and statistic with pmean; the check would in addition have
@@ -557,8 +573,8 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             dummy = jnp.zeros(obs_dim)
             params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
             train = TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
-                               lr=jnp.asarray(args.learning_rate, jnp.float32), update=jnp.zeros((), jnp.int32),
-                               key=k_train)
+                               value_norm=RunningMeanStd.create(()), lr=jnp.asarray(args.learning_rate, jnp.float32),
+                               update=jnp.zeros((), jnp.int32), key=k_train)
             env_keys = jax.random.split(jax.random.fold_in(k_env, device), n)
             start = jax.random.randint(jax.random.fold_in(k_env, num_devices + device), (n,), 0,
                                        env.config.episode_length)
@@ -596,10 +612,15 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         adv_mean = jax.lax.pmean(jnp.mean(advantage), AXIS)
         adv_std = jnp.sqrt(jax.lax.pmean(jnp.mean((advantage - adv_mean) ** 2), AXIS))
         advantage = (advantage - adv_mean) / (adv_std + 1e-8)
+        value, value_norm = traj.value, train.value_norm
+        if args.normalize_value:  # the targets' statistics move first; the critic then regresses in their units
+            value_norm = update_normalizer(value_norm, target.reshape(-1), AXIS)
+            value, target = standardize(value_norm, value), standardize(value_norm, target)
+            train = train.replace(value_norm=value_norm)
         # the update sees the observations as the rollout's policy did (same statistics), so the ratios
         # start at exactly 1 and the first minibatch's KL measures the policy change alone
         batch = Minibatch(obs=normalize(train.obs_norm, traj.obs), action=traj.action, log_prob=traj.log_prob,
-                          value=traj.value, mean=traj.mean, advantage=advantage, target=target)
+                          value=value, mean=traj.mean, advantage=advantage, target=target)
         batch = jax.tree.map(lambda x: x.reshape(batch_per_device, *x.shape[2:]), batch)  # (T, n, ..) -> (T n, ..)
 
         # UPDATE NETWORK
@@ -657,7 +678,8 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
                    "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
                    "grad_norm/actor": jnp.mean(norms["actor"]), "grad_norm/critic": jnp.mean(norms["critic"]),
                    "grad_clip_scale": jnp.mean(scale["actor"]), "grad_clip_scale/critic": jnp.mean(scale["critic"]),
-                   "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"]))}
+                   "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"])),
+                   "value_norm/mean": train.value_norm.mean, "value_norm/std": jnp.sqrt(train.value_norm.var)}
         return train, metrics
 
     def update_local(runner: Runner, _) -> tuple[Runner, dict]:
@@ -677,7 +699,14 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         slot_idx = pool.start[:, None] + jnp.arange(slots)[None]
         slot_ids = pool.ids[jnp.minimum(slot_idx, pool.ids.shape[0] - 1)]  # (X, S)
         slot_ok = jnp.arange(slots)[None] < pool.count[:, None]
-        normalize_x, actor_x, critic_x = jax.vmap(normalize), jax.vmap(actor.apply), jax.vmap(critic.apply)
+        normalize_x, actor_x = jax.vmap(normalize), jax.vmap(actor.apply)
+
+        def critic_x(params, obs):  # (X, n) values in return units
+            v = jax.vmap(critic.apply)(params, obs)
+            if args.normalize_value:
+                v = jax.vmap(destandardize)(train.value_norm, v)
+            return v
+
         env_state = runner.env_state
         p_rest = rest_start_prob(train.update[0])  # the experts update in lockstep
         if args.rest_start_prob > 0:
@@ -1043,7 +1072,7 @@ def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
 
 # the arguments that define what a run learns: a rerun into the same directory must repeat them to resume it
 RUN_DEFINING = ("data", "cluster", "goals", "objects", "objects_seed", "reward", "obs", "init_from", "seed",
-                "episode_length", "hidden_sizes", "nominal_orientation_prob")
+                "episode_length", "hidden_sizes", "nominal_orientation_prob", "normalize_value")
 
 
 def check_same_run(config_path: pathlib.Path, args: Args) -> None:
@@ -1099,6 +1128,8 @@ def save_record(out_dir: pathlib.Path, train: TrainState, meta: dict, data_diges
     arrays.update({"obs_mean": np.asarray(train.obs_norm.mean, np.float32),
                    "obs_var": np.asarray(train.obs_norm.var, np.float32),
                    "obs_count": np.asarray(train.obs_norm.count, np.float32), "lr": np.asarray(train.lr, np.float32),
+                   **{f"value_{k}": np.asarray(getattr(train.value_norm, k), np.float32)
+                      for k in ("mean", "var", "count")},
                    "meta": np.asarray(json.dumps({**meta, "data_digest": data_digest}))})
     dataset.write_npz(out_dir / RECORD_FILE, arrays)
 
@@ -1135,7 +1166,10 @@ def load_record(path: pathlib.Path, like: TrainState, data_digest: str | None,
     params = jax.tree_util.tree_unflatten(jax.tree.structure(like.params), values)
     obs_norm = RunningMeanStd(jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_var"]),
                               jnp.asarray(arrays["obs_count"]))
-    state = like.replace(params=params, obs_norm=obs_norm, lr=jnp.asarray(arrays["lr"]),
+    value_norm = like.value_norm  # records from before --normalize-value: the identity it leaves unused
+    if "value_mean" in arrays:
+        value_norm = RunningMeanStd(*(jnp.asarray(arrays[f"value_{k}"]) for k in ("mean", "var", "count")))
+    state = like.replace(params=params, obs_norm=obs_norm, value_norm=value_norm, lr=jnp.asarray(arrays["lr"]),
                          update=jnp.asarray(meta["update"], jnp.int32))
     return jax.device_put(state, jax.tree.map(lambda x: x.sharding, like)), meta
 
@@ -1165,7 +1199,8 @@ def expert_state_like(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int]
               "critic": Critic(tuple(hidden_sizes)).init(k_critic, dummy)}
     tx = optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam())  # make_train's optimizer structure
     return TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
-                      lr=jnp.asarray(3e-4, jnp.float32), update=jnp.zeros((), jnp.int32), key=k_train)
+                      value_norm=RunningMeanStd.create(()), lr=jnp.asarray(3e-4, jnp.float32),
+                      update=jnp.zeros((), jnp.int32), key=k_train)
 
 
 def has_weights(run_dir) -> bool:
@@ -1590,7 +1625,8 @@ def main(args: Args) -> dict | None:
         print(f"continuing from the compact record {record} (update {update}, {env_steps} env steps)")
     elif finetune is not None:  # what the other expert learnt; optimizer, learning rate and counts anew
         other = restore_checkpoint(path, finetune[0], runner.train)
-        runner = runner.replace(train=runner.train.replace(params=other.params, obs_norm=other.obs_norm))
+        runner = runner.replace(train=runner.train.replace(params=other.params, obs_norm=other.obs_norm,
+                                                             value_norm=other.value_norm))
         print(f"fine-tuning from {path} (update {finetune[0]})")
     metrics_path = out_dir / "metrics.jsonl"
     if logs:

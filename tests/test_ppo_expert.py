@@ -501,6 +501,34 @@ def test_clip_separately_clips_each_network_alone():
     assert np.all(np.asarray(apart["grad_clip_scale"])[:1] > np.asarray(joint["grad_clip_scale"])[:1])
 
 
+def test_normalize_value_standardises_the_critic_targets(tmp_path):
+    """--normalize-value: each stacked expert keeps its own statistics of the value targets (off: the identity,
+    never updated), both experts still learn the toy task, and a compact record carries the statistics."""
+    env = ToyEnv()
+    pool = E.GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
+                      start=jnp.asarray([0, 2], jnp.int32))
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    args = dataclasses.replace(TOY, normalize_value=True)
+    runner, metrics = PE.make_train(args, env, num_experts=2).train(keys, pool)
+    std, mean = np.asarray(metrics["value_norm/std"]), np.asarray(metrics["value_norm/mean"])
+    assert std.shape == (40, 2) and np.all(np.isfinite(std)) and np.all(std > 0)
+    assert not np.allclose(std[-1], 1.0) and not np.allclose(std[-1, 0], std[-1, 1])  # moved, each its own
+    assert np.all(np.asarray(metrics["success_rate"])[-5:] > 0.8)
+    first = jax.tree.map(lambda x: x[0], runner.train.value_norm)
+    z = PE.standardize(first, jnp.asarray([mean[-1, 0], 2.0 * mean[-1, 0]]))
+    np.testing.assert_allclose(float(z[0]), 0.0, atol=1e-4)  # the mean the statistics logged
+    np.testing.assert_allclose(np.asarray(PE.destandardize(first, z)), [mean[-1, 0], 2.0 * mean[-1, 0]], rtol=1e-5)
+    _, off = PE.make_train(TOY, env, num_experts=2).train(keys, pool)
+    np.testing.assert_array_equal(np.asarray(off["value_norm/std"]), 1.0)
+    one = jax.tree.map(lambda x: x[1], runner.train)
+    PE.save_record(tmp_path, one, {"update": 40, "obs": "teacher", "obs_dim": 4, "action_dim": 2,
+                                   "hidden_sizes": [64, 64]}, "d" * 40)
+    like = PE.make_train(TOY, env).init(jax.random.PRNGKey(3)).train
+    back, _ = PE.load_record(tmp_path / PE.RECORD_FILE, like, "d" * 40)
+    np.testing.assert_allclose(float(back.value_norm.mean), float(one.value_norm.mean), rtol=1e-6)
+    np.testing.assert_allclose(float(back.value_norm.var), float(one.value_norm.var), rtol=1e-6)
+
+
 def test_rest_starts_drop_the_object_in_a_reachable_resting_pose(clustered_data):
     """With rest_start_prob 1 every reset of a goal with reachable resting poses starts in one of them at a
     random yaw (the object's world-up axis, seen in its own frame, is a pose's); with 0, the paper's draw."""
