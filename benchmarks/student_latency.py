@@ -2,6 +2,7 @@
 diffusion) and of the BC baseline, at several batch sizes, with freshly initialised weights of the default sizes.
 
     python benchmarks/student_latency.py --batch 1 256 4096 --sampler ddpm ddim
+    python benchmarks/student_latency.py --batch 4096 --sampler ddim --ddim-steps 1 2 4 --n-layer 8 4 2 --no-bc
 
 Each row (appended to results/student_latency.jsonl with the card, date and command) gives the median
 milliseconds per call after warm-up, and actions per second (batch / latency). The student acts at the env's
@@ -32,8 +33,11 @@ class Args:
     """Observation histories per call."""
     sampler: tuple[str, ...] = ("ddpm", "ddim")
     """Diffusion samplers to time: ddpm (100 steps, the paper's) and ddim (--ddim-steps)."""
-    ddim_steps: int = 10
-    """Denoising steps of DDIM."""
+    ddim_steps: tuple[int, ...] = (10,)
+    """Denoising steps of DDIM (one row per count: the fast-sampler frontier)."""
+    n_layer: tuple[int, ...] = (8,)
+    """Transformer layers of the student (8: the paper's; the authors' code uses 4); rows of another count are
+    named diffusion-L{n}-..."""
     repeats: int = 20
     """Timed calls per setting (the median is reported)."""
     bc: bool = True
@@ -59,11 +63,13 @@ def main(args: Args) -> list[dict]:
     identity = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
                        points=S.identity_normalizer(3))
     models = []
-    for sampler in args.sampler:
-        sa = S.Args(sampler=sampler, inference_steps=args.ddim_steps if sampler == "ddim" else 0)
-        state = S.make_train(sa, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
-        models.append((f"diffusion-{sampler}-{sa.inference_steps or sa.num_train_timesteps}",
-                       jax.jit(S.make_policy(sa, action_dim)), state, sa.obs_steps))
+    for layers in args.n_layer:
+        for sampler, steps in [(s, k) for s in args.sampler for k in (args.ddim_steps if s == "ddim" else (0,))]:
+            sa = S.Args(sampler=sampler, inference_steps=steps, n_layer=layers)
+            state = S.make_train(sa, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
+            prefix = "diffusion" if layers == S.Args.n_layer else f"diffusion-L{layers}"
+            models.append((f"{prefix}-{sampler}-{sa.inference_steps or sa.num_train_timesteps}",
+                           jax.jit(S.make_policy(sa, action_dim)), state, sa.obs_steps))
     if args.bc:
         ba = BC.Args()
         state = BC.make_train(ba, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
