@@ -104,6 +104,9 @@ class Args:
     point_cloud: bool = False
     """Also record obs["points"] (EnvConfig.point_cloud: the object's 512 points placed by its observed pose in
     the palm frame) per step: 6 KB a step, on the device for a whole rollout too."""
+    teacher_obs: bool = False
+    """Also record the expert's own input, obs["teacher"] (228 floats a step), so that a student or BC can be
+    trained on it (--vector teacher): what the student's smaller vector costs, apart from imitation itself."""
     success_scale: float = 1.0
     """Multiplies the success thresholds (1 cm, 0.1 rad, 0.2 rad; Sec. V-B). The paper's is 1; a larger one
     accepts looser final grasps as demonstrations (smoke tests)."""
@@ -784,7 +787,8 @@ def main(args: Args) -> dict:
     env = make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, args.point_cloud,
                    impl=args.impl, nominal_orientation_prob=nominal)
     check_expert_obs(env, template)
-    obs_keys = ["student", "bbox"] + (["points"] if args.point_cloud else [])
+    obs_keys = ["student", "bbox", *(["points"] if args.point_cloud else []),
+                *(["teacher"] if args.teacher_obs else [])]
     settings = {"data_root": str(data.root.resolve()), "data_digest": dataset.content_digest(data),
                 "data_name": data_name, "experts_kind": "run" if args.expert_run else args.experts,
                 "nominal_orientation_prob": nominal,

@@ -81,6 +81,15 @@ class Args:
     geometry: Literal["pose", "pose+bbox", "pose+pointcloud"] = "pose"
     """Student observation (Table IV): the 89-D student vector; with the object's bounding box (6); or with its
     observed point cloud through a PointNet (needs demos.py --point-cloud)."""
+    vector: Literal["student", "paper", "teacher"] = "student"
+    """The observation vector (issue checks of what the student needs): the 89-D student vector (ours: the paper's
+    69-D one and the 20 hand targets); "paper", its first 69 dimensions, without the hand targets (the paper's,
+    and a copycat check: a history of commanded targets shows the previous action); "teacher", the expert's
+    own 228-D input (needs demos.py --teacher-obs), which separates the observation gap from the imitation gap."""
+    obs_clip: float = 0.0
+    """Ours: clip the normalised observations to +-this when the policy acts (the demos' own lie in [-1, 1]);
+    0: Chi et al.'s unclipped min-max, whose span floor (1e-4) lets a dimension nearly constant in the demos
+    grow without bound on out-of-range observations."""
     pad: bool = True
     """Pad the training windows at the trajectory start as Chi et al. (pad_before = T_o - 1); off: the paper's
     L - T_p + 1 unpadded windows per trajectory."""
@@ -190,7 +199,14 @@ class Args:
     """MJX backend: jax or warp."""
 
 
-GEOMETRY_KEYS = {"pose": ("student",), "pose+bbox": ("student", "bbox"), "pose+pointcloud": ("student", "points")}
+GEOMETRY_KEYS = {"pose": (), "pose+bbox": ("bbox",), "pose+pointcloud": ("points",)}  # beside the vector's key
+VECTOR_KEYS = {"student": "student", "paper": "student", "teacher": "teacher"}  # Args.vector -> its obs key
+PAPER_STUDENT_DIM = E.STUDENT_OBS_DIM - 20  # the paper's 69-D student vector: ours without the 20 hand targets
+
+
+def input_keys(geometry: str, vector: str = "student") -> tuple[str, ...]:
+    """The observation keys a student with this geometry and vector reads."""
+    return (VECTOR_KEYS[vector], *GEOMETRY_KEYS[geometry])
 ACTION_STEPS = 1  # T_a: actions executed per prediction (paper: 1); the executed one is index T_o - 1
 MAX_BETA = 0.999  # diffusers' cap in betas_for_alpha_bar
 RANGE_EPS = 1e-4  # Chi's LinearNormalizer: a dimension with a smaller range is only shifted
@@ -480,6 +496,13 @@ def normalize(norm: Normalizer, x):
     return x * norm.scale + norm.offset
 
 
+def normalize_obs(args, norm: Normalizer, x):
+    """An observation as the policy reads it: min-max normalised (the demos span [-1, 1]), and with --obs-clip
+    clipped to +-obs_clip, so that a dimension the demos barely moved cannot blow up at evaluation."""
+    y = normalize(norm, x)
+    return jnp.clip(y, -args.obs_clip, args.obs_clip) if args.obs_clip > 0 else y
+
+
 def unnormalize(norm: Normalizer, y):
     return (y - norm.offset) / norm.scale
 
@@ -501,11 +524,13 @@ def lr_schedule(peak: float, warmup: int, total: int) -> Callable:
     return schedule
 
 
-def observe(obs: dict, geometry: str) -> dict:
+def observe(obs: dict, geometry: str, vector: str = "student") -> dict:
     """The student's input at one step from an env observation (or demo step) dict: {"obs": (..., D_o)} and, with
     a point cloud, {"points": (..., P, 3)}."""
-    concatenate = np.concatenate if isinstance(obs["student"], np.ndarray) else jnp.concatenate
-    vec = obs["student"] if geometry != "pose+bbox" else concatenate([obs["student"], obs["bbox"]], axis=-1)
+    vec = obs[VECTOR_KEYS[vector]]
+    vec = vec[..., :PAPER_STUDENT_DIM] if vector == "paper" else vec
+    concatenate = np.concatenate if isinstance(vec, np.ndarray) else jnp.concatenate
+    vec = vec if geometry != "pose+bbox" else concatenate([vec, obs["bbox"]], axis=-1)
     return {"obs": vec, "points": obs["points"]} if geometry == "pose+pointcloud" else {"obs": vec}
 
 
@@ -538,7 +563,7 @@ def make_sampler(args: Args, action_dim: int) -> Callable:
     inference_timesteps(args.num_train_timesteps, steps)  # checks the flag
 
     def sample_actions(params, norm: Norms, obs_history: dict, key):
-        cond = normalize(norm.obs, obs_history["obs"])
+        cond = normalize_obs(args, norm.obs, obs_history["obs"])
         points = normalize(norm.points, obs_history["points"]) if "points" in obs_history else None
         B = cond.shape[0]
         k_init, k_steps = jax.random.split(key)
@@ -576,17 +601,17 @@ def make_policy(args: Args, action_dim: int) -> Callable:
     return lambda params, norm, obs_history, key: plan(params, norm, obs_history, key)[:, 0]
 
 
-def history_act(policy: Callable, geometry: str) -> Callable:
+def history_act(policy: Callable, geometry: str, vector: str = "student") -> Callable:
     """demos.make_rollout's act(params, obs, history, first, key) for a student: params = (ema_params, norm)."""
 
     def act(params, obs, history, first, key):
-        history = push_history(history, observe(obs, geometry), first)
+        history = push_history(history, observe(obs, geometry, vector), first)
         return policy(params[0], params[1], history, key), history
 
     return act
 
 
-def chunk_act(plan: Callable, geometry: str) -> Callable:
+def chunk_act(plan: Callable, geometry: str, vector: str = "student") -> Callable:
     """demos.make_rollout's act for a student that executes T_a actions per sampled sequence, as Chi et al.'s
     MultiStepWrapper: carry = (history, queue (B, T_a, D_a), left (B,) actions of the queue not yet executed).
     A slot plans afresh when its queue is spent or its episode starts; the plan is sampled only on steps where
@@ -595,7 +620,7 @@ def chunk_act(plan: Callable, geometry: str) -> Callable:
 
     def act(params, obs, carry, first, key):
         history, queue, left = carry
-        history = push_history(history, observe(obs, geometry), first)
+        history = push_history(history, observe(obs, geometry, vector), first)
         need = first | (left <= 0)
         queue, left = jax.lax.cond(
             jnp.any(need),
@@ -679,17 +704,21 @@ def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -
                    model=model, schedule=sched)
 
 
-def demo_arrays(demos: D.Demos, geometry: str) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+def demo_arrays(demos: D.Demos, geometry: str, vector: str = "student") -> tuple[dict, np.ndarray, np.ndarray,
+                                                                                 np.ndarray]:
     """The selected trajectories' steps, contiguous: ({"obs": (S, D_o)[, "points"]}, actions (S, D_a)) and the
     new trajectory table (start, length)."""
     if geometry == "pose+bbox" and "bbox" not in demos.obs:
         raise UsageError(f"{demos.root} has no bounding boxes; collect it with python demos.py")
     if geometry == "pose+pointcloud" and "points" not in demos.obs:
         raise UsageError(f"{demos.root} has no point clouds; collect it with python demos.py --point-cloud")
+    if VECTOR_KEYS[vector] not in demos.obs:
+        raise UsageError(f"{demos.root} has no {VECTOR_KEYS[vector]} observations; collect it with python demos.py "
+                         "--teacher-obs")
     steps = np.concatenate([np.arange(s, s + n) for s, n in zip(demos.traj_start, demos.traj_len, strict=True)]) \
         if demos.num_trajectories else np.zeros(0, np.int64)
-    raw = {k: np.asarray(demos.obs[k][steps], np.float32) for k in GEOMETRY_KEYS[geometry]}
-    feats = observe(raw, geometry)
+    raw = {k: np.asarray(demos.obs[k][steps], np.float32) for k in input_keys(geometry, vector)}
+    feats = observe(raw, geometry, vector)
     start = np.cumsum(demos.traj_len) - demos.traj_len
     return feats, np.asarray(demos.actions[steps], np.float32), start, np.asarray(demos.traj_len)
 
@@ -732,7 +761,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
     Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
     out_dir = pathlib.Path(out_dir)
-    feats, actions, start, length = demo_arrays(demos, args.geometry)
+    feats, actions, start, length = demo_arrays(demos, args.geometry, args.vector)
     win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
                     pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=pad_after(args))
     num_windows = len(win.traj)
@@ -750,6 +779,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     ckpt_dir = out_dir / "checkpoints"
     check = {"demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
              "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
+             **({"vector": args.vector} if args.vector != "student" else {}),
              **{k: getattr(args, k) for k in ("obs_steps", "horizon", "n_layer", "n_head", "n_emb",
                                               "num_train_timesteps", "point_features", "pad")},
              **schedule_check(args)}
@@ -861,9 +891,10 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
             return policy(params, norm, obs_history, key)[:, None]
 
         action_steps = 1
-    act = chunk_act(plan, args.geometry)
+    act = chunk_act(plan, args.geometry, args.vector)
     rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
-    shapes = jax.eval_shape(lambda k: observe(env.observations(env.reset(k)), args.geometry), jax.random.PRNGKey(0))
+    shapes = jax.eval_shape(lambda k: observe(env.observations(env.reset(k)), args.geometry, args.vector),
+                            jax.random.PRNGKey(0))
     history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
     history = init_chunk_carry(history, action_steps, action_dim)
     success = []
@@ -962,7 +993,8 @@ def eval_nominal_prob(args, demos_meta: dict) -> float:
 
 
 def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
-    return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}-s{args.seed}"
+    vector = "" if args.vector == "student" else f"-{args.vector}"
+    return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}{vector}-s{args.seed}"
 
 
 def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Path, D.Demos]:
@@ -1020,7 +1052,7 @@ def main(args: Args) -> dict | None:
                      args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    for key in ("student", "bbox") if args.geometry == "pose+bbox" else ("student",):
+    for key in (k for k in input_keys(args.geometry, args.vector) if k != "points"):
         if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
             raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
                              f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")

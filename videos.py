@@ -115,12 +115,13 @@ def load_policy(run) -> Policy:
             student = DS.load_student(run)
 
         def carry(env, batch):
-            shapes = jax.eval_shape(lambda k: DS.observe(env.reset(k).obs, student.args.geometry),
+            shapes = jax.eval_shape(lambda k: DS.observe(env.reset(k).obs, student.args.geometry, student.args.vector),
                                     jax.random.PRNGKey(0))
             return {k: jnp.zeros((batch, student.args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
 
         demos_meta = json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text())
-        return Policy(act=DS.history_act(student.policy, student.args.geometry), params=(student.params, student.norm),
+        return Policy(act=DS.history_act(student.policy, student.args.geometry, student.args.vector),
+                      params=(student.params, student.norm),
                       carry=carry, record=demos_meta, goals=None,
                       point_cloud=student.args.geometry == "pose+pointcloud",
                       nominal=DS.eval_nominal_prob(student.args, demos_meta))

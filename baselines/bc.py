@@ -72,6 +72,11 @@ class Args:
     """Demonstrations per goal to train on, the first ones of each goal (Table III: 5, 10, 20)."""
     geometry: Literal["pose", "pose+bbox"] = "pose"
     """Observation: the 89-D student vector, or with the object's bounding box (6) (Table IV's first two rows)."""
+    vector: Literal["student", "paper", "teacher"] = "student"
+    """The observation vector, as the diffusion student's --vector: "student" (89-D), "paper" (its first 69, without
+    the hand targets: the paper's, and a copycat check), "teacher" (the expert's 228-D; demos.py --teacher-obs)."""
+    obs_clip: float = 0.0
+    """Ours, as the diffusion student's --obs-clip: the normalised observations clipped to +-this when acting."""
     pad: bool = True
     """Pad the training windows at the trajectory start as the diffusion student does (pad_before = T_o - 1);
     off: the paper's L - T_p + 1 unpadded windows per trajectory."""
@@ -211,7 +216,7 @@ def make_policy(args: Args, action_dim: int) -> Callable:
 
     def policy(params, norm: S.Norms, obs_history: dict, key):
         del key  # deterministic
-        actions = model.apply(params, S.normalize(norm.obs, obs_history["obs"]))  # (B, T_p, D_a)
+        actions = model.apply(params, S.normalize_obs(args, norm.obs, obs_history["obs"]))  # (B, T_p, D_a)
         return S.unnormalize(norm.action, actions[:, args.obs_steps - 1])
 
     return policy
@@ -260,7 +265,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
     """Trains the regressor on `demos` (already selected), or resumes the run in out_dir; returns the train state.
     Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
     out_dir = pathlib.Path(out_dir)
-    feats, actions, start, length = S.demo_arrays(demos, args.geometry)
+    feats, actions, start, length = S.demo_arrays(demos, args.geometry, args.vector)
     win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
                     pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=S.pad_after(args))
     num_windows = len(win.traj)
@@ -277,7 +282,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
     ckpt_dir = out_dir / "checkpoints"
     check = {"model": "bc", "demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
              "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
-             "hidden_sizes": list(args.hidden_sizes),
+             **({"vector": args.vector} if args.vector != "student" else {}), "hidden_sizes": list(args.hidden_sizes),
              **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}, **S.schedule_check(args)}
     state = trainer.init(jax.random.PRNGKey(args.seed), norm)
     resume = common.latest_checkpoint(ckpt_dir)
@@ -369,6 +374,7 @@ def load_policy(run_dir) -> S.Student:
 
 def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
     name = f"bc-{demos_dir.name}-d{args.demos}-s{args.seed}" + ("" if args.geometry == "pose" else f"-{args.geometry}")
+    name += "" if args.vector == "student" else f"-{args.vector}"
     return pathlib.Path("runs") / "baselines" / name
 
 
@@ -390,7 +396,7 @@ def main(args: Args) -> dict | None:
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    for key in S.GEOMETRY_KEYS[args.geometry]:
+    for key in S.input_keys(args.geometry, args.vector):
         if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
             raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
                              f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")
