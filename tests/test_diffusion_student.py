@@ -126,6 +126,23 @@ def test_normalizer_ema_and_learning_rate():
     np.testing.assert_allclose(values, [0.0, 5e-5, 1e-4, 5e-5, 0.0], rtol=1e-5, atol=1e-12)
 
 
+def test_observation_vectors_and_the_observation_clip():
+    """--vector: the student's 89-D vector, the paper's first 69 dimensions (no hand targets), or the teacher's
+    228; --obs-clip bounds what a dimension the demos barely moved becomes out of their range (0: unbounded)."""
+    obs = {"student": np.arange(E.STUDENT_OBS_DIM, dtype=np.float32)[None],
+           "teacher": np.arange(E.TEACHER_OBS_DIM, dtype=np.float32)[None], "bbox": np.ones((1, 6), np.float32)}
+    assert S.observe(obs, "pose")["obs"].shape == (1, E.STUDENT_OBS_DIM)
+    paper = S.observe(obs, "pose", "paper")["obs"]
+    assert paper.shape == (1, 69) and np.array_equal(paper[0], np.arange(69))
+    assert S.observe(obs, "pose+bbox", "teacher")["obs"].shape == (1, E.TEACHER_OBS_DIM + 6)
+    assert S.input_keys("pose+bbox", "teacher") == ("teacher", "bbox") and S.input_keys("pose", "paper") == ("student",)
+    norm = S.fit_normalizer(np.array([[0.0, 1.0], [1.0, 1.0002]]))  # a span of 2e-4: scaled by 1e4
+    x = jnp.asarray([[0.5, 2.0]])
+    assert float(S.normalize_obs(SMALL, norm, x)[0, 1]) > 1e3
+    np.testing.assert_allclose(np.asarray(S.normalize_obs(dataclasses.replace(SMALL, obs_clip=1.5), norm, x)),
+                               [[0.0, 1.5]], atol=1e-5)
+
+
 def test_push_history():
     hist = {"obs": jnp.arange(2 * 2 * 1, dtype=jnp.float32).reshape(2, 2, 1)}  # (B = 2, T_o = 2, 1): [0, 1], [2, 3]
     new = {"obs": jnp.array([[10.0], [20.0]])}
