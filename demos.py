@@ -50,6 +50,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import pathlib
 import shutil
@@ -104,6 +105,10 @@ class Args:
     point_cloud: bool = False
     """Also record obs["points"] (EnvConfig.point_cloud: the object's 512 points placed by its observed pose in
     the palm frame) per step: 6 KB a step, on the device for a whole rollout too."""
+    action_noise: float = 0.0
+    """Ours (DART, Laskey et al., CoRL 2017; the paper collects without): std of Gaussian noise on the executed
+    action, the expert's own action recorded, so that the demonstrations show its corrections from states a
+    little off its path (a student drifts there). Only successful episodes are kept, as always."""
     teacher_obs: bool = False
     """Also record the expert's own input, obs["teacher"] (228 floats a step), so that a student or BC can be
     trained on it (--vector teacher): what the student's smaller vector costs, apart from imitation itself."""
@@ -778,6 +783,8 @@ def main(args: Args) -> dict:
     """Collects (or continues collecting) the demonstrations; returns meta.json's contents."""
     if args.per_goal < 1 or args.num_envs < 1 or args.episode_length < 1:
         raise UsageError("--per-goal, --num-envs and --episode-length must be positive")
+    if not (math.isfinite(args.action_noise) and args.action_noise >= 0):
+        raise UsageError(f"--action-noise {args.action_noise}: pass a standard deviation >= 0 (0: the paper's, none)")
     data, data_name = common.load_data(args.data)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(data_name, args.experts,
                                                                                  args.expert_run)
@@ -794,10 +801,12 @@ def main(args: Args) -> dict:
                 "nominal_orientation_prob": nominal,
                 "expert_dirs": {label: str(run) for label, _, run in found}, "obs_keys": obs_keys,
                 "episode_length": args.episode_length, "success_scale": args.success_scale,
-                "expert_obs": template.obs, "episodes": args.episodes}
+                "expert_obs": template.obs, "episodes": args.episodes,
+                **({"action_noise": args.action_noise} if args.action_noise else {})}
     jobs = [Job(label=label, params=(ex.actor_params, ex.obs_norm), goals=goals, source=str(run))
             for (label, goals, run), ex in zip(found, experts, strict=True)]
-    rollout = make_rollout(env, stateless(expert_policy(template)), args.episode_length, obs_keys, args.rollout)
+    rollout = make_rollout(env, stateless(expert_policy(template)), args.episode_length, obs_keys, args.rollout,
+                           action_noise=args.action_noise)
     print(f"collecting up to {args.per_goal} demos on each of {sum(len(j.goals) for j in jobs)} training goals from "
           f"{len(jobs)} expert(s), {args.num_envs} envs; writing {out_dir}")
     meta = collect(out_dir, rollout, jobs, data.num_goals, args.per_goal, args.num_envs, args.max_rounds, settings,
