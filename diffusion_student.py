@@ -81,11 +81,13 @@ class Args:
     geometry: Literal["pose", "pose+bbox", "pose+pointcloud"] = "pose"
     """Student observation (Table IV): the 89-D student vector; with the object's bounding box (6); or with its
     observed point cloud through a PointNet (needs demos.py --point-cloud)."""
-    vector: Literal["student", "paper", "teacher"] = "student"
+    vector: Literal["student", "paper", "teacher", "student+velocities", "student+errors"] = "student"
     """The observation vector (issue checks of what the student needs): the 89-D student vector (ours: the paper's
     69-D one and the 20 hand targets); "paper", its first 69 dimensions, without the hand targets (the paper's,
     and a copycat check: a history of commanded targets shows the previous action); "teacher", the expert's
-    own 228-D input (needs demos.py --teacher-obs), which separates the observation gap from the imitation gap."""
+    own 228-D input (needs demos.py --teacher-obs), which separates the observation gap from the imitation gap;
+    "student+velocities", with the teacher's joint (30) and object (6) velocities; "student+errors", with its goal
+    errors (25: position, orientation, finger joints); both need --teacher-obs."""
     obs_clip: float = 0.0
     """Ours: clip the normalised observations to +-this when the policy acts (the demos' own lie in [-1, 1]);
     0: Chi et al.'s unclipped min-max, whose span floor (1e-4) lets a dimension nearly constant in the demos
@@ -200,13 +202,22 @@ class Args:
 
 
 GEOMETRY_KEYS = {"pose": (), "pose+bbox": ("bbox",), "pose+pointcloud": ("points",)}  # beside the vector's key
-VECTOR_KEYS = {"student": "student", "paper": "student", "teacher": "teacher"}  # Args.vector -> its obs key
 PAPER_STUDENT_DIM = E.STUDENT_OBS_DIM - 20  # the paper's 69-D student vector: ours without the 20 hand targets
+# parts of the 228-D teacher vector (env.py's layout): the arm's and hand's joint velocities, the object's linear and
+# angular velocity, and the goal errors (position, orientation quaternion, finger joints)
+TEACHER_PARTS = {"arm_v": np.r_[13:19], "hand_v": np.r_[43:67], "object_v": np.r_[146:152],
+                 "errors": np.r_[161:164, 168:172, 190:208]}
+# Args.vector -> the (obs key, indices or None: all) pieces concatenated
+VECTORS = {"student": (("student", None),), "paper": (("student", np.r_[:PAPER_STUDENT_DIM]),),
+           "teacher": (("teacher", None),),
+           "student+velocities": (("student", None), ("teacher", np.concatenate(
+               [TEACHER_PARTS[k] for k in ("arm_v", "hand_v", "object_v")]))),
+           "student+errors": (("student", None), ("teacher", TEACHER_PARTS["errors"]))}
 
 
 def input_keys(geometry: str, vector: str = "student") -> tuple[str, ...]:
     """The observation keys a student with this geometry and vector reads."""
-    return (VECTOR_KEYS[vector], *GEOMETRY_KEYS[geometry])
+    return (*dict.fromkeys(k for k, _ in VECTORS[vector]), *GEOMETRY_KEYS[geometry])
 ACTION_STEPS = 1  # T_a: actions executed per prediction (paper: 1); the executed one is index T_o - 1
 MAX_BETA = 0.999  # diffusers' cap in betas_for_alpha_bar
 RANGE_EPS = 1e-4  # Chi's LinearNormalizer: a dimension with a smaller range is only shifted
@@ -527,10 +538,10 @@ def lr_schedule(peak: float, warmup: int, total: int) -> Callable:
 def observe(obs: dict, geometry: str, vector: str = "student") -> dict:
     """The student's input at one step from an env observation (or demo step) dict: {"obs": (..., D_o)} and, with
     a point cloud, {"points": (..., P, 3)}."""
-    vec = obs[VECTOR_KEYS[vector]]
-    vec = vec[..., :PAPER_STUDENT_DIM] if vector == "paper" else vec
-    concatenate = np.concatenate if isinstance(vec, np.ndarray) else jnp.concatenate
-    vec = vec if geometry != "pose+bbox" else concatenate([vec, obs["bbox"]], axis=-1)
+    parts = [obs[k] if idx is None else obs[k][..., idx] for k, idx in VECTORS[vector]]
+    parts += [obs["bbox"]] if geometry == "pose+bbox" else []
+    concatenate = np.concatenate if isinstance(parts[0], np.ndarray) else jnp.concatenate
+    vec = parts[0] if len(parts) == 1 else concatenate(parts, axis=-1)
     return {"obs": vec, "points": obs["points"]} if geometry == "pose+pointcloud" else {"obs": vec}
 
 
@@ -712,8 +723,8 @@ def demo_arrays(demos: D.Demos, geometry: str, vector: str = "student") -> tuple
         raise UsageError(f"{demos.root} has no bounding boxes; collect it with python demos.py")
     if geometry == "pose+pointcloud" and "points" not in demos.obs:
         raise UsageError(f"{demos.root} has no point clouds; collect it with python demos.py --point-cloud")
-    if VECTOR_KEYS[vector] not in demos.obs:
-        raise UsageError(f"{demos.root} has no {VECTOR_KEYS[vector]} observations; collect it with python demos.py "
+    if missing := [k for k in input_keys("pose", vector) if k not in demos.obs]:
+        raise UsageError(f"{demos.root} has no {missing[0]} observations; collect it with python demos.py "
                          "--teacher-obs")
     steps = np.concatenate([np.arange(s, s + n) for s, n in zip(demos.traj_start, demos.traj_len, strict=True)]) \
         if demos.num_trajectories else np.zeros(0, np.int64)

@@ -72,9 +72,10 @@ class Args:
     """Demonstrations per goal to train on, the first ones of each goal (Table III: 5, 10, 20)."""
     geometry: Literal["pose", "pose+bbox"] = "pose"
     """Observation: the 89-D student vector, or with the object's bounding box (6) (Table IV's first two rows)."""
-    vector: Literal["student", "paper", "teacher"] = "student"
+    vector: Literal["student", "paper", "teacher", "student+velocities", "student+errors"] = "student"
     """The observation vector, as the diffusion student's --vector: "student" (89-D), "paper" (its first 69, without
-    the hand targets: the paper's, and a copycat check), "teacher" (the expert's 228-D; demos.py --teacher-obs)."""
+    the hand targets: the paper's, and a copycat check), "teacher" (the expert's 228-D; demos.py --teacher-obs),
+    "student+velocities" and "student+errors" (parts of the teacher's vector beside the student's)."""
     obs_clip: float = 0.0
     """Ours, as the diffusion student's --obs-clip: the normalised observations clipped to +-this when acting."""
     pad: bool = True

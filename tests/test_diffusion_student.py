@@ -136,6 +136,9 @@ def test_observation_vectors_and_the_observation_clip():
     assert paper.shape == (1, 69) and np.array_equal(paper[0], np.arange(69))
     assert S.observe(obs, "pose+bbox", "teacher")["obs"].shape == (1, E.TEACHER_OBS_DIM + 6)
     assert S.input_keys("pose+bbox", "teacher") == ("teacher", "bbox") and S.input_keys("pose", "paper") == ("student",)
+    assert S.observe(obs, "pose", "student+velocities")["obs"].shape == (1, E.STUDENT_OBS_DIM + 36)
+    assert S.observe(obs, "pose", "student+errors")["obs"].shape == (1, E.STUDENT_OBS_DIM + 25)
+    assert S.input_keys("pose+bbox", "student+errors") == ("student", "teacher", "bbox")
     norm = S.fit_normalizer(np.array([[0.0, 1.0], [1.0, 1.0002]]))  # a span of 2e-4: scaled by 1e4
     x = jnp.asarray([[0.5, 2.0]])
     assert float(S.normalize_obs(SMALL, norm, x)[0, 1]) > 1e3
