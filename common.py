@@ -17,8 +17,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-import env as E
-from assets import build, dataset
+from assets import backend, build, dataset
 
 # ----------------------------------------------------------------------------------------------------------
 # ERRORS AND FLAGS
@@ -46,9 +45,9 @@ def check_numbers(args, counts=(), nonnegative=(), positive=(), finite=(), fract
 
 
 def check_impl(impl: str) -> None:
-    """--impl warp without warp-lang, as one sentence (env.check_impl's; every script's)."""
+    """--impl warp without warp-lang, as one sentence (assets.backend.check_impl's; every script's)."""
     try:
-        E.check_impl(impl)
+        backend.check_impl(impl)
     except ValueError as e:
         raise UsageError(str(e)) from None
 

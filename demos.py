@@ -70,6 +70,7 @@ import common
 import env as E
 import ppo_expert as PE
 from assets import dataset
+from assets.tasks import TaskSet, tasks_from_dataset
 from common import UsageError
 
 
@@ -203,7 +204,7 @@ class Windows(NamedTuple):
 # PURE FUNCTIONS: env, policy, rollout
 
 
-def make_env(tasks: E.TaskSet, episode_length: int = 300, success_scale: float = 1.0, point_cloud: bool = False,
+def make_env(tasks: TaskSet, episode_length: int = 300, success_scale: float = 1.0, point_cloud: bool = False,
              obs_noise_pos_cm: float = 0.0, obs_noise_rot_deg: float = 0.0, impl: str = "jax",
              mj_model=None, nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob) -> E.PregraspEnv:
     """The env that collects demonstrations and evaluates students: every env keeps its goal at auto-reset,
@@ -791,7 +792,7 @@ def main(args: Args) -> dict:
     check_data_root(out_dir, str(data.root.resolve()))
     found, experts, nominal = find_experts(data, data_name, args, "one collection")
     template = experts[0]
-    env = make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, args.point_cloud,
+    env = make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, args.point_cloud,
                    impl=args.impl, nominal_orientation_prob=nominal)
     check_expert_obs(env, template)
     obs_keys = ["student", "bbox", *(["points"] if args.point_cloud else []),

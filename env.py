@@ -4,11 +4,11 @@ A UR10e arm with a right ShadowHand must push, roll and reorient one object on a
 pose w.r.t. the palm and the 18 actuated finger joints match a functional grasp goal (Wu et al., RA-L 2024,
 Sec. III and V-A; the action scales and the observation layout are the authors' code's).
 
-    env = PregraspEnv(tasks)                       # tasks: objects + goals (make_task_set)
+    env = PregraspEnv(tasks)                       # tasks: objects + goals (assets/tasks.py)
     state = jax.vmap(env.reset)(keys)               # (B,) batch of envs, each its own object and goal
     state = jax.vmap(env.step)(state, actions)      # actions: (B, 26) in [-1, 1]; done envs auto-reset
 
-The goals drawn at reset are `env.goal_pool`, a `GoalPool` that `reset` and `step` also take as an
+The goals drawn at reset are `env.goal_pool`, a `GoalPool` (assets/tasks.py) that `reset` and `step` also take as an
 argument: passed as data (`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), the goal subset is
 not a constant of the compiled program, so one compilation serves every cluster's expert of a data set.
 Likewise the success thresholds, observation noise and reward kind (`env.settings`, from the config) live in
@@ -32,12 +32,9 @@ arm flange, the frame the 6-D base action moves.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
-import importlib.util
-import io
 from typing import Any, NamedTuple
 
 import jax
@@ -46,15 +43,20 @@ import mujoco
 import numpy as np
 from flax import struct
 
-WARP_INSTALLED = importlib.util.find_spec("warp") is not None  # warp-lang, for impl="warp" (the [warp] extra)
-# mujoco.mjx prints two "Failed to import warp" lines at import where warp-lang is not installed; they say
-# nothing to a run of the jax backend, and impl="warp" without warp-lang is refused in one sentence instead
-with contextlib.redirect_stdout(io.StringIO()) if not WARP_INSTALLED else contextlib.nullcontext():
-    from mujoco import mjx
-
-import mutual_reward  # noqa: E402 (after the quiet mjx import)
-from assets import scene  # noqa: E402
-from assets.objects import UNUSED_SIZE, ObjectGeometry  # noqa: E402
+import mutual_reward
+from assets import scene
+from assets.backend import check_impl, mjx, quiet_solver_warnings, select, warp_buffer_sizes  # mjx: imported quietly
+from assets.rotations import (
+    orientation_distance,
+    quat_canonical,
+    quat_conj,
+    quat_from_rotvec,
+    quat_mul,
+    quat_to_mat,
+    random_quat,
+    to_unit_range,
+)
+from assets.tasks import GoalPool, TaskSet, digest, draw_goal, make_goal_pool
 
 ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (the authors' code)
 # The paper's 208-D teacher vector, then the 20 hand actuators' targets (scaled to [-1, 1] by their ranges). Not in
@@ -81,13 +83,6 @@ OBS_CLIP = 5.0
 # flung object move at a few per second; MJX blow-ups pass through finite nonsense (the object 10^6-10^10 m away,
 # joints at 10^6 rad) for a step or two before they turn NaN (results/RESULTS.md, section 1)
 MAX_SPEED = 1e3
-
-
-def check_impl(impl: str) -> None:
-    """Refuses impl="warp" where warp-lang is not installed, naming the install."""
-    if impl == "warp" and not WARP_INSTALLED:
-        raise ValueError("--impl warp needs warp-lang, which is not installed: pip install -e '.[warp]' (or use "
-                         "--impl jax)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,137 +131,8 @@ class EnvConfig:
     """Ours, not the paper's (a start curriculum; 0 is the paper's resets): the share of resets that drop the
     object in one of its resting poses from which the goal is reachable with the object on the table
     (assets/reachability.py), at a random yaw, instead of the nominal / uniform orientation. Needs a task set
-    with rest poses (tasks_from_dataset(..., rest_poses=True)); goals without a reachable pose keep the
+    with rest poses (assets.tasks.tasks_from_dataset(..., rest_poses=True)); goals without a reachable pose keep the
     paper's draw. Data (env.Settings), so a trainer can anneal it without recompiling."""
-
-
-@struct.dataclass
-class TaskSet:
-    """Objects (O) and goals (G) as device arrays. Object slots: NB boxes, NC capsules."""
-
-    box_size: jax.Array  # (O, NB, 3) half-extents
-    box_pos: jax.Array  # (O, NB, 3)
-    box_quat: jax.Array  # (O, NB, 4)
-    capsule_size: jax.Array  # (O, NC, 2) radius, half-length
-    capsule_pos: jax.Array  # (O, NC, 3)
-    capsule_quat: jax.Array  # (O, NC, 4)
-    mass: jax.Array  # (O,) nominal mass at the authors' density
-    inertia: jax.Array  # (O, 3) principal moments at the nominal mass
-    iquat: jax.Array  # (O, 4) principal axes
-    bbox: jax.Array  # (O, 2, 3) min/max corners in the object frame
-    points: jax.Array  # (O, P, 3) surface points in the object frame
-    goal_object: jax.Array  # (G,) int object index
-    goal_pos: jax.Array  # (G, 3) object centre of mass w.r.t. the palm
-    goal_quat: jax.Array  # (G, 4) object orientation w.r.t. the palm
-    goal_joints: jax.Array  # (G, 18) the actuated finger joints, scene.FINGER_JOINTS order
-    # the resting poses of each goal's object from which the goal is reachable on the table (EnvConfig.
-    # rest_start_prob): orientations (object -> world, before a random yaw) and their cumulative drop
-    # probabilities, normalised; a goal with none has an all-zero row (one identity slot without rest poses)
-    goal_rest_quat: jax.Array  # (G, R, 4)
-    goal_rest_cdf: jax.Array  # (G, R)
-
-    @property
-    def num_objects(self) -> int:
-        return self.mass.shape[0]
-
-    @property
-    def num_goals(self) -> int:
-        return self.goal_object.shape[0]
-
-
-def make_task_set(objects: list[ObjectGeometry], goal_object, goal_pos, goal_quat, goal_joints,
-                  num_boxes: int = scene.NUM_BOX_SLOTS, num_capsules: int = scene.NUM_CAPSULE_SLOTS,
-                  rest_quat=None, rest_prob=None) -> TaskSet:
-    """Packs objects into the scene's slot template and stacks the goals; `rest_quat` (G, R, 4) and
-    `rest_prob` (G, R) are the goals' reachable resting poses and their drop probabilities (TaskSet)."""
-    goal_object = np.asarray(goal_object, np.int32).reshape(-1)
-    if len(objects) == 0 or goal_object.size == 0:
-        raise ValueError("the task set is empty: give at least one object and one goal")
-    if goal_object.min() < 0 or goal_object.max() >= len(objects):
-        raise ValueError(f"a goal names object {int(goal_object.max())} but there are {len(objects)} objects")
-    unused = (np.full(3, UNUSED_SIZE), np.zeros(3), np.array([1.0, 0, 0, 0]))
-
-    def slots(parts, count, width, name):
-        if len(parts) > count:
-            raise ValueError(f"object {name} has {len(parts)} parts of one kind but the scene has {count} slots; "
-                             "build the scene with more slots")
-        filled = [(np.asarray(s, float)[:width], p, q) for s, p, q in parts]
-        filled += [(unused[0][:width], unused[1], unused[2])] * (count - len(parts))
-        return [np.stack([f[i] for f in filled]) for i in range(3)]
-
-    boxes = [slots(o.boxes, num_boxes, 3, o.name) for o in objects]
-    caps = [slots(o.capsules, num_capsules, 2, o.name) for o in objects]
-    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
-    if rest_quat is None:
-        rest_quat = np.tile(np.array([1.0, 0, 0, 0]), (goal_object.size, 1, 1))
-        rest_prob = np.zeros((goal_object.size, 1))
-    rest_prob = np.asarray(rest_prob, np.float64)
-    total = rest_prob.sum(axis=1, keepdims=True)
-    rest_cdf = np.where(total > 0, np.cumsum(rest_prob, axis=1) / np.maximum(total, 1e-12), 0.0)
-    return TaskSet(
-        box_size=f32([b[0] for b in boxes]), box_pos=f32([b[1] for b in boxes]), box_quat=f32([b[2] for b in boxes]),
-        capsule_size=f32([c[0] for c in caps]), capsule_pos=f32([c[1] for c in caps]),
-        capsule_quat=f32([c[2] for c in caps]),
-        mass=f32([o.mass for o in objects]), inertia=f32([o.inertia for o in objects]),
-        iquat=f32([o.iquat for o in objects]), bbox=f32([o.bbox for o in objects]),
-        points=f32([o.points for o in objects]),
-        goal_object=jnp.asarray(goal_object), goal_pos=f32(np.reshape(goal_pos, (-1, 3))),
-        goal_quat=f32(np.reshape(goal_quat, (-1, 4))),
-        goal_joints=f32(np.reshape(goal_joints, (-1, NUM_FINGER_JOINTS))),
-        goal_rest_quat=f32(rest_quat), goal_rest_cdf=f32(rest_cdf))
-
-
-def tasks_from_dataset(data, goal_mask=None, extra_objects: list[ObjectGeometry] = (),
-                       rest_poses: bool = False) -> TaskSet:
-    """A TaskSet from an assets.dataset.Dataset: all its objects and the goals where `goal_mask` holds
-    (default: all). `extra_objects` are appended after the data set's objects (with no goals). With
-    `rest_poses`, the goals' reachable resting poses too (assets.reachability.reachable_rest_poses; what
-    EnvConfig.rest_start_prob draws from)."""
-    goals = data.goals if goal_mask is None else data.select(goal_mask)
-    rest = {}
-    if rest_poses:
-        from assets import reachability  # noqa: PLC0415 (trimesh's stable poses, only when asked for)
-
-        ids = np.arange(data.num_goals) if goal_mask is None else np.flatnonzero(goal_mask)
-        rest_quat, rest_prob = reachability.reachable_rest_poses(data)
-        rest = {"rest_quat": rest_quat[ids], "rest_prob": rest_prob[ids]}
-    return make_task_set(list(data.objects) + list(extra_objects), goals["object_id"], goals["obj_pos"],
-                         goals["obj_quat"], goals["finger_joints"], **rest)
-
-
-def digest(tree) -> str:
-    """A hash of a pytree's structure and array contents (a TaskSet): programs closing over trees with equal
-    digests compute the same thing."""
-    h = hashlib.sha1(repr(jax.tree.structure(tree)).encode())
-    for leaf in jax.tree.leaves(tree):
-        a = np.asarray(leaf)
-        h.update(f"{a.shape}{a.dtype}".encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
-
-
-class GoalPool(NamedTuple):
-    """The goals an env draws at reset: ids[start:start + count]. `ids` is padded to the task set's size, so
-    every goal subset of one task set has the same shapes and compiled programs taking a pool are shared
-    between them; several pools can share one `ids` array, each with its own start (ppo_expert.py's stacked
-    experts)."""
-
-    ids: jax.Array  # (L,) int32
-    count: jax.Array  # () int32
-    start: jax.Array  # () int32
-
-
-def make_goal_pool(goal_ids, num_goals: int) -> GoalPool:
-    """A GoalPool of `goal_ids` (ids into a task set of `num_goals` goals)."""
-    goal_ids = np.asarray(goal_ids, np.int32).reshape(-1)
-    padded = np.resize(goal_ids, num_goals)  # the padding repeats ids and is never drawn
-    return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(len(goal_ids), jnp.int32),
-                    start=jnp.zeros((), jnp.int32))
-
-
-def draw_goal(key: jax.Array, pool: GoalPool) -> jax.Array:
-    """A goal id drawn uniformly from the pool."""
-    return pool.ids[pool.start + jax.random.randint(key, (), 0, pool.count)]
 
 
 class Settings(NamedTuple):
@@ -282,42 +148,6 @@ class Settings(NamedTuple):
 
 SETTINGS_FIELDS = ("pos_threshold", "ori_threshold", "joint_threshold", "obs_noise_pos_cm", "obs_noise_rot_deg",
                    "reward", "rest_start_prob")  # the EnvConfig fields that make_settings turns into data
-
-
-def select(pred: jax.Array, on_true, on_false):
-    """Leaf by leaf, `on_true` where `pred` else `on_false`; a leaf that is the same array in both passes as it is
-    (MJX-Warp's contact buffers are one per batch, not one per env, and must stay unbatched under vmap)."""
-    return jax.tree_util.tree_map(lambda a, b: a if a is b else jnp.where(pred, a, b), on_true, on_false)
-
-
-# contacts per env that MuJoCo Warp makes room for in a scene without a contact cap (the scene's candidate pairs
-# emit up to 222: assets/scene.py)
-UNCAPPED_CONTACTS = 256
-
-
-def quiet_solver_warnings(mx: mjx.Model) -> mjx.Model:
-    """A MuJoCo Warp model that does not print a line whenever some env of a step reaches the solver's (or its
-    line search's) iteration cap, as the scene's 6 iterations do under random actions (thousands of lines per
-    rollout; MJX-JAX stops at the cap silently too); overflows of the contact and constraint buffers still warn."""
-    from mujoco.mjx.third_party.mujoco_warp import OverflowType
-
-    impl = mx.opt._impl
-    quiet = int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
-    return mx.replace(opt=mx.opt.replace(_impl=impl.replace(warn_overflow=int(impl.warn_overflow) & ~quiet)))
-
-
-def warp_buffer_sizes(m: mujoco.MjModel, num_envs: int) -> dict:
-    """MuJoCo Warp's buffer sizes (mjx.put_data's naconmax and njmax) for `num_envs` envs stepped in one vmapped
-    call. It allocates the contacts of all the envs together and, by default, room for 48 of them in all, so a
-    batch would lose contacts; here each env gets the scene's contact cap (MJX's max_contact_points numeric) and
-    the constraint rows those contacts, the joint and tendon limits, friction losses and equalities can take."""
-    numeric = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "max_contact_points")
-    contacts = int(m.numeric_data[m.numeric_adr[numeric]]) if numeric >= 0 else UNCAPPED_CONTACTS
-    condim = int(m.geom_condim.max())
-    rows = condim if m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else 2 * (condim - 1)
-    other = (int(m.jnt_limited.sum()) + int(m.tendon_limited.sum()) + int(np.count_nonzero(m.dof_frictionloss))
-             + int(np.count_nonzero(m.tendon_frictionloss)) + 6 * m.neq)
-    return {"naconmax": contacts * num_envs, "njmax": contacts * rows + other}
 
 
 def make_settings(config: EnvConfig) -> Settings:
@@ -341,67 +171,7 @@ class State:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Quaternions (w, x, y, z)
-
-
-def quat_mul(a, b):
-    aw, ax, ay, az = jnp.moveaxis(a, -1, 0)
-    bw, bx, by, bz = jnp.moveaxis(b, -1, 0)
-    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
-def quat_conj(q):
-    return q * jnp.array([1.0, -1.0, -1.0, -1.0])
-
-
-def to_unit_range(x, lo, hi):
-    """x scaled from [lo, hi] to [-1, 1] (joint positions and targets in the observations, authors' code)."""
-    return 2 * (x - lo) / (hi - lo) - 1
-
-
-def quat_canonical(q):
-    """q with w >= 0: q and -q are one rotation, and a network that sees both must learn the pair."""
-    return jnp.where(q[..., :1] < 0, -q, q)
-
-
-def quat_to_mat(q):
-    w, x, y, z = jnp.moveaxis(q, -1, 0)
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-def quat_from_rotvec(v):
-    angle = jnp.linalg.norm(v, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    scale = jnp.where(angle > 1e-9, jnp.sin(half) / jnp.maximum(angle, 1e-9), 0.5)
-    return jnp.concatenate([jnp.cos(half), scale * v], axis=-1)
-
-
-def rotvec_from_quat(q):
-    q = q * jnp.where(q[..., :1] < 0, -1.0, 1.0)
-    sin_half = jnp.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    angle = 2 * jnp.arctan2(sin_half, q[..., :1])
-    return jnp.where(sin_half > 1e-9, angle / jnp.maximum(sin_half, 1e-9), 2.0) * q[..., 1:]
-
-
-def random_quat(key):
-    """Uniform on SO(3) (a normalised 4-D Gaussian)."""
-    q = jax.random.normal(key, (4,))
-    return q / jnp.linalg.norm(q)
-
-
-# ----------------------------------------------------------------------------------------------------------
 # Distances and success (Sec. III-A, V-B)
-
-
-def orientation_distance(q_obj, q_goal):
-    """Geodesic angle 2 asin(|vec(q_obj * conj(q_goal))|), argument clipped to 1. The authors' code
-    computes this; the paper's printed formula uses one quaternion component and is garbled."""
-    vec = quat_mul(q_obj, quat_conj(q_goal))[..., 1:]
-    return 2.0 * jnp.arcsin(jnp.clip(jnp.linalg.norm(vec, axis=-1), 0.0, 1.0))
 
 
 def distances(obj_pos_palm, obj_quat_palm, finger_joints, goal_pos, goal_quat, goal_joints):
@@ -431,7 +201,7 @@ class PregraspEnv:
                  mj_model: mujoco.MjModel | None = None):
         """
         Args:
-          tasks: the objects and goals (make_task_set, or the data set loaders of assets/).
+          tasks: the objects and goals (assets/tasks.py: make_task_set, or tasks_from_dataset of a data set).
           config: episode, success and noise settings.
           goal_ids: the goals this env draws from at reset (default: all of `tasks`).
           mj_model: a scene from assets.scene.build_model with the task set's slot counts (default: built).

@@ -77,6 +77,7 @@ from tqdm import tqdm
 import common
 import env as E
 from assets import dataset
+from assets.tasks import GoalPool, TaskSet, tasks_from_dataset
 from common import (  # noqa: F401
     CLUSTERS_FILE,
     UsageError,
@@ -325,7 +326,7 @@ class Runner:
     train: TrainState
     env_state: E.State
     episode: EpisodeStats
-    pool: E.GoalPool
+    pool: GoalPool
 
 
 class Transition(NamedTuple):
@@ -506,7 +507,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
     Args:
       args: the run's settings (Args).
       env: an env with `reset(key, goal=None, pool=None) -> State`, `step(state, action, pool=None) -> State`
-        for one env and a default `goal_pool` (an env.GoalPool), auto-resetting, with `metrics["success"]`,
+        for one env and a default `goal_pool` (an assets.tasks.GoalPool), auto-resetting, with `metrics["success"]`,
         `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or the tests' ToyEnv); `env.action_dim` if
         it has one, else env.ACTION_DIM.
       mesh: a 1-D mesh with axis "data".
@@ -541,11 +542,11 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
     tx = optax.chain(optax.identity(), optax.scale_by_adam())
     settings = getattr(env, "settings", None)  # env.Settings: passed in as data, not baked into the programs
     expert_of_env = np.arange(N) // n  # (N,) which expert each env slot of a device belongs to
-    pool_axes = E.GoalPool(ids=None, count=0, start=0)  # the per-env pools env_pools makes share the ids
+    pool_axes = GoalPool(ids=None, count=0, start=0)  # the per-env pools env_pools makes share the ids
 
-    def env_pools(pool: E.GoalPool) -> E.GoalPool:
+    def env_pools(pool: GoalPool) -> GoalPool:
         """The stacked pool (count, start: (X,)) as one pool per env slot (count, start: (N,))."""
-        return E.GoalPool(ids=pool.ids, count=pool.count[expert_of_env], start=pool.start[expert_of_env])
+        return GoalPool(ids=pool.ids, count=pool.count[expert_of_env], start=pool.start[expert_of_env])
 
     def by_expert(x):  # (N, ...) -> (X, n, ...)
         return x.reshape(X, n, *x.shape[1:])
@@ -564,7 +565,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         return env_state.replace(info={**info, "settings": s._replace(
             rest_start_prob=jnp.full_like(s.rest_start_prob, p))})
 
-    def init_local(keys, pool: E.GoalPool, settings) -> Runner:
+    def init_local(keys, pool: GoalPool, settings) -> Runner:
         """X experts' train states and their envs on this device; keys (X,)."""
         device = jax.lax.axis_index(AXIS)
 
@@ -1305,7 +1306,7 @@ def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
     return args.eval_episodes > 0
 
 
-def evaluation_env(tasks: E.TaskSet, config: E.EnvConfig, env: E.PregraspEnv) -> E.PregraspEnv:
+def evaluation_env(tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv) -> E.PregraspEnv:
     """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets."""
     return E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
                          mj_model=env.mj_model)
@@ -1368,13 +1369,13 @@ def stacked_experts(args: Args, data: dataset.Dataset, data_name: str) -> list[S
     return experts
 
 
-def stacked_pool(experts: list[StackedExpert], num_goals: int) -> E.GoalPool:
+def stacked_pool(experts: list[StackedExpert], num_goals: int) -> GoalPool:
     """One goal pool per expert over one shared ids array: expert x draws ids[start[x]:start[x] + count[x]]."""
     ids = np.concatenate([e.goals.train for e in experts]).astype(np.int32)
     counts = np.array([len(e.goals.train) for e in experts], np.int32)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
     padded = np.resize(ids, -(-len(ids) // num_goals) * num_goals)  # a multiple of the task set's size
-    return E.GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
+    return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
 
 
 def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
@@ -1543,10 +1544,10 @@ def check_args(args: Args) -> None:
                   finite=("vf_coef", "ent_coef", "time_limit"), fractions=("gamma", "gae_lambda"))
 
 
-def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[E.TaskSet, E.EnvConfig]:
+def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[TaskSet, E.EnvConfig]:
     """The task set (with the goals' reachable resting poses when the start curriculum is on) and env config
     of a training run; evaluation takes the config with rest_start_prob 0, the paper's resets."""
-    tasks = E.tasks_from_dataset(data, rest_poses=args.rest_start_prob > 0)
+    tasks = tasks_from_dataset(data, rest_poses=args.rest_start_prob > 0)
     config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
                          nominal_orientation_prob=args.nominal_orientation_prob,
                          warp_envs=max(envs or args.num_envs, args.eval_envs),

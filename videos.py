@@ -42,6 +42,7 @@ import demos as D  # noqa: E402
 import env as E  # noqa: E402
 import ppo_expert as PE  # noqa: E402
 from assets import dataset, scene  # noqa: E402
+from assets.tasks import tasks_from_dataset  # noqa: E402
 from common import UsageError  # noqa: E402
 
 GHOST_RGBA = (0.2, 0.85, 0.3, 0.35)
@@ -273,7 +274,7 @@ def main(args: Args) -> list[dict]:
     slots = np.resize(np.asarray(goals, np.int32), args.episodes)
     nominal = policy.nominal if args.nominal_orientation_prob is None else \
         common.check_nominal_prob(args.nominal_orientation_prob)
-    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud,
+    env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud,
                      nominal_orientation_prob=nominal)
     recs = rollout(env, policy, slots, jax.random.PRNGKey(args.seed))
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else pathlib.Path(args.run) / "videos"

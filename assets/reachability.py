@@ -114,7 +114,7 @@ def dataset_reach(data: dataset.Dataset) -> list[GoalReach]:
     return out
 
 
-MAX_REST_POSES = 8  # the most reachable resting poses per goal that env.TaskSet keeps (the likeliest)
+MAX_REST_POSES = 8  # the most reachable resting poses per goal that tasks.TaskSet keeps (the likeliest)
 
 
 def reachable_rest_poses(data: dataset.Dataset, max_poses: int = MAX_REST_POSES) -> tuple[np.ndarray, np.ndarray]:

@@ -54,8 +54,8 @@ from tqdm import tqdm
 import common
 import demos as D
 import diffusion_student as S
-import env as E
 from assets import dataset
+from assets.tasks import tasks_from_dataset
 from common import UsageError
 
 
@@ -392,7 +392,7 @@ def main(args: Args) -> dict | None:
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_set.meta.get("goals"))
     nominal = S.eval_nominal_prob(args, demo_set.meta)
-    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, False,
+    env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)
     env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs

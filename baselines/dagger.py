@@ -74,6 +74,7 @@ import demos as D
 import diffusion_student as S
 import env as E
 from assets import dataset
+from assets.tasks import tasks_from_dataset
 from baselines import bc as BC
 from common import UsageError
 
@@ -481,7 +482,7 @@ def main(args: Args) -> dict | None:
     template = experts[0]
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_goals=found[0][1] if args.expert_run else None)
-    env = D.make_env(E.tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
+    env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
                      nominal_orientation_prob=nominal)
     D.check_expert_obs(env, template)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)

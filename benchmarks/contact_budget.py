@@ -35,6 +35,8 @@ from record import stamp, write_report  # benchmarks/record.py, beside this scri
 import common
 import env as E
 from assets import build
+from assets.rotations import orientation_distance
+from assets.tasks import tasks_from_dataset
 
 
 @dataclasses.dataclass
@@ -143,7 +145,7 @@ def main(args: Args) -> dict:
         raise ValueError("--x64 compares the grasps only (env.step's physics loop is not float64-clean in MJX); "
                          "add --envs 0")
     data, _ = build.load(args.data)
-    tasks = E.tasks_from_dataset(data)
+    tasks = tasks_from_dataset(data)
     nb, nc = tasks.box_size.shape[1], tasks.capsule_size.shape[1]
     config = E.EnvConfig(resample_goal=False)
     # usage is measured with every contact; the scene's cap is then checked against it
@@ -169,7 +171,7 @@ def main(args: Args) -> dict:
         for name, v in (("overlap", o), ("touching", t), ("total", total),
                         ("dqvel", jnp.max(jnp.abs(qvel - qvel_capped), axis=-1)),
                         ("dpos", jnp.linalg.norm(pose[0] - pose_capped[0], axis=-1)),
-                        ("drot", E.orientation_distance(pose[1], pose_capped[1]))):
+                        ("drot", orientation_distance(pose[1], pose_capped[1]))):
             grasp[name].append(np.asarray(v)[:n])
         print(f"grasps {start + n}/{data.num_goals} ({time.time() - t0:.0f} s)", flush=True)
     o, t, total, dqvel, dpos, drot = (np.concatenate(grasp[n])

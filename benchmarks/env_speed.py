@@ -23,6 +23,7 @@ from record import append_rows, set_matmul_precision, stamp  # benchmarks/record
 import common
 import env as E
 from assets import build, objects
+from assets.tasks import make_task_set, tasks_from_dataset
 
 
 @dataclasses.dataclass
@@ -55,10 +56,10 @@ def main(args: Args) -> None:
     if args.data == "primitives":
         objs = objects.primitive_objects()
         g = len(objs)
-        tasks = E.make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
+        tasks = make_task_set(objs, np.arange(g), np.tile([0.0, -0.05, 0.07], (g, 1)),
                                 np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
     else:
-        tasks = E.tasks_from_dataset(build.load(args.data)[0])
+        tasks = tasks_from_dataset(build.load(args.data)[0])
     model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1], args.max_contact_points)
     cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
     model.opt.cone = cones[args.cone]

@@ -24,6 +24,7 @@ from record import append_rows, set_matmul_precision, stamp  # benchmarks/record
 import common
 import env as E
 from assets import build
+from assets.tasks import tasks_from_dataset
 
 
 @dataclasses.dataclass
@@ -47,7 +48,7 @@ class Args:
 
 def main(args: Args) -> None:
     set_matmul_precision(args.matmul_precision)
-    tasks = E.tasks_from_dataset(build.load(args.data)[0])
+    tasks = tasks_from_dataset(build.load(args.data)[0])
     rows = []
     for iterations in args.iterations:
         env = E.PregraspEnv(tasks)

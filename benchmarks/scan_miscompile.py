@@ -21,6 +21,7 @@ import tyro
 import common
 import env as E
 import ppo_expert as PE
+from assets.tasks import tasks_from_dataset
 
 
 @dataclasses.dataclass
@@ -55,7 +56,7 @@ def fall_rates(env: E.PregraspEnv, args: Args, outer: int) -> np.ndarray:
 
 def main(args: Args) -> None:
     data, _ = common.load_data(args.data)
-    env = E.PregraspEnv(E.tasks_from_dataset(data), E.EnvConfig(), goal_ids=[args.goal])
+    env = E.PregraspEnv(tasks_from_dataset(data), E.EnvConfig(), goal_ids=[args.goal])
     one, many = fall_rates(env, args, 1), fall_rates(env, args, args.outer)
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
     print(f"outer scan of 1: fall rate per step {[round(float(x), 3) for x in one[0]]}")

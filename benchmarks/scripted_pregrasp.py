@@ -53,6 +53,8 @@ import common
 import demos as D
 import env as E
 from assets import build
+from assets.rotations import quat_canonical, quat_conj, quat_mul, quat_to_mat, rotvec_from_quat
+from assets.tasks import tasks_from_dataset
 
 
 @dataclasses.dataclass
@@ -133,11 +135,11 @@ def controller(env: E.PregraspEnv, hold_ctrl, standoff: float, approach_steps: i
         goal_pos, goal_quat, _ = env._goal(info["goal"])
         obj_pos, obj_quat = env.object_pose(data)
         # object = palm * goal  =>  palm = object * goal^-1
-        palm_quat_goal = E.quat_mul(obj_quat, E.quat_conj(goal_quat))
-        palm_pos_goal = obj_pos - E.quat_to_mat(palm_quat_goal) @ goal_pos
-        away = E.quat_to_mat(palm_quat_goal)[:, 1]  # the back of the hand: the palm faces -y
+        palm_quat_goal = quat_mul(obj_quat, quat_conj(goal_quat))
+        palm_pos_goal = obj_pos - quat_to_mat(palm_quat_goal) @ goal_pos
+        away = quat_to_mat(palm_quat_goal)[:, 1]  # the back of the hand: the palm faces -y
         palm_pos, palm_quat = env.palm_pose(data)
-        d_rot = E.rotvec_from_quat(E.quat_canonical(E.quat_mul(palm_quat_goal, E.quat_conj(palm_quat))))
+        d_rot = rotvec_from_quat(quat_canonical(quat_mul(palm_quat_goal, quat_conj(palm_quat))))
         if by_state is None:
             t = info["step"]
             approach, close = t < approach_steps, t >= 2 * approach_steps
@@ -203,7 +205,7 @@ def main(args: Args) -> dict:
     goal_ids = np.arange(data.num_goals) if args.all_goals else np.asarray(args.goals)
     if goal_ids.min() < 0 or goal_ids.max() >= data.num_goals:
         raise ValueError(f"--goals must lie in [0, {data.num_goals}) for this data set")
-    tasks = E.tasks_from_dataset(data)
+    tasks = tasks_from_dataset(data)
     env = D.make_env(tasks, nominal_orientation_prob=1.0 if args.nominal else E.EnvConfig.nominal_orientation_prob)
     episode_length = env.config.episode_length
     goals = jnp.asarray(np.repeat(goal_ids, args.episodes))

@@ -22,6 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (videos.py); re
 import common  # noqa: E402
 import env as E  # noqa: E402
 from assets import build, dataset, objects  # noqa: E402
+from assets.tasks import make_task_set  # noqa: E402
 
 # the persistent cache, and XLA:CPU's faster compiles (common.CPU_XLA_FLAGS), before jax starts its backend
 common.enable_compilation_cache(os.environ.get("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache")))
@@ -48,7 +49,7 @@ def tasks(tiny_data):
     prims = objects.primitive_objects()
     g = len(prims)
     goals = tiny_data.goals
-    return E.make_task_set(
+    return make_task_set(
         prims + list(tiny_data.objects), np.concatenate([np.arange(g), goals["object_id"] + g]),
         np.concatenate([np.tile([0.0, -0.05, 0.07], (g, 1)), goals["obj_pos"]]),
         np.concatenate([np.tile([1.0, 0, 0, 0], (g, 1)), goals["obj_quat"]]),

@@ -25,7 +25,7 @@ import cluster_ae as AE
 import common
 import diffusion_student as S
 import ppo_expert as PE
-from assets import build, dataset, mesh_import
+from assets import backend, build, dataset, mesh_import
 from baselines import bc as BC
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -175,7 +175,7 @@ def test_mesh_import_refuses_missing_folders_bad_scales_and_all_skipped(tmp_path
     assert "none of its 1 mesh files could be imported" in run.stderr.strip().splitlines()[-1]
 
 
-@pytest.mark.skipif(PE.E.WARP_INSTALLED, reason="warp-lang is installed here")
+@pytest.mark.skipif(backend.WARP_INSTALLED, reason="warp-lang is installed here")
 def test_impl_warp_without_warp_lang_is_one_sentence_and_the_import_is_quiet(tmp_path):
     with pytest.raises(PE.UsageError, match=r"--impl warp needs warp-lang, which is not installed: pip install"):
         PE.main(PE.Args(data=str(tmp_path / "no-data"), impl="warp", out_dir=str(tmp_path / "run")))

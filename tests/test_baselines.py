@@ -28,6 +28,7 @@ import diffusion_student as S
 import env as E
 import ppo_expert as PE
 from assets import dataset
+from assets.tasks import tasks_from_dataset
 from baselines import bc as BC
 from baselines import dagger as DG
 from baselines import ppo_variants as PV
@@ -344,7 +345,7 @@ def test_dagger_expert_run_labels_its_own_goals(tiny_data, tmp_path, fake_expert
 def test_dagger_scan_rollout_traces_on_the_real_env(tiny_data):
     """The accelerators' rollout, one lax.scan over the episode (too slow to compile on a CPU), traces on the real
     env with the mixture of an expert and a BC student: the records and the labels have their (T, B, ...) shapes."""
-    env = D.make_env(E.tasks_from_dataset(tiny_data), 300)
+    env = D.make_env(tasks_from_dataset(tiny_data), 300)
     expert = PE.Expert(PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32)).params["actor"],
                        PE.RunningMeanStd.create(E.TEACHER_OBS_DIM), {"hidden_sizes": [32, 32], "init_std": 0.8},
                        "teacher", 0)

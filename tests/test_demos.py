@@ -25,6 +25,7 @@ import demos as D
 import env as E
 import ppo_expert as PE
 from assets import dataset
+from assets.rotations import quat_canonical
 
 TOY_CONFIG = E.EnvConfig(episode_length=25, resample_goal=False)
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -330,7 +331,7 @@ def test_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, fake_exp
     assert np.all(np.isfinite(demos.actions)) and np.all(np.abs(demos.actions) <= 1.0)
     goals = demos.traj_goal
     g = data.goals
-    quat = np.asarray(E.quat_canonical(g["obj_quat"][goals]))  # observed with w >= 0
+    quat = np.asarray(quat_canonical(g["obj_quat"][goals]))  # observed with w >= 0
     expected_goal = np.concatenate([g["obj_pos"][goals], quat, g["finger_joints"][goals]], axis=1)
     np.testing.assert_allclose(demos.obs["student"][:, 44:69], expected_goal, atol=1e-5)  # the paper's 69 end in it
     bbox = np.stack([data.objects[o].bbox.reshape(6) for o in g["object_id"][goals]])

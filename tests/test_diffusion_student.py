@@ -24,6 +24,7 @@ import demos as D
 import diffusion_student as S
 import env as E
 import ppo_expert as PE
+from assets.tasks import tasks_from_dataset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # a small student for CPU tests: Chi's architecture and optimiser, 2 layers of width 64, a larger learning rate
@@ -351,7 +352,7 @@ def test_scan_rollouts_trace_on_the_real_env(tiny_data):
     """The default rollout on accelerators, one lax.scan over the episode (too slow to compile on a CPU: minutes),
     traces on the real env for an expert and for a point-cloud student: carries keep their types, buffers their
     (T, B, ...) shapes."""
-    env = D.make_env(E.tasks_from_dataset(tiny_data), 300, point_cloud=True)
+    env = D.make_env(tasks_from_dataset(tiny_data), 300, point_cloud=True)
     expert = PE.Expert(PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32)).params["actor"],
                        PE.RunningMeanStd.create(E.TEACHER_OBS_DIM), {"hidden_sizes": [32, 32], "init_std": 0.8},
                        "teacher", 0)

@@ -15,6 +15,8 @@ import common
 import env as E
 import mutual_reward
 from assets import objects, scene
+from assets.rotations import orientation_distance, quat_canonical, quat_conj, quat_from_rotvec, quat_mul, quat_to_mat
+from assets.tasks import make_task_set
 
 
 def _keys(seed, n=BATCH):
@@ -60,7 +62,7 @@ def test_point_cloud_is_placed_by_the_observed_pose(env, tasks, fns):
     assert env.observations(state) is state.obs and "points" not in state.obs
     points = np.asarray(cloud.observations(state)["points"])
     pos, quat = jax.vmap(lambda d: env.to_palm(d, *env.object_pose(d)))(state.data)
-    rot = np.asarray(jax.vmap(E.quat_to_mat)(quat))
+    rot = np.asarray(jax.vmap(quat_to_mat)(quat))
     expected = np.einsum("bpj,bij->bpi", np.asarray(tasks.points)[np.asarray(state.info["object"])], rot)
     np.testing.assert_allclose(points, expected + np.asarray(pos)[:, None], atol=1e-5)
 
@@ -99,18 +101,18 @@ def test_ik_reaches_commanded_palm_pose(env, fns):
         base_pos, base_quat = d.site_xpos[:, env._base_site], d.xquat[:, env._base_body]
         palm_pos, palm_quat = jax.vmap(env.palm_pose)(d)
         # palm target: the rigid base->palm transform applied to the commanded base pose
-        rel_pos = jnp.einsum("bji,bj->bi", E.quat_to_mat(base_quat), palm_pos - base_pos)
-        rel_quat = E.quat_mul(E.quat_conj(base_quat), palm_quat)
-        target_base_quat = E.quat_mul(E.quat_from_rotvec(jnp.asarray(turn)), base_quat)
-        target_pos = base_pos + move + jnp.einsum("bij,bj->bi", E.quat_to_mat(target_base_quat), rel_pos)
-        target_quat = E.quat_mul(target_base_quat, rel_quat)
+        rel_pos = jnp.einsum("bji,bj->bi", quat_to_mat(base_quat), palm_pos - base_pos)
+        rel_quat = quat_mul(quat_conj(base_quat), palm_quat)
+        target_base_quat = quat_mul(quat_from_rotvec(jnp.asarray(turn)), base_quat)
+        target_pos = base_pos + move + jnp.einsum("bij,bj->bi", quat_to_mat(target_base_quat), rel_pos)
+        target_quat = quat_mul(target_base_quat, rel_quat)
         state = fns["step"](state, jnp.asarray(action, jnp.float32))
         for _ in range(20):
             state = fns["step"](state, _zeros())
         d = state.data
         palm_pos, palm_quat = jax.vmap(env.palm_pose)(d)
         pos_err.append(np.linalg.norm(np.asarray(palm_pos - target_pos), axis=1))
-        rot_err.append(np.asarray(E.orientation_distance(palm_quat, target_quat)))
+        rot_err.append(np.asarray(orientation_distance(palm_quat, target_quat)))
     pos_err, rot_err = np.concatenate(pos_err), np.concatenate(rot_err)
     assert pos_err.max() < 0.002, pos_err.max()
     assert rot_err.max() < 0.02, rot_err.max()
@@ -132,7 +134,7 @@ def test_distances_and_success_match_numpy():
     q1 = rng.normal(size=(n, 4))
     q1 /= np.linalg.norm(q1, axis=1, keepdims=True)
     small = rng.normal(size=(n, 3)) * rng.uniform(0, 0.2, (n, 1))
-    q2 = np.array(E.quat_mul(E.quat_from_rotvec(jnp.asarray(small)), jnp.asarray(q1)))
+    q2 = np.array(quat_mul(quat_from_rotvec(jnp.asarray(small)), jnp.asarray(q1)))
     q2[::2] = rng.normal(size=(n // 2, 4))
     q2 /= np.linalg.norm(q2, axis=1, keepdims=True)
     p1 = rng.normal(size=(n, 3)) * 0.02
@@ -147,8 +149,8 @@ def test_distances_and_success_match_numpy():
     np.testing.assert_array_equal(ok, (dp <= 0.01) & (do <= 0.1) & (dj <= 0.2))
     assert ok.any() and not ok.all()
     # the orientation distance ignores the quaternion's sign (q and -q are one rotation)
-    np.testing.assert_allclose(np.asarray(E.orientation_distance(q1, -q1)), 0.0, atol=2e-3)
-    c = np.asarray(E.quat_canonical(q1))
+    np.testing.assert_allclose(np.asarray(orientation_distance(q1, -q1)), 0.0, atol=2e-3)
+    c = np.asarray(quat_canonical(q1))
     assert np.all(c[:, 0] >= 0) and np.allclose(np.abs(np.sum(c * q1, axis=1)), 1.0, atol=1e-6)
 
 
@@ -191,9 +193,9 @@ def test_bad_arguments_get_one_clear_error(env, tasks):
     with pytest.raises(ValueError, match="out of range"):
         E.PregraspEnv(tasks, goal_ids=[99], mj_model=env.mj_model)
     with pytest.raises(ValueError, match="names object"):
-        E.make_task_set(objects.primitive_objects()[:1], [3], [[0, 0, 0]], [[1, 0, 0, 0]], [np.zeros(18)])
+        make_task_set(objects.primitive_objects()[:1], [3], [[0, 0, 0]], [[1, 0, 0, 0]], [np.zeros(18)])
     with pytest.raises(ValueError, match="empty"):
-        E.make_task_set([], [], np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 18)))
+        make_task_set([], [], np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 18)))
     with pytest.raises(ValueError, match="reward"):
         E.PregraspEnv(tasks, E.EnvConfig(reward="max"), mj_model=env.mj_model)
     with pytest.raises(ValueError, match="max_contact_points"):
@@ -243,7 +245,7 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
     def drift(model, data, rel0):
         data = E.mjx.kinematics(model, data)
         rel1 = env.to_palm(data, *env.object_pose(data))
-        return jnp.linalg.norm(rel1[0] - rel0[0]), E.orientation_distance(rel1[1], rel0[1])
+        return jnp.linalg.norm(rel1[0] - rel0[0]), orientation_distance(rel1[1], rel0[1])
 
     # 1 s of physics, one compiled step dispatched from Python
     step = jax.jit(jax.vmap(E.mjx.step))

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import trimesh
 
-import env as E
 from assets import mesh_import as mi
 from assets import objects, scene
+from assets.tasks import make_task_set
 
 BOX_EXTENTS = (0.08, 0.05, 0.03)  # m
 PEN_RADIUS, PEN_LENGTH = 0.005, 0.14
@@ -183,6 +183,6 @@ def test_cli_prints_the_table(folder, capsys, monkeypatch):
 def test_imported_objects_pack_into_the_batched_env(hull_import):
     objs = list(hull_import[0].values())
     g = len(objs)
-    tasks = E.make_task_set(objs, np.arange(g), np.zeros((g, 3)), np.tile([1.0, 0, 0, 0], (g, 1)),
+    tasks = make_task_set(objs, np.arange(g), np.zeros((g, 3)), np.tile([1.0, 0, 0, 0], (g, 1)),
                             np.zeros((g, len(scene.FINGER_JOINTS))))
     assert tasks.box_size.shape == (g, scene.NUM_BOX_SLOTS, 3)

@@ -23,6 +23,8 @@ import common
 import env as E
 import ppo_expert as PE
 from assets import dataset
+from assets.rotations import quat_to_mat
+from assets.tasks import GoalPool, draw_goal, make_goal_pool, tasks_from_dataset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -374,7 +376,7 @@ def test_experts_of_different_clusters_share_one_compiled_chunk(clustered_data):
     """The goal pool is data of the update chunk, not a constant: envs on different goal subsets of one data set
     lower to the same program (one compilation serves every cluster's expert), and each draws only its goals."""
     data = dataset.load(clustered_data)
-    tasks = E.tasks_from_dataset(data)
+    tasks = tasks_from_dataset(data)
     config = E.EnvConfig(episode_length=8)
     first = E.PregraspEnv(tasks, config, goal_ids=[0])
     other = E.PregraspEnv(tasks, config, goal_ids=np.arange(1, data.num_goals), mj_model=first.mj_model)
@@ -386,7 +388,7 @@ def test_experts_of_different_clusters_share_one_compiled_chunk(clustered_data):
         texts.append(trainer.update_chunk.lower(runner).as_text())
     assert texts[0] == texts[1]
     keys = jax.random.split(jax.random.PRNGKey(0), 512)
-    drawn = jax.vmap(lambda k: E.draw_goal(k, other.goal_pool))(keys)
+    drawn = jax.vmap(lambda k: draw_goal(k, other.goal_pool))(keys)
     assert set(np.asarray(drawn).tolist()) == set(range(1, data.num_goals))
 
 
@@ -394,14 +396,14 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
     """Runs share traced programs (common.shared) exactly when their program keys are equal: settings, goal
     pool, seed and cluster are data; episode length, task set and network sizes are not."""
     data = dataset.load(clustered_data)
-    tasks = E.tasks_from_dataset(data)
+    tasks = tasks_from_dataset(data)
     base = E.PregraspEnv(tasks, E.EnvConfig(episode_length=8), goal_ids=[0])
     settings = E.EnvConfig(episode_length=8, reward="sum", pos_threshold=0.5, obs_noise_pos_cm=2.0)
     other = E.PregraspEnv(tasks, settings, goal_ids=[1, 2], mj_model=base.mj_model)
     assert other.program_key(pool_as_data=True) == base.program_key(pool_as_data=True)
     assert other.program_key() != base.program_key()  # for programs that close over the env's own pool
     longer = E.PregraspEnv(tasks, E.EnvConfig(episode_length=9), mj_model=base.mj_model)
-    fewer = E.PregraspEnv(E.tasks_from_dataset(data, np.arange(data.num_goals) > 0), E.EnvConfig(episode_length=8))
+    fewer = E.PregraspEnv(tasks_from_dataset(data, np.arange(data.num_goals) > 0), E.EnvConfig(episode_length=8))
     for env in (longer, fewer):
         assert env.program_key(pool_as_data=True) != base.program_key(pool_as_data=True)
     mesh = PE.data_mesh()
@@ -464,7 +466,7 @@ def test_stacked_experts_learn_their_own_goals():
     array, its own start and count), metrics get an experts axis, both experts learn; one expert of the
     stacked form is the single-expert trainer (same key, same pool: the same metrics)."""
     env = ToyEnv()
-    pool = E.GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
+    pool = GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
                       start=jnp.asarray([0, 2], jnp.int32))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     runner, metrics = PE.make_train(TOY, env, num_experts=2).train(keys, pool)
@@ -476,9 +478,9 @@ def test_stacked_experts_learn_their_own_goals():
     assert np.all(np.asarray(metrics["success_rate"])[-5:] > 0.8)
     assert runner.train.params["actor"]["params"]["log_std"].shape == (2, 2)
     # one expert, stacked vs single
-    one = E.GoalPool(ids=pool.ids, count=pool.count[:1], start=pool.start[:1])
+    one = GoalPool(ids=pool.ids, count=pool.count[:1], start=pool.start[:1])
     _, stacked = PE.make_train(TOY, env, num_experts=1).train(keys[:1], one)
-    _, single = PE.make_train(TOY, env).train(keys[0], E.make_goal_pool([0, 1], 4))
+    _, single = PE.make_train(TOY, env).train(keys[0], make_goal_pool([0, 1], 4))
     np.testing.assert_allclose(np.asarray(stacked["loss/total"])[:, 0], np.asarray(single["loss/total"]), rtol=1e-5)
     # the stacked evaluation: each goal with its own expert's policy
     eval_env = ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
@@ -505,7 +507,7 @@ def test_normalize_value_standardises_the_critic_targets(tmp_path):
     """--normalize-value: each stacked expert keeps its own statistics of the value targets (off: the identity,
     never updated), both experts still learn the toy task, and a compact record carries the statistics."""
     env = ToyEnv()
-    pool = E.GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
+    pool = GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
                       start=jnp.asarray([0, 2], jnp.int32))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
     args = dataclasses.replace(TOY, normalize_value=True)
@@ -537,11 +539,11 @@ def test_rest_starts_drop_the_object_in_a_reachable_resting_pose(clustered_data)
     data = dataset.load(clustered_data)
     quat, prob = reachability.reachable_rest_poses(data)
     goal = int(np.flatnonzero(prob.sum(1) > 0)[0])
-    tasks = E.tasks_from_dataset(data, rest_poses=True)
+    tasks = tasks_from_dataset(data, rest_poses=True)
     env = E.PregraspEnv(tasks, E.EnvConfig(episode_length=8, rest_start_prob=1.0))
     reset = jax.jit(jax.vmap(lambda k, s: env.reset(k, jnp.int32(goal), None, s), in_axes=(0, None)))
     keys = jax.random.split(jax.random.PRNGKey(0), 64)
-    up = lambda q: np.asarray(jax.vmap(lambda q: E.quat_to_mat(q).T @ jnp.array([0.0, 0, 1]))(q))  # noqa: E731
+    up = lambda q: np.asarray(jax.vmap(lambda q: quat_to_mat(q).T @ jnp.array([0.0, 0, 1]))(q))  # noqa: E731
     obj = slice(env._obj_qpos + 3, env._obj_qpos + 7)
     seen = up(reset(keys, env.settings).data.qpos[:, obj])
     allowed = up(jnp.asarray(quat[goal][prob[goal] > 0]))

@@ -18,6 +18,7 @@ import env as E
 import ppo_expert as PE
 import videos as V
 from assets import dataset
+from assets.tasks import tasks_from_dataset
 from tests.test_demos import RELAXED
 
 
@@ -65,7 +66,7 @@ def test_expert_episodes_become_mp4s_with_a_ghost(tiny_data, tmp_path):
     assert not list((run / "videos").glob(".*.tmp.mp4"))
 
     # the ghost is drawn: the same frame without it differs where the goal hand is
-    env = V.D.make_env(E.tasks_from_dataset(tiny_data), 3, RELAXED)
+    env = V.D.make_env(tasks_from_dataset(tiny_data), 3, RELAXED)
     renderer = V.Renderer(env, tiny_data, 160, 120)
     try:
         qpos = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(0), 0).data.qpos)

@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import env as E
+from assets.backend import select
+from assets.tasks import GoalPool, draw_goal, make_goal_pool
 
 
 class ToyEnv:
@@ -29,15 +31,15 @@ class ToyEnv:
         angle = 2 * np.pi * np.arange(num_goals) / num_goals
         self.targets = jnp.asarray(0.6 * np.stack([np.cos(angle), np.sin(angle)], -1), jnp.float32)
         self.num_goals = num_goals
-        self.goal_pool = E.make_goal_pool(np.arange(num_goals), num_goals)
+        self.goal_pool = make_goal_pool(np.arange(num_goals), num_goals)
 
     def _obs(self, pos, goal):
         target = self.targets[goal]
         return {"teacher": jnp.concatenate([pos, target, target - pos]), "student": jnp.concatenate([pos, target])}
 
-    def reset(self, key, goal=None, pool: E.GoalPool | None = None) -> E.State:
+    def reset(self, key, goal=None, pool: GoalPool | None = None) -> E.State:
         k_goal, k_pos, k_next = jax.random.split(key, 3)
-        goal = E.draw_goal(k_goal, self.goal_pool if pool is None else pool) if goal is None else goal
+        goal = draw_goal(k_goal, self.goal_pool if pool is None else pool) if goal is None else goal
         pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
         obs = self._obs(pos, goal)
         info = {"goal": goal, "step": jnp.zeros((), jnp.int32), "rng": k_next, "truncation": jnp.zeros(()),
@@ -45,7 +47,7 @@ class ToyEnv:
         return E.State(data=pos, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                        metrics={"success": jnp.zeros(()), "reward/total": jnp.zeros(())}, info=info)
 
-    def step(self, state: E.State, action, pool: E.GoalPool | None = None) -> E.State:
+    def step(self, state: E.State, action, pool: GoalPool | None = None) -> E.State:
         info, goal = state.info, state.info["goal"]
         target = self.targets[goal]
         pos = jnp.clip(state.data + self.step_size * jnp.clip(action, -1.0, 1.0), -1.5, 1.5)
@@ -61,7 +63,7 @@ class ToyEnv:
         stepped = E.State(data=pos, obs=obs, reward=reward, done=done.astype(jnp.float32),
                           metrics={"success": success.astype(jnp.float32), "reward/total": reward},
                           info=dict(info, step=step, rng=k_next))
-        out = E.select(done, fresh, stepped)
+        out = select(done, fresh, stepped)
         info = dict(out.info, truncation=(timeout & ~success).astype(jnp.float32), final_obs=obs)
         return out.replace(reward=stepped.reward, done=stepped.done, metrics=stepped.metrics, info=info)
 
