@@ -176,6 +176,9 @@ def test_action_noise_moves_the_env_not_the_recorded_action():
     pos, action, done = np.asarray(recs.obs["teacher"][..., :2]), np.asarray(recs.action), np.asarray(recs.done)
     gap = np.linalg.norm(pos[1:] - np.clip(pos[:-1] + ToyEnv.step_size * action[:-1], -1.5, 1.5), axis=-1)
     assert np.median(gap[~done[:-1]]) > 0.01  # the steps were not the recorded actions'
+    for bad in (-0.1, float("nan")):  # demos.py --action-noise: refused in one sentence, before any work
+        with pytest.raises(PE.UsageError, match="--action-noise .*: pass a standard deviation >= 0"):
+            D.main(D.Args(action_noise=bad, data="no-such-data"))
 
 
 def test_collect_keeps_only_successes_and_caps_per_goal(tmp_path):
