@@ -214,11 +214,6 @@ VECTORS = {"student": (("student", None),), "paper": (("student", np.r_[:PAPER_S
            "student+velocities": (("student", None), ("teacher", np.concatenate(
                [TEACHER_PARTS[k] for k in ("arm_v", "hand_v", "object_v")]))),
            "student+errors": (("student", None), ("teacher", TEACHER_PARTS["errors"]))}
-
-
-def input_keys(geometry: str, vector: str = "student") -> tuple[str, ...]:
-    """The observation keys a student with this geometry and vector reads."""
-    return (*dict.fromkeys(k for k, _ in VECTORS[vector]), *GEOMETRY_KEYS[geometry])
 ACTION_STEPS = 1  # T_a: actions executed per prediction (paper: 1); the executed one is index T_o - 1
 MAX_BETA = 0.999  # diffusers' cap in betas_for_alpha_bar
 RANGE_EPS = 1e-4  # Chi's LinearNormalizer: a dimension with a smaller range is only shifted
@@ -534,6 +529,21 @@ def lr_schedule(peak: float, warmup: int, total: int) -> Callable:
         return peak * jnp.where(step < warmup, step / max(1, warmup), 0.5 * (1.0 + jnp.cos(jnp.pi * progress)))
 
     return schedule
+
+
+def input_keys(geometry: str, vector: str = "student") -> tuple[str, ...]:
+    """The observation keys a student with this geometry and vector reads."""
+    return (*dict.fromkeys(k for k, _ in VECTORS[vector]), *GEOMETRY_KEYS[geometry])
+
+
+def check_demo_shapes(demos_dir, demo_set: D.Demos, env, geometry: str, vector: str) -> None:
+    """Refuses demonstrations whose observations (those this student reads; the point cloud, which the env adds
+    outside its state, aside) have other shapes than this env's."""
+    env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    for key in (k for k in input_keys(geometry, vector) if k != "points"):
+        if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
+            raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
+                             f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")
 
 
 def observe(obs: dict, geometry: str, vector: str = "student") -> dict:
@@ -1063,11 +1073,7 @@ def main(args: Args) -> dict | None:
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale,
                      args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)
-    env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    for key in (k for k in input_keys(args.geometry, args.vector) if k != "points"):
-        if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
-            raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
-                             f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")
+    check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     selected = D.select(demo_set, args.demos)
     state = fit(args, selected, out_dir)

@@ -467,13 +467,14 @@ def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> 
     return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
 
 
-def normalize(norm: RunningMeanStd, x):
-    return jnp.clip((x - norm.mean) / jnp.sqrt(norm.var + 1e-8), -NORM_CLIP, NORM_CLIP)
-
-
 def standardize(norm: RunningMeanStd, x):
     """x in units of norm's std around its mean, unclipped (the value targets of --normalize-value)."""
     return (x - norm.mean) / jnp.sqrt(norm.var + 1e-8)
+
+
+def normalize(norm: RunningMeanStd, x):
+    """An observation as the networks read it: standardised, clipped to +-NORM_CLIP."""
+    return jnp.clip(standardize(norm, x), -NORM_CLIP, NORM_CLIP)
 
 
 def destandardize(norm: RunningMeanStd, x):
@@ -613,11 +614,10 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         adv_mean = jax.lax.pmean(jnp.mean(advantage), AXIS)
         adv_std = jnp.sqrt(jax.lax.pmean(jnp.mean((advantage - adv_mean) ** 2), AXIS))
         advantage = (advantage - adv_mean) / (adv_std + 1e-8)
-        value, value_norm = traj.value, train.value_norm
+        value = traj.value
         if args.normalize_value:  # the targets' statistics move first; the critic then regresses in their units
-            value_norm = update_normalizer(value_norm, target.reshape(-1), AXIS)
-            value, target = standardize(value_norm, value), standardize(value_norm, target)
-            train = train.replace(value_norm=value_norm)
+            train = train.replace(value_norm=update_normalizer(train.value_norm, target.reshape(-1), AXIS))
+            value, target = standardize(train.value_norm, value), standardize(train.value_norm, target)
         # the update sees the observations as the rollout's policy did (same statistics), so the ratios
         # start at exactly 1 and the first minibatch's KL measures the policy change alone
         batch = Minibatch(obs=normalize(train.obs_norm, traj.obs), action=traj.action, log_prob=traj.log_prob,

@@ -396,11 +396,7 @@ def main(args: Args) -> dict | None:
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal)
-    env_obs = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    for key in S.input_keys(args.geometry, args.vector):
-        if key in demo_set.obs and demo_set.obs[key].shape[1:] != env_obs[key].shape:
-            raise UsageError(f"{demos_dir} holds {demo_set.obs[key].shape[1:]} {key} observations, this env gives "
-                             f"{env_obs[key].shape}; collect the demonstrations again with this version of env.py")
+    S.check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     state = fit(args, D.select(demo_set, args.demos), out_dir)
 
