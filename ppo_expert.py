@@ -1306,10 +1306,13 @@ def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
     return args.eval_episodes > 0
 
 
-def evaluation_env(tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv) -> E.PregraspEnv:
-    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets."""
-    return E.PregraspEnv(tasks, dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0),
-                         mj_model=env.mj_model)
+def evaluation_env(tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv, envs: int = 0) -> E.PregraspEnv:
+    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets; with
+    `envs`, its Warp buffers sized for that many envs per call instead of the training env's."""
+    config = dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0)
+    if envs:
+        config = dataclasses.replace(config, warp_envs=envs)
+    return E.PregraspEnv(tasks, config, mj_model=env.mj_model)
 
 
 def expert_report(data: dataset.Dataset, goals: GoalSelection, update: int, env_steps: int, args: Args,
@@ -1503,11 +1506,14 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     if not evaluates_now(args, update, num_updates):
         return None
     # EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets
-    eval_env = evaluation_env(tasks, config, env)
+    # At most EnvConfig's default warp_envs (16384) envs per evaluation batch: MuJoCo Warp's collision scratch
+    # grows with the envs of a call and lives outside JAX's memory pool, beside the training program's; an H100
+    # ran out of memory evaluating 40960 envs after training 40960 (2026-12-24).
+    eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or min(X * args.num_envs, E.EnvConfig.warp_envs))
+    eval_env = evaluation_env(tasks, config, env, envs=eval_args.eval_envs)
     goal_ids = np.concatenate([np.concatenate([e.goals.train, e.goals.test]) for e in experts])
     owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
     t0 = time.time()
-    eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or X * args.num_envs)
     print(f"evaluating {X} experts on {len(goal_ids)} goals x {args.eval_episodes} episodes", flush=True)
     success, dist = evaluate(eval_args, eval_env, runner.train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
                              share=True, distances=True, experts=owner, progress=args.progress)
