@@ -1325,6 +1325,39 @@ def expert_report(data: dataset.Dataset, goals: GoalSelection, update: int, env_
             "test": eval_report(data, goals.test, success[n:], dist[n:]) if len(goals.test) else None}
 
 
+def initial_expert(args: Args, trainer: Trainer, digest: str) -> Callable[[TrainState], TrainState]:
+    """--init-from: the other expert's parameters and normalisers (from its newest checkpoint, else its compact
+    record), checked against this run's network before anything compiles; returns what puts them into a fresh
+    train state (its optimizer, learning rate and counts kept). A stacked state (--cluster each) gets them in
+    every expert: the paper's MoEF, cluster experts fine-tuned from one expert trained on all the goals."""
+    path = pathlib.Path(args.init_from)
+    ckpt_dir = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    found = latest_checkpoint(ckpt_dir)
+    if found is not None:
+        check_compatible(found[1], ckpt_dir, trainer, args)
+    elif not (path / RECORD_FILE).exists():
+        raise UsageError(f"--init-from {args.init_from}: no checkpoint or {RECORD_FILE} there; give an expert's "
+                         "run directory")
+    like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
+    if found is None:
+        record = read_record(path / RECORD_FILE)
+        check_compatible(record[1], path / RECORD_FILE, trainer, args)
+        other, _ = load_record(path / RECORD_FILE, like, digest, record)
+        where = f"{path / RECORD_FILE} (update {record[1]['update']})"
+    else:
+        other = restore_checkpoint(ckpt_dir, found[0], like)
+        where = f"{ckpt_dir} (update {found[0]})"
+
+    def put(train: TrainState) -> TrainState:
+        stacked = train.lr.ndim > 0  # (X,) learning rates: one per stacked expert
+        def like_train(o, t):  # the fresh state's shape (X copies when stacked), dtype and sharding
+            return jax.device_put(jnp.broadcast_to(jnp.asarray(o, t.dtype), t.shape), t.sharding)
+        print(f"fine-tuning from {where}" + (f", every one of the {train.lr.shape[0]} experts" if stacked else ""))
+        return train.replace(**{k: jax.tree.map(like_train, getattr(other, k), getattr(train, k))
+                                for k in ("params", "obs_norm", "value_norm")})
+    return put
+
+
 # ----------------------------------------------------------------------------------------------------------
 # EVERY CLUSTER'S EXPERT IN ONE PROGRAM (--cluster each)
 
@@ -1343,9 +1376,9 @@ def stacked_experts(args: Args, data: dataset.Dataset, data_name: str) -> list[S
     labels = read_clusters(data)
     if labels is None:
         raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first")
-    if args.goals or args.objects or args.init_from:
-        raise UsageError("--cluster each trains every cluster's expert on all its goals: leave out --goals, "
-                         "--objects and --init-from")
+    if args.goals or args.objects:
+        raise UsageError("--cluster each trains every cluster's expert on all its goals: leave out --goals and "
+                         "--objects")
     if args.stack_seeds < 1:
         raise UsageError(f"--stack-seeds {args.stack_seeds}: pass 1 or more")
     which = args.cluster[len("each"):]
@@ -1421,6 +1454,7 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
         raise UsageError(f"the experts of one --cluster each run train in lockstep, but {at}; continue them one "
                          "by one (--cluster ID) to the same update, or delete the odd ones")
     update, env_steps = starts[0][1], starts[0][2]
+    finetune = initial_expert(args, trainer, digest) if args.init_from and update == 0 else None
 
     for e in experts:
         write_config(e.out_dir, e.args, data, digest, e.goals, trainer,
@@ -1434,6 +1468,8 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     keys = jax.vmap(jax.random.fold_in)(keys, jnp.asarray([int(e.args.cluster) for e in experts]))
     settings = env.settings
     runner = trainer.init(keys, stacked_pool(experts, tasks.num_goals), settings)
+    if finetune is not None:
+        runner = runner.replace(train=finetune(runner.train))
     if update > 0:
         states = []
         one = jax.tree.map(lambda v: v[0], runner.train)  # one expert's structure, shapes and shardings
@@ -1604,14 +1640,9 @@ def main(args: Args) -> dict | None:
         check_checkpoint_run(resume[1], ckpt_dir, args)
     elif record is not None:
         check_same_run(out_dir / "config.json", args)
-    elif args.init_from:
-        path = pathlib.Path(args.init_from)
-        path = path / "checkpoints" if (path / "checkpoints").is_dir() else path
-        finetune = latest_checkpoint(path)
-        if finetune is None:
-            raise UsageError(f"--init-from {args.init_from}: no checkpoint there; give an expert's run directory")
-        check_compatible(finetune[1], path, trainer, args)
     digest = dataset.content_digest(data)
+    if resume is None and record is None and args.init_from:
+        finetune = initial_expert(args, trainer, digest)
 
     if logs:
         write_config(out_dir, args, data, digest, goals, trainer)
@@ -1631,10 +1662,7 @@ def main(args: Args) -> dict | None:
         update, env_steps = int(meta["update"]), int(meta["env_steps"])
         print(f"continuing from the compact record {record} (update {update}, {env_steps} env steps)")
     elif finetune is not None:  # what the other expert learnt; optimizer, learning rate and counts anew
-        other = restore_checkpoint(path, finetune[0], runner.train)
-        runner = runner.replace(train=runner.train.replace(params=other.params, obs_norm=other.obs_norm,
-                                                             value_norm=other.value_norm))
-        print(f"fine-tuning from {path} (update {finetune[0]})")
+        runner = runner.replace(train=finetune(runner.train))
     metrics_path = out_dir / "metrics.jsonl"
     if logs:
         dataset.trim_jsonl(metrics_path, "update", update)

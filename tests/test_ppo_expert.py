@@ -608,3 +608,16 @@ def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys
     # --eval-at-stop: a run stopped by --time-limit is still evaluated, at the update it reached
     stopped = PE.main(dataclasses.replace(args, out_dir=str(tmp_path / "stopped"), time_limit=1e-6, eval_at_stop=True))
     assert [r["update"] for r in stopped] == [1, 1]
+
+    # MoEF for every cluster at once: --cluster each --init-from a run that has only its compact record (a
+    # generalist brought from another machine); every expert starts from its parameters and normaliser
+    capsys.readouterr()
+    ft = tmp_path / "each-ft"
+    PE.main(dataclasses.replace(args, out_dir=str(ft), total_timesteps=32, eval_episodes=0, init_from=str(moved)))
+    assert "every one of the 2 experts" in capsys.readouterr().out
+    with np.load(moved / PE.RECORD_FILE) as source:
+        for run in ("tiny-c0-mutual-teacher-s0-ft", "tiny-c2-mutual-teacher-s0-ft"):
+            with np.load(ft / run / PE.RECORD_FILE) as tuned:
+                assert float(tuned["obs_count"]) == pytest.approx(float(source["obs_count"]) + 32)
+                # one update away from the generalist's weights, not a fresh initialisation's sqrt(2) of their norm
+                assert np.linalg.norm(tuned[name] - source[name]) < 0.5 * np.linalg.norm(source[name])
