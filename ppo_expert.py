@@ -1710,10 +1710,11 @@ def main(args: Args) -> dict | None:
     # EVALUATE on the cluster's training goals and, if any, its test goals
     if not evaluates_now(args, update, num_updates):
         return None
-    eval_env = evaluation_env(tasks, config, env)
+    eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or min(args.num_envs, E.EnvConfig.warp_envs))
+    eval_env = evaluation_env(tasks, config, env, envs=eval_args.eval_envs)  # as main_each's, for the same reason
     t0 = time.time()
     print(f"evaluating on {len(goals.train) + len(goals.test)} goals x {args.eval_episodes} episodes", flush=True)
-    success, dist = evaluate(args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
+    success, dist = evaluate(eval_args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
                              jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True,
                              progress=args.progress and logs)
     report = expert_report(data, goals, update, env_steps, args, success, dist)
