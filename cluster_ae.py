@@ -52,7 +52,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import pathlib
 import time
 from collections.abc import Callable, Sequence
@@ -491,6 +490,17 @@ def assign_clusters(x, centroids):
     return _assign(jnp.asarray(x), jnp.asarray(centroids))[0]
 
 
+def cluster_goals(key, latents: np.ndarray, train: np.ndarray, args: Args) -> tuple[KMeansResult, np.ndarray]:
+    """K-Means (--k, --restarts, --kmeans-iters) on the training goals' codes; every goal's cluster id (G,), the
+    test goals' by their nearest centroid."""
+    km = kmeans(key, jnp.asarray(latents[train]), args.k, args.restarts, args.kmeans_iters)
+    ids = np.zeros(len(latents), np.int32)
+    ids[train] = np.asarray(km.labels)
+    if np.any(~train):
+        ids[~train] = np.asarray(assign_clusters(latents[~train], km.centroids))
+    return km, ids
+
+
 # ----------------------------------------------------------------------------------------------------------
 # TRAINING
 
@@ -623,6 +633,21 @@ def plot_latents(path: pathlib.Path, latents: np.ndarray, ids: np.ndarray, train
     plt.close(fig)
 
 
+def write_reports(out_dir: pathlib.Path, data: dataset.Dataset, data_name: str, args: Args, latents: np.ndarray,
+                  ids: np.ndarray, train: np.ndarray, km: KMeansResult, summary: dict) -> None:
+    """cluster_table.md / .json, latent_pca.png and summary.json in out_dir; the table and distances printed."""
+    table_md, table_rows = cluster_table(data, ids, args.k)
+    print(table_md, end="")
+    (out_dir / "cluster_table.md").write_text(table_md)
+    dataset.write_json(out_dir / "cluster_table.json", table_rows)
+    plot_latents(out_dir / "latent_pca.png", latents, ids, train, np.asarray(km.centroids),
+                 f"cluster_ae: {args.encoder} codes of {data_name}, K = {args.k}")
+    dataset.write_json(out_dir / "summary.json", summary)
+    test_text = f"{summary['test_chamfer_m2']:.3e}" if summary["test_chamfer_m2"] is not None else "-"
+    print(f"Chamfer distance (m^2): train {summary['train_chamfer_m2']:.3e}, test {test_text}; "
+          f"wrote {out_dir / 'latent_pca.png'} and {out_dir / 'cluster_table.md'}")
+
+
 # ----------------------------------------------------------------------------------------------------------
 # MAIN
 
@@ -641,20 +666,74 @@ def _existing_source(root: pathlib.Path) -> str | None:
         return None
 
 
-def main(args: Args) -> dict:
-    """Trains (or resumes) the autoencoder, clusters the goals, writes clusters.npz and the reports; returns
-    the summary (also summary.json)."""
+def check_args(args: Args) -> None:
+    """The flags main refuses before anything loads."""
+    common.check_numbers(args, counts=("k", "restarts", "kmeans_iters", "latent_dim", "epochs", "batch_size",
+                                       "checkpoint_every", "max_to_keep"), positive=("learning_rate",))
+
+
+def restore(mgr: ocp.CheckpointManager, state: TrainState, meta: dict, where: pathlib.Path,
+            data_root: pathlib.Path) -> TrainState:
+    """The newest checkpoint's train state, refused in one sentence when it was trained on other goals (a rebuilt
+    data set) or with another --encoder / --latent-dim; `state` itself when there is none."""
+    latest = mgr.latest_step()
+    if latest is None:
+        return state
+    saved = dict(mgr.restore(latest, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
+    if saved.get("data_sha256") != meta["data_sha256"]:
+        raise UsageError(f"{where} holds an autoencoder trained on other goals or objects than those of {data_root} "
+                         f"(the data set was rebuilt); remove {where.parent} or pass another --out-dir")
+    if {k: saved.get(k) for k in meta} != meta:
+        raise UsageError(f"{where} holds an autoencoder with {saved}, this run asks for {meta}; pass the same "
+                         "--encoder and --latent-dim or another --out-dir")
+    target = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=a.sharding), state)
+    state = mgr.restore(latest, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))).state
+    print(f"resuming from epoch {int(state.epoch)} ({where})")
+    return state
+
+
+def train_epochs(args: Args, trainer: Trainer, state: TrainState, x_train: Clouds, to_m2: float,
+                 test_m2: Callable, key: jax.Array, mgr: ocp.CheckpointManager, meta: dict,
+                 out_dir: pathlib.Path) -> TrainState:
+    """The epochs from state.epoch to --epochs: one jitted call each, then the test goals' Chamfer distance
+    (test_m2(params), m^2), a line of metrics.jsonl and TensorBoard, and every --checkpoint-every epochs (and
+    after the last) a checkpoint. to_m2: normalised squared units -> m^2."""
     from tensorboardX import SummaryWriter  # noqa: PLC0415 (heavy imports only for the CLI)
     from tqdm import tqdm  # noqa: PLC0415
 
+    start = int(state.epoch)
+    metrics_path = out_dir / "metrics.jsonl"
+    dataset.trim_jsonl(metrics_path, "epoch", start)
+    if start >= args.epochs:
+        return state
+    writer = SummaryWriter(str(out_dir))
+    bar = tqdm(total=args.epochs, initial=start, unit="epoch", dynamic_ncols=True, disable=not args.progress)
+    for epoch in range(start, args.epochs):
+        t0 = time.time()
+        state, metrics = trainer.train_epoch(state, x_train, jax.random.fold_in(key, epoch))
+        row = {"epoch": epoch + 1, "loss": float(metrics.loss), "train_chamfer": float(metrics.loss) * to_m2,
+               "test_chamfer": test_m2(state.params), "seconds": time.time() - t0}
+        with open(metrics_path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+        for name in ("loss", "train_chamfer", "test_chamfer"):
+            if row[name] is not None:
+                writer.add_scalar(name, row[name], epoch + 1)
+        bar.update(1)
+        bar.set_postfix(train=f"{row['train_chamfer']:.2e}",
+                        test=f"{row['test_chamfer']:.2e}" if row["test_chamfer"] is not None else "-")
+        if (epoch + 1) % args.checkpoint_every == 0 or epoch + 1 == args.epochs:
+            mgr.save(epoch + 1, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                                        meta=ocp.args.JsonSave(meta)))
+    bar.close()
+    writer.close()
+    return state
+
+
+def main(args: Args) -> dict:
+    """Trains (or resumes) the autoencoder, clusters the goals, writes clusters.npz and the reports; returns
+    the summary (also summary.json)."""
     # DATA: clouds, split, checks before any training
-    if args.k < 1:
-        raise UsageError(f"--k {args.k}: need at least one cluster")
-    for name in ("restarts", "kmeans_iters", "latent_dim", "epochs", "batch_size", "checkpoint_every", "max_to_keep"):
-        if getattr(args, name) < 1:
-            raise UsageError(f"--{name.replace('_', '-')} {getattr(args, name)}: pass at least 1")
-    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
-        raise UsageError(f"--learning-rate {args.learning_rate}: pass a finite number above 0")
+    check_args(args)
     data, data_name = load_data(args.data)
     clouds = goal_point_clouds(data)  # (G, 1024, 3) palm frame (m)
     train = data.goal_split() == "train"
@@ -672,98 +751,44 @@ def main(args: Args) -> dict:
     print(f"autoencoder ({args.encoder}, {args.latent_dim}-D) on {num_train} training goals, "
           f"{data.num_goals - num_train} test goals of {data.root}; writing {out_dir}")
 
-    # RESUME OR START
+    # RESUME OR START, THEN TRAIN
     trainer = make_train(args, clouds.shape[1])
     t0 = time.time()
     prepared = trainer.prepare(jnp.asarray(normalize(clouds, norm)))  # sampling and grouping, once
     x_train, x_test = (jax.tree.map(lambda a, m=mask: a[np.flatnonzero(m)], prepared) for mask in (train, ~train))
     print(f"sampled and grouped the clouds in {time.time() - t0:.0f} s")
-    key = jax.random.PRNGKey(args.seed)
-    k_init, k_train, k_kmeans = jax.random.split(key, 3)
-    del key
-    state = trainer.init(k_init)
+    k_init, k_train, k_kmeans = jax.random.split(jax.random.PRNGKey(args.seed), 3)
     # the goals, object points and split the autoencoder is trained on: a rebuilt data set must not resume an old run
     fingerprint = dataset.files_digest(data.root / name for name in ("goals.npz", "objects.npz", "objects.json"))
     meta = {"encoder": args.encoder, "latent_dim": args.latent_dim, "num_points": int(clouds.shape[1]),
             "data_sha256": fingerprint}
-    mgr = ocp.CheckpointManager((out_dir / "checkpoints").resolve(),
-                                options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep, create=True))
-    latest = mgr.latest_step()
-    if latest is not None:
-        saved = dict(mgr.restore(latest, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
-        if saved.get("data_sha256") != fingerprint:
-            raise UsageError(f"{out_dir / 'checkpoints'} holds an autoencoder trained on other goals or objects "
-                             f"than those of {data.root} (the data set was rebuilt); remove {out_dir} or pass "
-                             "another --out-dir")
-        if {k: saved.get(k) for k in meta} != meta:
-            raise UsageError(f"{out_dir / 'checkpoints'} holds an autoencoder with {saved}, this run asks for {meta}; "
-                             "pass the same --encoder and --latent-dim or another --out-dir")
-        target = jax.tree.map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=a.sharding), state)
-        state = mgr.restore(latest, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))).state
-        print(f"resuming from epoch {int(state.epoch)} ({out_dir / 'checkpoints'})")
-    start = int(state.epoch)
-    metrics_path = out_dir / "metrics.jsonl"
-    dataset.trim_jsonl(metrics_path, "epoch", start)
+
     to_m2 = norm.scale**2  # Chamfer distances are squared lengths: normalised units -> m^2
 
     def chamfer_m2(params, clouds: Clouds) -> float | None:
         return float(jnp.mean(trainer.evaluate(params, clouds))) * to_m2 if len(clouds.points) else None
-
-    # TRAIN: one jitted call per epoch, then evaluation, logs and (every few epochs) a checkpoint
-    if start < args.epochs:
-        writer = SummaryWriter(str(out_dir))
-        bar = tqdm(total=args.epochs, initial=start, unit="epoch", dynamic_ncols=True, disable=not args.progress)
-        for epoch in range(start, args.epochs):
-            t0 = time.time()
-            state, metrics = trainer.train_epoch(state, x_train, jax.random.fold_in(k_train, epoch))
-            row = {"epoch": epoch + 1, "loss": float(metrics.loss), "train_chamfer": float(metrics.loss) * to_m2,
-                   "test_chamfer": chamfer_m2(state.params, x_test), "seconds": time.time() - t0}
-            with open(metrics_path, "a") as f:
-                f.write(json.dumps(row) + "\n")
-            for name in ("loss", "train_chamfer", "test_chamfer"):
-                if row[name] is not None:
-                    writer.add_scalar(name, row[name], epoch + 1)
-            bar.update(1)
-            bar.set_postfix(train=f"{row['train_chamfer']:.2e}",
-                            test=f"{row['test_chamfer']:.2e}" if row["test_chamfer"] is not None else "-")
-            if (epoch + 1) % args.checkpoint_every == 0 or epoch + 1 == args.epochs:
-                mgr.save(epoch + 1, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
-                                                            meta=ocp.args.JsonSave(meta)))
-        bar.close()
-        writer.close()
-    mgr.wait_until_finished()
-    mgr.close()
+    with ocp.CheckpointManager((out_dir / "checkpoints").resolve(), options=ocp.CheckpointManagerOptions(
+            max_to_keep=args.max_to_keep, create=True)) as mgr:
+        state = restore(mgr, trainer.init(k_init), meta, out_dir / "checkpoints", data.root)
+        state = train_epochs(args, trainer, state, x_train, to_m2, lambda params: chamfer_m2(params, x_test),
+                             k_train, mgr, meta, out_dir)
+        mgr.wait_until_finished()
 
     # CLUSTER: K-Means on the training goals' codes, test goals to the nearest centroid
     latents = np.asarray(trainer.encode(state.params, prepared))  # (G, D)
     if not np.all(np.isfinite(latents)):  # a diverged autoencoder: the data set's clusters are left as they are
         raise UsageError(f"the autoencoder's codes are non-finite after {args.epochs} epochs (it diverged); "
                          f"{data.root / 'clusters.npz'} is left as it was: lower --learning-rate")
-    km = kmeans(k_kmeans, jnp.asarray(latents[train]), args.k, args.restarts, args.kmeans_iters)
-    ids = np.zeros(data.num_goals, np.int32)
-    ids[train] = np.asarray(km.labels)
-    if np.any(~train):
-        ids[~train] = np.asarray(assign_clusters(latents[~train], km.centroids))
+    km, ids = cluster_goals(k_kmeans, latents, train, args)
     if _existing_source(data.root) == "authors":
         print(f"replacing the authors' clusters in {data.root / 'clusters.npz'} with cluster_ae's")
     path = dataset.save_clusters(data.root, ids, "cluster_ae", centroids=np.asarray(km.centroids, np.float32),
                                  k=np.int32(args.k))
     print(f"wrote {args.k} clusters of {data.num_goals} goals to {path}")
-
-    # REPORT: table, picture, summary
-    table_md, table_rows = cluster_table(data, ids, args.k)
-    print(table_md, end="")
-    (out_dir / "cluster_table.md").write_text(table_md)
-    dataset.write_json(out_dir / "cluster_table.json", table_rows)
-    plot_latents(out_dir / "latent_pca.png", latents, ids, train, np.asarray(km.centroids),
-                 f"cluster_ae: {args.encoder} codes of {data_name}, K = {args.k}")
     summary = {"epochs": int(state.epoch), "train_chamfer_m2": chamfer_m2(state.params, x_train),
                "test_chamfer_m2": chamfer_m2(state.params, x_test), "kmeans_inertia": float(km.inertia),
                "cluster_sizes": np.bincount(ids, minlength=args.k).tolist(), "clusters_path": str(path)}
-    dataset.write_json(out_dir / "summary.json", summary)
-    test_text = f"{summary['test_chamfer_m2']:.3e}" if summary["test_chamfer_m2"] is not None else "-"
-    print(f"Chamfer distance (m^2): train {summary['train_chamfer_m2']:.3e}, test {test_text}; "
-          f"wrote {out_dir / 'latent_pca.png'} and {out_dir / 'cluster_table.md'}")
+    write_reports(out_dir, data, data_name, args, latents, ids, train, km, summary)
     return summary
 
 
