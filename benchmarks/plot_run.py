@@ -2,7 +2,7 @@
 overlaid (each labelled by its run directory), with the success thresholds (env.EnvConfig) drawn on the distance
 panels.
 
-    python benchmarks/plot_run.py results/ppo_single_goal/metrics.jsonl.gz --out results/ppo_single_goal/curves.png
+    python benchmarks/plot_run.py results/ppo_gpu_obj95/metrics.jsonl.gz --out obj95_curves.png
     python benchmarks/plot_run.py runs/mutual-s0/metrics.jsonl runs/sum-s0/metrics.jsonl --out mutual_vs_sum.png
 
 A gzipped metrics.jsonl.gz (as some runs under results/ are kept) is read the same way.
