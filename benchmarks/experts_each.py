@@ -3,7 +3,7 @@
 env steps (from metrics.jsonl, goal-weighted over the experts), and `results/experts_default.json`.
 
     python benchmarks/experts_each.py runs/each_rest runs/each_paper --label "start curriculum" "paper's resets" \
-        --png results/experts_each.png --json results/experts_default.json --device "NVIDIA H100 80GB HBM3" \
+        --png results/experts_each_default/curves.png --json results/experts_default.json --device "NVIDIA H100 80GB HBM3" \
         --command "python ppo_expert.py --cluster each ..."
 
 Each argument is a --cluster each output directory (its --out-dir: one run directory per expert). The JSON is
