@@ -10,6 +10,8 @@ et al. (the paper, Sec. IV-C): their lowdim transformer's defaults, each Args fi
     python diffusion_student.py --demos 20 --obs-noise-pos-cm 2 --obs-noise-rot-deg 2 --success-scale 2 \\
         --eval-file eval_noise2_x2.json                    # Table V: reruns only the evaluation of a trained student
     python diffusion_student.py --demos 20 --sampler ddim --inference-steps 10   # DDIM, 10 steps
+    python diffusion_student.py --distill-from runs/students/default-moe-d20-pose-s0 --sample-steps 1
+                                                           # ours: that student's DDIM-10 distilled into one step
 
 Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26), P points, K diffusion steps (100). The action executed now is index T_o - 1
@@ -21,6 +23,17 @@ timestep token + T_o observation tokens, the conditions passed through an MLP me
 n_cond_layers = 0); the DDPM / DDIM scheduler as pure functions over precomputed arrays (diffusers' formulas:
 squaredcos_cap_v2 betas, epsilon prediction, clipped x_0); sampling as one lax.scan; the min-max normaliser;
 AdamW with a cosine schedule and warm-up; Chi's EMA of the weights, which is what is evaluated.
+
+Distillation (ours, --distill-from; off: the paper samples with DDPM-100): a trained student's deterministic DDIM-N
+map from noise to action sequences (--teacher-steps; Chi et al.'s fast 10) distilled into k = --sample-steps calls
+of the same NoisePredictor, as Luhman & Luhman (2021) distil DDIM into one step; for k > 1 each step is fitted to
+land on the teacher's trajectory N / k of its steps later (Salimans & Ho's 2022 x_0 target). Why: the map is
+deterministic, so its regression has one target per (noise, observations) and keeps every mode (each noise goes to
+one; regressing actions on observations averages them); one stage, where progressive distillation needs log2 N,
+and no target network or step schedule, as consistency distillation needs; at T_p x D_a = 4 x 26 the N teacher
+calls per batch are cheap, so targets are made in the jitted step from fresh noise on the teacher's own windows.
+The student starts from the teacher's EMA weights (--n-layer at most its layers) and predicts x_0, not the noise,
+which Salimans & Ho find unstable at the first step's low signal-to-noise ratio.
 
 Output, in --out-dir (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}):
 
@@ -138,6 +151,18 @@ class Args:
     sampled (paper: 1; Chi et al.: 8 of T_p = 16); at most T_p - T_o + 1. An evaluation option: the training
     windows are the same for every T_a (Chi et al. also pad them after by T_a - 1; we do not)."""
 
+    # DISTILLATION (ours, off by default)
+    distill_from: str | None = None
+    """Ours: a trained student's run directory; this run distils its deterministic DDIM sampler (--teacher-steps)
+    into --sample-steps steps, on the demonstrations it trained on and with its data, observation and model flags
+    (not --n-layer, at most its), and is evaluated with the distilled sampler. Default: a DDPM student."""
+    teacher_steps: int = 10
+    """With --distill-from: DDIM steps of the teacher's noise -> actions map to distil (Chi et al.'s fast setting:
+    10 of the 100 training steps)."""
+    sample_steps: int = 1
+    """With --distill-from: denoising steps (network calls per action) of the distilled sampler, a divisor of
+    --teacher-steps."""
+
     # OPTIMISATION (Chi et al.'s lowdim transformer workspace)
     batch_size: int = 256
     """Windows per gradient step (Chi: 256)."""
@@ -160,7 +185,8 @@ class Args:
     seed: int = 0
     """Seed of parameters, batches, noise and evaluation."""
     out_dir: str | None = None
-    """Output directory (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}); rerunning resumes it."""
+    """Output directory (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}; distilled, beside the
+    teacher: {teacher}-distill{sample steps}-L{layers}-s{seed}); rerunning resumes it."""
     steps_per_call: int = 100
     """Training steps per jitted call (one lax.scan, batches drawn on the device); logs between calls."""
     checkpoint_every: int = 5000
@@ -376,7 +402,8 @@ class TrainData(NamedTuple):
 
 
 class Trainer(NamedTuple):
-    """What make_train returns."""
+    """What make_train returns. With --distill-from, update and the chunks take the teacher's EMA parameters as
+    their last argument (the targets' source; None otherwise)."""
 
     init: Callable[[jax.Array, Norms], TrainState]
     update: Callable[[TrainState, Batch], tuple[TrainState, dict]]  # one gradient step; jitted
@@ -446,6 +473,21 @@ def ddim_step(sched: Schedule, eps, x_t, t, prev_t, noise, eta: float = 0.0, cli
     return _bcast(jnp.sqrt(a_prev), x_t) * x0 + direction + _bcast(sigma, x_t) * noise
 
 
+def eps_from_x0(sched: Schedule, x0, x_t, t):
+    """The noise that separates x_t from x_0: the inverse of predict_x0 (a distilled network predicts x_0)."""
+    a = _bcast(sched.alphas_cumprod[t], x_t)
+    return (x_t - jnp.sqrt(a) * x0) / jnp.sqrt(1.0 - a)
+
+
+def ddim_x0_target(sched: Schedule, x_t, x_prev, t, prev_t):
+    """The x_0 whose deterministic DDIM step from x_t at t lands on x_prev at prev_t (Salimans & Ho 2022, Alg. 2:
+    (x_prev - r x_t) / (sqrt(a_prev) - r sqrt(a_t)), r = sqrt(1 - a_prev) / sqrt(1 - a_t)); x_prev after the last
+    step (prev_t = -1). t, prev_t: scalars or (k,) against (k, ...) samples."""
+    a_t, a_prev = sched.alphas_cumprod[t], _alpha_prev(sched, prev_t)
+    r = jnp.sqrt(1.0 - a_prev) / jnp.sqrt(1.0 - a_t)
+    return (x_prev - _bcast(r, x_t) * x_t) / _bcast(jnp.sqrt(a_prev) - r * jnp.sqrt(a_t), x_t)
+
+
 def inference_timesteps(num_train: int, num_inference: int) -> tuple[np.ndarray, np.ndarray]:
     """diffusers' "leading" spacing: t = (n - 1, ..., 0) * (K // n), and each step's previous t (-1 at the end)."""
     if not 1 <= num_inference <= num_train:
@@ -455,14 +497,28 @@ def inference_timesteps(num_train: int, num_inference: int) -> tuple[np.ndarray,
     return t, (t - ratio).astype(np.int32)
 
 
+def distilled_timesteps(num_train: int, teacher_steps: int, sample_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The distilled sampler's (t, prev_t): every (N / k)-th of the teacher's N DDIM timesteps, where the teacher's
+    trajectory is matched (N = 10 of K = 100: (90,), (-1,) for one step, (90, 40), (40, -1) for two)."""
+    if not 1 <= teacher_steps <= num_train or teacher_steps % sample_steps:
+        raise UsageError(f"--sample-steps {sample_steps} of --teacher-steps {teacher_steps}: each distilled step "
+                         f"replaces a whole number of the teacher's; choose teacher steps 1 to {num_train} and "
+                         "sample steps that divide them")
+    t = np.r_[inference_timesteps(num_train, teacher_steps)[0], -1].astype(np.int32)
+    idx = np.arange(0, teacher_steps + 1, teacher_steps // sample_steps)
+    return t[idx[:-1]], t[idx[1:]]
+
+
 def sample(sched: Schedule, eps_fn: Callable, x_T, key, num_inference: int, method: str = "ddpm",
-           clip: bool = True, eta: float = 0.0):
+           clip: bool = True, eta: float = 0.0, timesteps: tuple | None = None, path: bool = False):
     """Reverse diffusion from x_T ~ N(0, I) to x_0, one lax.scan over the inference timesteps.
 
     Args:
       eps_fn: (x_t, t) -> predicted noise, t a scalar int.
+      timesteps: (t, prev_t) to run instead of num_inference evenly spaced steps (the distilled sampler's).
+      path: also return x after every step, (n, *x_T.shape), the last being x_0 (distillation's targets).
     """
-    ts, prevs = inference_timesteps(sched.betas.shape[0], num_inference)
+    ts, prevs = inference_timesteps(sched.betas.shape[0], num_inference) if timesteps is None else timesteps
 
     def denoise(x, step):
         t, prev_t, k = step
@@ -474,10 +530,10 @@ def sample(sched: Schedule, eps_fn: Callable, x_T, key, num_inference: int, meth
             x = ddpm_step(sched, eps, x, t, prev_t, z, clip)
         else:
             x = ddim_step(sched, eps, x, t, prev_t, z, eta, clip)
-        return x, None
+        return x, x if path else None
 
-    x0, _ = jax.lax.scan(denoise, x_T, (jnp.asarray(ts), jnp.asarray(prevs), jax.random.split(key, len(ts))))
-    return x0
+    x0, xs = jax.lax.scan(denoise, x_T, (jnp.asarray(ts), jnp.asarray(prevs), jax.random.split(key, len(ts))))
+    return (x0, xs) if path else x0
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -583,6 +639,8 @@ def make_sampler(args: Args, action_dim: int) -> Callable:
     model, sched = make_model(args, action_dim), make_schedule(args.num_train_timesteps)
     steps = args.inference_steps or args.num_train_timesteps
     inference_timesteps(args.num_train_timesteps, steps)  # checks the flag
+    distilled = distilled_timesteps(args.num_train_timesteps, args.teacher_steps, args.sample_steps) \
+        if args.distill_from else None  # ours: DDIM over these steps, the network predicting x_0
 
     def sample_actions(params, norm: Norms, obs_history: dict, key):
         cond = normalize_obs(args, norm.obs, obs_history["obs"])
@@ -591,10 +649,11 @@ def make_sampler(args: Args, action_dim: int) -> Callable:
         k_init, k_steps = jax.random.split(key)
 
         def eps_fn(x, t):
-            return model.apply(params, x, jnp.full((B,), t), cond, points, deterministic=True)
+            out = model.apply(params, x, jnp.full((B,), t), cond, points, deterministic=True)
+            return out if distilled is None else eps_from_x0(sched, out, x, t)
 
         x0 = sample(sched, eps_fn, jax.random.normal(k_init, (B, args.horizon, action_dim)), k_steps, steps,
-                    args.sampler, args.clip_sample)
+                    args.sampler if distilled is None else "ddim", args.clip_sample, timesteps=distilled)
         return unnormalize(norm.action, x0)
 
     return sample_actions
@@ -702,9 +761,34 @@ def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -
         pred = model.apply(params, noisy, t, batch.obs, batch.points, deterministic=False, rngs={"dropout": k_drop})
         return jnp.mean((pred - noise) ** 2)
 
-    def update(state: TrainState, batch: Batch) -> tuple[TrainState, dict]:
+    def distill_loss(params, batch: Batch, key, teacher: dict):
+        """Ours (--distill-from): the student's x_0 at every (N / k)-th point of the teacher's DDIM-N trajectory
+        from fresh noise, against the x_0 that lands its DDIM step on the teacher's next point (its sample last)."""
+        k_noise, k_path, k_drop = jax.random.split(key, 3)
+        B, k, stride = batch.action.shape[0], args.sample_steps, args.teacher_steps // args.sample_steps
+        layers = sum(name.startswith("DecoderLayer_") for name in teacher["params"])
+        teacher_model = make_model(dataclasses.replace(args, n_layer=layers), action_dim)
+        # 1. the teacher's trajectory from x_T: (N + 1, B, T_p, D_a), x_T first, its sample last
+        x_T = jax.random.normal(k_noise, batch.action.shape)
+        eps_fn = lambda x, t: teacher_model.apply(teacher, x, jnp.full((B,), t), batch.obs, batch.points)  # noqa
+        _, xs = sample(sched, eps_fn, x_T, k_path, args.teacher_steps, "ddim", args.clip_sample, path=True)
+        path = jax.lax.stop_gradient(jnp.concatenate([x_T[None], xs]))
+        # 2. the student's k steps start on it, each target lands on the point N / k teacher steps later
+        t, prev_t = distilled_timesteps(K, args.teacher_steps, k)
+        x_t = path[:-1:stride]  # (k, B, T_p, D_a)
+        target = ddim_x0_target(sched, x_t, path[stride::stride], t, prev_t)
+        # 3. the student's x_0 for all k steps as one batch, unclipped (the sampler clips; the loss needs gradients)
+        tile = lambda y: None if y is None else jnp.tile(y, (k,) + (1,) * (y.ndim - 1))  # noqa: E731
+        pred = model.apply(params, x_t.reshape(k * B, *x_t.shape[2:]), jnp.repeat(t, B), tile(batch.obs),
+                           tile(batch.points), deterministic=False, rngs={"dropout": k_drop})
+        return jnp.mean((pred - target.reshape(pred.shape)) ** 2)
+
+    def update(state: TrainState, batch: Batch, teacher: dict | None = None) -> tuple[TrainState, dict]:
         key, k_loss = jax.random.split(state.key)
-        loss, grads = jax.value_and_grad(loss_fn)(state.params, batch, k_loss)
+        if args.distill_from:
+            loss, grads = jax.value_and_grad(distill_loss)(state.params, batch, k_loss, teacher)
+        else:
+            loss, grads = jax.value_and_grad(loss_fn)(state.params, batch, k_loss)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         # EMA of the weights after the step (Chi: ema = decay ema + (1 - decay) params)
@@ -713,17 +797,31 @@ def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -
         metrics = {"loss": loss, "lr": schedule(state.step), "ema_decay": decay}
         return state.replace(params=params, ema_params=ema, opt_state=opt_state, step=state.step + 1, key=key), metrics
 
-    def chunk(state: TrainState, data: TrainData):
+    def chunk(state: TrainState, data: TrainData, teacher: dict | None = None):
         def body(state, _):
             key, k_batch = jax.random.split(state.key)
             idx = jax.random.randint(k_batch, (args.batch_size,), 0, data.win_obs.shape[0])
-            return update(state.replace(key=key), draw(data, idx))
+            return update(state.replace(key=key), draw(data, idx), teacher)
 
         return jax.lax.scan(body, state, None, length=args.steps_per_call)
 
+    def chunk_batches(state: TrainState, batches: Batch, teacher: dict | None = None):
+        return jax.lax.scan(lambda s, b: update(s, b, teacher), state, batches)
+
     return Trainer(init=init, update=jax.jit(update), chunk=jax.jit(chunk, donate_argnums=0),
-                   chunk_batches=jax.jit(lambda s, b: jax.lax.scan(update, s, b), donate_argnums=0),
-                   model=model, schedule=sched)
+                   chunk_batches=jax.jit(chunk_batches, donate_argnums=0), model=model, schedule=sched)
+
+
+def init_from_teacher(params: dict, teacher: dict) -> dict:
+    """A distilled student's first parameters (ours): its teacher's, with n_layer of the teacher's decoder layers
+    evenly spaced from its first to its last (DistilBERT's layer-dropping initialisation)."""
+    def layers(p):  # the decoder layers' names, in order
+        return sorted((k for k in p["params"] if k.startswith("DecoderLayer_")), key=lambda k: int(k.split("_")[1]))
+
+    mine, theirs = layers(params), layers(teacher)
+    keep = np.linspace(0, len(theirs) - 1, len(mine)).round().astype(int)
+    picked = {**teacher["params"], **{m: teacher["params"][theirs[i]] for m, i in zip(mine, keep, strict=True)}}
+    return {"params": jax.tree.map(jnp.copy, {k: picked[k] for k in params["params"]})}
 
 
 def demo_arrays(demos: D.Demos, geometry: str, vector: str = "student") -> tuple[dict, np.ndarray, np.ndarray,
@@ -779,9 +877,10 @@ def pad_after(args) -> int:
     return ACTION_STEPS - 1 if args.pad else 0
 
 
-def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
+def fit(args: Args, demos: D.Demos, out_dir, teacher: Student | None = None) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state.
-    Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
+    Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir. With --distill-from, `teacher` is the
+    student it distils (load_teacher): its normaliser is kept and its weights start this one (init_from_teacher)."""
     out_dir = pathlib.Path(out_dir)
     feats, actions, start, length = demo_arrays(demos, args.geometry, args.vector)
     win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
@@ -795,17 +894,23 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     num_points = feats["points"].shape[-2] if "points" in feats else 0
     trainer = make_train(args, obs_dim, action_dim, num_points)
 
-    # NORMALISER fitted on the demos (a resumed run restores its own)
-    norm = Norms(obs=fit_normalizer(feats["obs"]), action=fit_normalizer(actions),
-                 points=fit_normalizer(feats["points"].reshape(-1, 3)) if num_points else identity_normalizer(3))
+    # NORMALISER fitted on the demos, or a copy of the teacher's (a chunk donates the state; a resumed run restores)
+    norm = jax.tree.map(jnp.copy, teacher.norm) if teacher is not None else Norms(
+        obs=fit_normalizer(feats["obs"]), action=fit_normalizer(actions),
+        points=fit_normalizer(feats["points"].reshape(-1, 3)) if num_points else identity_normalizer(3))
     ckpt_dir = out_dir / "checkpoints"
     check = {"demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
              "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
              **({"vector": args.vector} if args.vector != "student" else {}),
              **{k: getattr(args, k) for k in ("obs_steps", "horizon", "n_layer", "n_head", "n_emb",
                                               "num_train_timesteps", "point_features", "pad")},
+             "distill_from": args.distill_from and str(pathlib.Path(args.distill_from).resolve()),
+             **({k: getattr(args, k) for k in ("teacher_steps", "sample_steps")} if args.distill_from else {}),
              **schedule_check(args)}
     state = trainer.init(jax.random.PRNGKey(args.seed), norm)
+    if teacher is not None:
+        params = init_from_teacher(state.params, teacher.params)
+        state = state.replace(params=params, ema_params=jax.tree.map(jnp.copy, params))
     resume = common.latest_checkpoint(ckpt_dir)
     if resume is not None:
         check_resumable(ckpt_dir, resume[1], check)
@@ -826,6 +931,7 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     nbytes = sum(x.nbytes for x in jax.tree.leaves(normed))
     on_device = nbytes <= args.device_data_gb * 2**30
     data = jax.device_put(normed) if on_device else normed
+    teacher_params = None if teacher is None else teacher.params
     rng = np.random.default_rng(args.seed + step)
 
     # TRAIN: chunks of --steps-per-call steps; logs and checkpoints between them
@@ -833,7 +939,9 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
     mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
     if num_chunks > 0:
         print(f"training on {demos.num_trajectories} demonstrations, {len(actions)} steps, {num_windows} windows "
-              f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}")
+              f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}"
+              + (f"; distilling {args.distill_from}'s DDIM-{args.teacher_steps} into {args.sample_steps} step(s)"
+                 if teacher is not None else ""))
         writer = SummaryWriter(str(out_dir))
         if args.progress:
             print("training (the first chunk of steps compiles first)", flush=True)
@@ -842,10 +950,10 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
         for _ in range(num_chunks):
             t0 = time.time()
             if on_device:
-                state, metrics = trainer.chunk(state, data)
+                state, metrics = trainer.chunk(state, data, teacher_params)
             else:
                 batch = draw(normed, rng.integers(0, num_windows, (args.steps_per_call, args.batch_size)))
-                state, metrics = trainer.chunk_batches(state, jax.device_put(batch))
+                state, metrics = trainer.chunk_batches(state, jax.device_put(batch), teacher_params)
             metrics = jax.device_get(metrics)
             previous, step = step, int(state.step)
             row = {"step": step, "loss": float(np.mean(metrics["loss"])), "lr": float(metrics["lr"][-1]),
@@ -1015,6 +1123,9 @@ def eval_nominal_prob(args, demos_meta: dict) -> float:
 
 
 def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
+    if args.distill_from:  # beside its teacher
+        teacher = pathlib.Path(args.distill_from)
+        return teacher.parent / f"{teacher.name}-distill{args.sample_steps}-L{args.n_layer}-s{args.seed}"
     vector = "" if args.vector == "student" else f"-{args.vector}"
     return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}{vector}-s{args.seed}"
 
@@ -1041,13 +1152,45 @@ def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Pat
     return demos_dir, demo_set
 
 
+# what a distilled student takes from its teacher (distill_args): the data, windows, observations and network
+TEACHER_FIELDS = ("data", "experts", "demos_dir", "demos", "geometry", "vector", "pad", "pad_end", "obs_steps",
+                  "horizon", "n_head", "n_emb", "p_drop_emb", "causal_attn", "point_features", "num_train_timesteps",
+                  "clip_sample")
+
+
+def load_teacher(args: Args) -> Student:
+    """--distill-from: the trained student to distil (its args naming the demonstrations it trained on), refused in
+    one sentence when the directory holds none, holds a distilled one, or has fewer layers than --n-layer."""
+    run = pathlib.Path(args.distill_from)
+    config = json.loads((run / "config.json").read_text()) if (run / "config.json").is_file() else {}
+    if "num_train_timesteps" not in config.get("args", {}) or common.latest_checkpoint(run / "checkpoints") is None:
+        raise UsageError(f"--distill-from {run} is not a trained diffusion student (a diffusion_student.py run "
+                         "directory with config.json and checkpoints/); pass one")
+    if config["args"].get("distill_from"):
+        raise UsageError(f"--distill-from {run} is itself distilled (from {config['args']['distill_from']}); "
+                         "distil from that student instead")
+    teacher = load_student(run)
+    if args.n_layer > teacher.args.n_layer:
+        raise UsageError(f"--n-layer {args.n_layer}: the distilled student starts from its teacher's layers and "
+                         f"{run} has {teacher.args.n_layer}; pass at most {teacher.args.n_layer}")
+    distilled_timesteps(teacher.args.num_train_timesteps, args.teacher_steps, args.sample_steps)  # checks the flags
+    return teacher._replace(args=dataclasses.replace(teacher.args, demos_dir=config["demos_dir"]))
+
+
+def distill_args(args: Args, teacher: Student) -> Args:
+    """A distilled run's arguments: the teacher's TEACHER_FIELDS, the DDIM sampler with --sample-steps steps (over
+    distilled_timesteps), and this command's optimisation, run and evaluation flags."""
+    return dataclasses.replace(args, **{k: getattr(teacher.args, k) for k in TEACHER_FIELDS}, sampler="ddim",
+                               inference_steps=args.sample_steps)
+
+
 def check_args(args: Args) -> None:
     """The flags refused before anything loads or is written (one sentence each)."""
     common.check_impl(args.impl)
     common.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
                                        "num_train_timesteps", "batch_size",
                                        "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",
-                                       "episode_length"),
+                                       "episode_length", "teacher_steps", "sample_steps"),
                          nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs",
                                       "point_features"),
                          positive=("learning_rate", "device_data_gb", "success_scale"),
@@ -1058,6 +1201,9 @@ def check_args(args: Args) -> None:
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
     check_args(args)
+    teacher = load_teacher(args) if args.distill_from else None  # ours: a distilled student
+    if teacher is not None:
+        args = distill_args(args, teacher)
     data, data_name = common.load_data(args.data)
     demos_dir, demo_set = open_demos(args, data, data_name)
     if args.action_samples < 1:
@@ -1076,13 +1222,14 @@ def main(args: Args) -> dict | None:
     check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     selected = D.select(demo_set, args.demos)
-    state = fit(args, selected, out_dir)
+    state = fit(args, selected, out_dir, teacher)
 
     # EVALUATE the EMA policy on the training goals and the test goals (unseen objects)
     if args.eval_episodes <= 0:
         return None
     t0 = time.time()
-    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "sampler": args.sampler,
+    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes,
+              "sampler": f"distilled from DDIM-{args.teacher_steps}" if teacher is not None else args.sampler,
               "inference_steps": args.inference_steps or args.num_train_timesteps,
               "action_samples": args.action_samples, "action_steps": args.action_steps,
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,

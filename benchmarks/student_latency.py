@@ -1,8 +1,11 @@
 """Inference latency of the diffusion student (one action from an observation history: the whole reverse
-diffusion) and of the BC baseline, at several batch sizes, with freshly initialised weights of the default sizes.
+diffusion) and of the BC baseline, at several batch sizes, with freshly initialised weights of the default sizes
+or (--runs) trained students as their evaluation runs them.
 
     python benchmarks/student_latency.py --batch 1 256 4096 --sampler ddpm ddim
     python benchmarks/student_latency.py --batch 4096 --sampler ddim --ddim-steps 1 2 4 --n-layer 8 4 2 --no-bc
+    python benchmarks/student_latency.py --batch 4096 --no-bc --runs runs/f4/dp-d20 runs/f4/dp-d20-distill1-L4-s0
+                                                # trained students (a distilled one too), as evaluated
 
 Each row (appended to results/student_latency.jsonl with the card, date and command) gives the median
 milliseconds per call after warm-up, and actions per second (batch / latency). The student acts at the env's
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
 import time
 
 import jax
@@ -38,6 +42,9 @@ class Args:
     n_layer: tuple[int, ...] = (8,)
     """Transformer layers of the student (8: the paper's; the authors' code uses 4); rows of another count are
     named diffusion-L{n}-..."""
+    runs: tuple[str, ...] = ()
+    """Trained student run directories (diffusion_student.py, with --distill-from too) to time instead of fresh
+    weights, each with its own sampler and size as its evaluation runs it; rows named by the directory."""
     repeats: int = 20
     """Timed calls per setting (the median is reported)."""
     bc: bool = True
@@ -62,23 +69,32 @@ def main(args: Args) -> list[dict]:
     obs_dim, action_dim = E.STUDENT_OBS_DIM, E.ACTION_DIM
     identity = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
                        points=S.identity_normalizer(3))
-    models = []
-    for layers in args.n_layer:
+    models = []  # (name, policy, params, norm, obs_steps, {input: (..) per step})
+    for layers in () if args.runs else args.n_layer:
         for sampler, steps in [(s, k) for s in args.sampler for k in (args.ddim_steps if s == "ddim" else (0,))]:
             sa = S.Args(sampler=sampler, inference_steps=steps, n_layer=layers)
             state = S.make_train(sa, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
             prefix = "diffusion" if layers == S.Args.n_layer else f"diffusion-L{layers}"
             models.append((f"{prefix}-{sampler}-{sa.inference_steps or sa.num_train_timesteps}",
-                           jax.jit(S.make_policy(sa, action_dim)), state, sa.obs_steps))
+                           jax.jit(S.make_policy(sa, action_dim)), state.ema_params, state.norm, sa.obs_steps,
+                           {"obs": (obs_dim,)}))
+    for run in args.runs:
+        student = S.load_student(run)
+        inputs = {"obs": (json.loads((pathlib.Path(run) / "config.json").read_text())["obs_dim"],)}
+        if student.args.geometry == "pose+pointcloud":
+            inputs["points"] = (512, 3)  # the env's point cloud
+        models.append((pathlib.Path(run).name, jax.jit(student.policy), student.params, student.norm,
+                       student.args.obs_steps, inputs))
     if args.bc:
         ba = BC.Args()
         state = BC.make_train(ba, obs_dim, action_dim).init(jax.random.PRNGKey(0), identity)
-        models.append(("bc-mlp", jax.jit(BC.make_policy(ba, action_dim)), state, ba.obs_steps))
+        models.append(("bc-mlp", jax.jit(BC.make_policy(ba, action_dim)), state.ema_params, state.norm, ba.obs_steps,
+                       {"obs": (obs_dim,)}))
     rows = []
-    for name, policy, state, obs_steps in models:
+    for name, policy, params, norm, obs_steps, inputs in models:
         for batch in args.batch:
-            history = {"obs": jnp.zeros((batch, obs_steps, obs_dim))}
-            ms = time_calls(policy, state.ema_params, state.norm, history, repeats=args.repeats)
+            history = {k: jnp.zeros((batch, obs_steps, *shape)) for k, shape in inputs.items()}
+            ms = time_calls(policy, params, norm, history, repeats=args.repeats)
             row = dict(benchmark="student_latency", model=name, batch=batch, ms_per_call=round(ms, 3),
                        actions_per_s=round(batch / ms * 1e3), **stamp())
             print(json.dumps(row), flush=True)
@@ -90,4 +106,7 @@ def main(args: Args) -> list[dict]:
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
     common.enable_compilation_cache()
-    main(cli_args)
+    try:
+        main(cli_args)
+    except common.UsageError as e:
+        raise SystemExit(f"student_latency.py: {e}") from None

@@ -188,3 +188,21 @@ def test_impl_warp_without_warp_lang_is_one_sentence_and_the_import_is_quiet(tmp
 def test_stacked_experts_refuse_distributed(tmp_path):
     with pytest.raises(PE.UsageError, match="--cluster each runs in one process: leave out --distributed"):
         PE.main(PE.Args(data=str(tmp_path / "no-data"), cluster="each", distributed=True))
+
+
+def test_distillation_refuses_a_step_count_below_one_and_a_directory_that_is_no_student(tmp_path):
+    out, no_data = tmp_path / "run", str(tmp_path / "no-data")
+    with pytest.raises(PE.UsageError, match="--sample-steps 0: pass at least 1"):
+        S.main(S.Args(data=no_data, out_dir=str(out), distill_from=str(tmp_path), sample_steps=0))
+    bc, untrained = tmp_path / "bc", tmp_path / "untrained"
+    for d, args in ((bc, {"demos": 20}), (untrained, {"num_train_timesteps": 100})):  # BC's; a student's, no checkpoint
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"args": args}))
+    for d in (tmp_path / "nowhere", bc, untrained):
+        with pytest.raises(PE.UsageError, match=f"--distill-from {d} is not a trained diffusion student .*; pass one"):
+            S.main(S.Args(data=no_data, out_dir=str(out), distill_from=str(d)))
+    assert not out.exists()
+    run = subprocess.run([sys.executable, "diffusion_student.py", "--distill-from", str(bc), "--sample-steps", "0"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert run.stderr.strip().splitlines()[-1] == "diffusion_student.py: --sample-steps 0: pass at least 1"
