@@ -11,8 +11,9 @@ Sec. III and V-A; the action scales and the observation layout are the authors' 
 The goals drawn at reset are `env.goal_pool`, a `GoalPool` (assets/tasks.py) that `reset` and `step` also take as an
 argument: passed as data (`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), the goal subset is
 not a constant of the compiled program, so one compilation serves every cluster's expert of a data set.
-Likewise the success thresholds, observation noise and reward kind (`env.settings`, from the config) live in
-info["settings"]: `reset(key, settings=...)` sets them as data, and auto-resets keep them.
+Likewise the success thresholds, observation noise, reward kind and action-rate weight (`env.settings`, from the
+config) live in info["settings"]: `reset(key, settings=...)` sets them as data, and auto-resets keep them. Each
+term of the reward is logged as metrics["reward/<term>"] (mutual_reward.reward_terms).
 
 One compiled program serves envs holding different objects: the object body is a fixed template of geom
 slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
@@ -133,21 +134,28 @@ class EnvConfig:
     (assets/reachability.py), at a random yaw, instead of the nominal / uniform orientation. Needs a task set
     with rest poses (assets.tasks.tasks_from_dataset(..., rest_poses=True)); goals without a reachable pose keep the
     paper's draw. Data (env.Settings), so a trainer can anneal it without recompiling."""
+    action_rate_coef: float = 0.0
+    """Ours (0: the paper's reward): the reward adds -C ||a_t - a_{t-1}||^2 over the 26 dimensions of the executed
+    (clipped) actions, a_{-1} = 0 at an episode's start, for a smoother teacher. Data (env.Settings)."""
+    finger_action_scale: float = HAND_SPEED
+    """rad/s at full hand action: a step moves each of the 20 hand targets by a * this * dt (the authors' 20: 0.667
+    rad per step at full action). Lower is ours, for a smoother teacher; a constant of the compiled step."""
 
 
 class Settings(NamedTuple):
-    """An episode's success thresholds, observation noise and reward kind (EnvConfig's), kept in info["settings"]
-    as data, so that runs differing only in them (Table V's noise and threshold cells, PPO-Sum beside the mutual
-    reward's experts) share compiled programs."""
+    """An episode's success thresholds, observation noise, reward kind, start curriculum and action-rate weight
+    (EnvConfig's), kept in info["settings"] as data, so that runs differing only in them (Table V's noise and
+    threshold cells, PPO-Sum beside the mutual reward's experts, smoothed teachers) share compiled programs."""
 
     thresholds: jax.Array  # (3,) position (m), orientation (rad), finger joints (rad)
     obs_noise: jax.Array  # (2,) std of the observed object position (m) and orientation (rad)
     reward: jax.Array  # () int32: the reward kind, an index into mutual_reward.KINDS
     rest_start_prob: jax.Array  # () share of resets in a reachable resting pose (EnvConfig.rest_start_prob)
+    action_rate_coef: jax.Array  # () weight of the action-rate penalty (EnvConfig.action_rate_coef; ours)
 
 
 SETTINGS_FIELDS = ("pos_threshold", "ori_threshold", "joint_threshold", "obs_noise_pos_cm", "obs_noise_rot_deg",
-                   "reward", "rest_start_prob")  # the EnvConfig fields that make_settings turns into data
+                   "reward", "rest_start_prob", "action_rate_coef")  # the EnvConfig fields that become data
 
 
 def make_settings(config: EnvConfig) -> Settings:
@@ -157,7 +165,8 @@ def make_settings(config: EnvConfig) -> Settings:
                     obs_noise=jnp.asarray([config.obs_noise_pos_cm / 100.0, np.deg2rad(config.obs_noise_rot_deg)],
                                           jnp.float32),
                     reward=jnp.asarray(mutual_reward.KINDS.index(config.reward), jnp.int32),
-                    rest_start_prob=jnp.asarray(config.rest_start_prob, jnp.float32))
+                    rest_start_prob=jnp.asarray(config.rest_start_prob, jnp.float32),
+                    action_rate_coef=jnp.asarray(config.action_rate_coef, jnp.float32))
 
 
 @struct.dataclass
@@ -213,6 +222,9 @@ class PregraspEnv:
             raise ValueError(f"warp_envs must be the number of envs stepped at once (>= 1), got {config.warp_envs}")
         if config.reward not in mutual_reward.KINDS:
             raise ValueError(f"unknown reward {config.reward!r}; use one of {', '.join(mutual_reward.KINDS)}")
+        if not (0 <= config.action_rate_coef < np.inf and 0 < config.finger_action_scale < np.inf):
+            raise ValueError(f"action_rate_coef must be finite and >= 0 ({config.action_rate_coef}), "
+                             f"finger_action_scale finite and > 0 ({config.finger_action_scale})")
         goal_ids = np.arange(tasks.num_goals) if goal_ids is None else np.asarray(goal_ids, np.int32).reshape(-1)
         if goal_ids.size == 0:
             raise ValueError("the goal set is empty: pass at least one goal id")
@@ -395,7 +407,8 @@ class PregraspEnv:
         qpos = self._home_qpos.at[self._obj_qpos:self._obj_qpos + 7].set(jnp.concatenate([xy, z[None], quat]))
         info = {"goal": goal, "object": obj, "mass": mass, "step": jnp.zeros((), jnp.int32),
                 "arm_target": self._home_ctrl[:6], "hand_target": self._home_ctrl[6:], "rng": k_next,
-                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32), "settings": settings}
+                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32), "settings": settings,
+                "prev_action": jnp.zeros(ACTION_DIM)}  # the action-rate penalty's a_{t-1}: zero at the start
         data = self._home_data if data is None else data
         home = {f: getattr(self._home_data, f) for f in _RESET_FIELDS}
         b = self._obj_body
@@ -428,7 +441,7 @@ class PregraspEnv:
         arm_target = jnp.clip(info["arm_target"] + dq, arm_q - ARM_MAX_LAG, arm_q + ARM_MAX_LAG)
         arm_target = jnp.clip(arm_target, self._arm_lo, self._arm_hi)
         # HAND: relative joint targets, clipped to the actuators' ranges
-        hand_target = jnp.clip(info["hand_target"] + action[6:] * HAND_SPEED * self.dt, self._ctrl_lo, self._ctrl_hi)
+        hand_target = self.hand_target_after(info["hand_target"], action[6:])
         data = data.replace(ctrl=jnp.concatenate([arm_target, hand_target]))
         data = jax.lax.fori_loop(0, self._substeps, lambda _, d: mjx.step(model, d), data)
 
@@ -443,9 +456,13 @@ class PregraspEnv:
         fell = ((obj_pos[2] < self.table_top - cfg.fall_depth) | (obj_pos[2] > self.table_top + cfg.escape_margin)
                 | jnp.any(outside > cfg.escape_margin))
         # the kind is data (info["settings"].reward): under vmap the switch computes the three and selects one
-        reward = jax.lax.switch(info["settings"].reward,
-                                [functools.partial(mutual_reward.total_reward, kind=k) for k in mutual_reward.KINDS],
-                                *dist, action[:6], success)
+        terms = jax.lax.switch(info["settings"].reward,
+                               [functools.partial(mutual_reward.reward_terms, kind=k) for k in mutual_reward.KINDS],
+                               *dist, action[:6], success)
+        # ours, weight 0 by default (then this adds -0.0: the paper's reward exactly)
+        rate = mutual_reward.action_rate_penalty(action, info["prev_action"], info["settings"].action_rate_coef)
+        change, info["prev_action"] = mutual_reward.action_change(action, info["prev_action"]), action
+        reward = terms.total + rate
         # non-finite or diverged (a NaN speed fails the comparison too)
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.abs(data.qvel) <= MAX_SPEED)
         timeout = info["step"] >= cfg.episode_length
@@ -453,7 +470,7 @@ class PregraspEnv:
         reward = jnp.where(finite, reward, 0.0)
         # a non-finite env's last observation is the one it acted on: a truncation bootstraps from its value
         obs = jax.tree_util.tree_map(lambda x, last: jnp.where(finite, x, last), obs, state.obs)
-        metrics = self._metrics(dist, reward, action[:6], success, fell)
+        metrics = self._metrics(dist, reward, action[:6], success, fell, terms, rate, change)
         metrics["timeout"] = (timeout & ~success & ~fell).astype(jnp.float32)
 
         # AUTO-RESET: done envs start over; non-finite or diverged envs too, counted, never passed on
@@ -503,6 +520,12 @@ class PregraspEnv:
         placed = placed.replace(data=placed.data.replace(ctrl=jnp.concatenate([qpos[:6], hold_ctrl])))
         table = np.array([self.mj_model.geom("table").id, self.mj_model.geom("table_plane").id])
         return placed, model.replace(geom_pos=model.geom_pos.at[table, 2].add(-10.0))
+
+    def hand_target_after(self, hand_target, hand_action):
+        """The 20 hand actuators' targets after a step's hand action in [-1, 1]: moved by a * finger_action_scale *
+        dt (EnvConfig), clipped to the actuators' ranges."""
+        scale = self.config.finger_action_scale
+        return jnp.clip(hand_target + hand_action * scale * self.dt, self._ctrl_lo, self._ctrl_hi)
 
     def _ik(self, model, data, move, turn):
         """dq = J^T (J J^T + lambda^2 I)^-1 [dx; dtheta] for the hand base, arm columns only."""
@@ -593,7 +616,13 @@ class PregraspEnv:
         return dict(state.obs, points=points)
 
     @staticmethod
-    def _metrics(dist, reward, base_action, success, fell):
+    def _metrics(dist, reward, base_action, success, fell, terms=None, rate=None, change=None):
+        """Distances; the reward, its terms as added (mutual_reward.RewardTerms, the action rate) and the psi's;
+        reward/action: ||a_base||; action/change: ||a_t - a_{t-1}||^2 at any weight. Terms are 0 at a reset."""
+        zero = jnp.zeros(())
+        terms = terms._asdict() if terms is not None else dict.fromkeys(mutual_reward.RewardTerms._fields, zero)
         return {"dist/pos": dist[0], "dist/ori": dist[1], "dist/joint": dist[2], "reward/total": reward,
-                "reward/action": jnp.linalg.norm(base_action), "success": success.astype(jnp.float32),
-                "fell": fell.astype(jnp.float32), "timeout": jnp.zeros(()), "nan_reset": jnp.zeros(())}
+                **{f"reward/{k}": v for k, v in terms.items() if k != "total"},
+                "reward/action_rate": zero if rate is None else rate, "reward/action": jnp.linalg.norm(base_action),
+                "action/change": zero if change is None else change, "success": success.astype(jnp.float32),
+                "fell": fell.astype(jnp.float32), "timeout": zero, "nan_reset": zero}

@@ -221,6 +221,17 @@ class Args:
     init_std: float = 0.8
     """Initial std of the state-independent Gaussian policy."""
 
+    # SMOOTHER TEACHERS (ours, each off by default: the paper's teacher), for students that imitate it
+    action_rate_coef: float = 0.0
+    """Ours: the reward adds -C ||a_t - a_{t-1}||^2 over all 26 executed action dimensions (env.EnvConfig;
+    logged as env/reward/action_rate, the unweighted change as env/action/change). 0: the paper's reward."""
+    bounded_mean: bool = False
+    """Ours: the policy's mean is tanh of the network's output, inside the action box [-1, 1], so that the
+    deterministic policy (evaluation, demonstrations) cannot sit beyond the clip. Off: the paper's linear mean."""
+    finger_action_scale: float = E.EnvConfig.finger_action_scale
+    """rad/s at full hand action (env.EnvConfig): the authors' 20 moves a hand target by 0.667 rad per step;
+    lower (ours) moves the 20 hand targets less per step. Demonstrations and students run the expert's."""
+
     # EVALUATION
     eval_episodes: int = 10
     """Episodes of the deterministic policy per goal after training (0: no evaluation)."""
@@ -259,11 +270,14 @@ class Actor(nn.Module):
     action_dim: int
     hidden_sizes: Sequence[int]
     init_std: float
+    bounded_mean: bool = False  # ours (Args.bounded_mean): tanh on the mean; no parameter changes
 
     @nn.compact
     def __call__(self, obs):
         # a small last layer: the first actions are exploration noise around zero, not a random direction
         mean = MLP(self.hidden_sizes, self.action_dim, out_scale=0.01)(obs)
+        if self.bounded_mean:
+            mean = jnp.tanh(mean)
         log_std = self.param("log_std", nn.initializers.constant(math.log(self.init_std)), (self.action_dim,))
         return mean, log_std
 
@@ -535,7 +549,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
     num_updates = count_updates(args)
     action_dim = getattr(env, "action_dim", E.ACTION_DIM)
     obs_dim = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[args.obs].shape[-1]
-    actor = Actor(action_dim, tuple(args.hidden_sizes), args.init_std)
+    actor = Actor(action_dim, tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
     critic = Critic(tuple(args.hidden_sizes))
     # Adam's step direction; the adaptive learning rate, kept in the train state, scales it. Gradients are
     # clipped in minibatch_step (one global norm, or each network's with --clip-separately); the chain keeps
@@ -820,9 +834,9 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 
 HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
                          "stack_seeds", "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "eval_at_stop",
-                         "progress", "distributed", "eval_episodes", "total_timesteps"})
-# Args fields that change no program main runs (reward: env.Settings; total_timesteps only the length of the
-# whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
+                         "progress", "distributed", "eval_episodes", "total_timesteps", "action_rate_coef"})
+# Args fields that change no program main runs (reward, action_rate_coef: env.Settings; total_timesteps only the
+# length of the whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
 def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool = True) -> tuple:
     """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key; the training
     programs take the goal pool as data) and the mesh's devices."""
@@ -882,7 +896,7 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
     which = np.resize(np.repeat(np.asarray(experts if experts is not None else np.zeros(len(goal_ids)), np.int32),
                                 args.eval_episodes), len(padded))  # each slot's expert
-    actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std)
+    actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
 
     def reset_local(keys, goals, settings) -> EvalCarry:
         no = jnp.zeros(goals.shape, bool)
@@ -921,7 +935,7 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
         # with the env's goal pool: the step closes over it (unused while resample_goal is off)
         where = (env.program_key(pool_as_data=False), batch, tuple(d.id for d in mesh.devices.flat))
         (reset, step), _ = shared(("evaluate/env",) + where, build_env)
-        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std,
+        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std, args.bounded_mean,
                             experts is not None) + where, build_policy)
     else:
         (reset, step), policy = build_env(), build_policy()
@@ -1073,7 +1087,8 @@ def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
 
 # the arguments that define what a run learns: a rerun into the same directory must repeat them to resume it
 RUN_DEFINING = ("data", "cluster", "goals", "objects", "objects_seed", "reward", "obs", "init_from", "seed",
-                "episode_length", "hidden_sizes", "nominal_orientation_prob", "normalize_value")
+                "episode_length", "hidden_sizes", "nominal_orientation_prob", "normalize_value", "action_rate_coef",
+                "bounded_mean", "finger_action_scale")
 
 
 def check_same_run(config_path: pathlib.Path, args: Args) -> None:
@@ -1247,7 +1262,8 @@ def expert_action(expert: Expert, obs) -> jax.Array:
     """
     x = obs[expert.obs] if isinstance(obs, dict) else obs
     action_dim = expert.actor_params["params"]["log_std"].shape[-1]
-    actor = Actor(action_dim, tuple(expert.args["hidden_sizes"]), expert.args["init_std"])
+    actor = Actor(action_dim, tuple(expert.args["hidden_sizes"]), expert.args["init_std"],
+                  expert.args.get("bounded_mean", False))  # runs from before --bounded-mean: unbounded
     mean, _ = actor.apply(expert.actor_params, normalize(expert.obs_norm, x))
     return mean
 
@@ -1547,7 +1563,11 @@ def check_args(args: Args) -> None:
                                 "stack_seeds", "hidden_sizes"),
                   nonnegative=("eval_episodes", "eval_envs", "objects", "rest_start_updates"),
                   positive=("learning_rate", "target_kl", "clip_eps", "max_grad_norm", "init_std"),
-                  finite=("vf_coef", "ent_coef", "time_limit"), fractions=("gamma", "gae_lambda"))
+                  finite=("vf_coef", "ent_coef", "time_limit", "action_rate_coef"),
+                  fractions=("gamma", "gae_lambda"))
+    if not 0 < args.finger_action_scale < math.inf:  # NaN too
+        raise UsageError(f"--finger-action-scale {args.finger_action_scale}: pass a speed above 0 in rad/s at full "
+                         f"action ({E.EnvConfig.finger_action_scale:g}, the authors', moves a target 0.667 rad a step)")
 
 
 def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[TaskSet, E.EnvConfig]:
@@ -1557,7 +1577,8 @@ def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[Ta
     config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
                          nominal_orientation_prob=args.nominal_orientation_prob,
                          warp_envs=max(envs or args.num_envs, args.eval_envs),
-                         rest_start_prob=args.rest_start_prob)
+                         rest_start_prob=args.rest_start_prob, action_rate_coef=args.action_rate_coef,
+                         finger_action_scale=args.finger_action_scale)
     return tasks, config
 
 

@@ -90,6 +90,7 @@ class Policy:
     goals: dict[str, list[int]] | None  # default goals per split; None: the data set's
     point_cloud: bool
     nominal: float  # share of upright resets the run is evaluated with
+    finger_action_scale: float = E.EnvConfig.finger_action_scale  # the hand's action scale its expert trained with
 
 
 def load_policy(run) -> Policy:
@@ -104,7 +105,8 @@ def load_policy(run) -> Policy:
         return Policy(act=D.stateless(D.expert_policy(expert)), params=(expert.actor_params, expert.obs_norm),
                       carry=lambda env, batch: (), record=config,
                       goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False,
-                      nominal=float(args.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob)))
+                      nominal=float(args.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob)),
+                      finger_action_scale=D.finger_action_scale(args))
     if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
 
@@ -125,7 +127,8 @@ def load_policy(run) -> Policy:
                       params=(student.params, student.norm),
                       carry=carry, record=demos_meta, goals=None,
                       point_cloud=student.args.geometry == "pose+pointcloud",
-                      nominal=DS.eval_nominal_prob(student.args, demos_meta))
+                      nominal=DS.eval_nominal_prob(student.args, demos_meta),
+                      finger_action_scale=D.finger_action_scale(demos_meta))
     raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
                      "diffusion_student.py or baselines/bc.py run directory")
 
@@ -275,7 +278,7 @@ def main(args: Args) -> list[dict]:
     nominal = policy.nominal if args.nominal_orientation_prob is None else \
         common.check_nominal_prob(args.nominal_orientation_prob)
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud,
-                     nominal_orientation_prob=nominal)
+                     nominal_orientation_prob=nominal, finger_action_scale=policy.finger_action_scale)
     recs = rollout(env, policy, slots, jax.random.PRNGKey(args.seed))
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else pathlib.Path(args.run) / "videos"
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -206,6 +206,9 @@ def test_bad_arguments_get_one_clear_error(env, tasks):
         make_task_set([], [], np.zeros((0, 3)), np.zeros((0, 4)), np.zeros((0, 18)))
     with pytest.raises(ValueError, match="reward"):
         E.PregraspEnv(tasks, E.EnvConfig(reward="max"), mj_model=env.mj_model)
+    for bad in (dict(action_rate_coef=-0.1), dict(action_rate_coef=np.nan), dict(finger_action_scale=0.0)):
+        with pytest.raises(ValueError, match="action_rate_coef must be finite and >= 0"):
+            E.PregraspEnv(tasks, E.EnvConfig(**bad), mj_model=env.mj_model)
     with pytest.raises(ValueError, match="max_contact_points"):
         scene.build_spec(max_contact_points=-1)
 
@@ -272,11 +275,12 @@ def test_goal_round_trip_holds_in_mjx(env, fns, tiny_data):
 
 
 def test_settings_are_data_of_the_compiled_programs(env, tasks, fns):
-    """Envs that differ only in success thresholds, observation noise and reward kind lower to the same reset
-    (settings passed in) and step programs, so Table V's cells and PPO-Sum share one compilation; the settings act
-    and stay through resets."""
+    """Envs that differ only in success thresholds, observation noise, reward kind and action-rate weight lower to
+    the same reset (settings passed in) and step programs, so Table V's cells, PPO-Sum and smoothed teachers share
+    one compilation; the settings act and stay through resets."""
     noisy = E.PregraspEnv(tasks, E.EnvConfig(obs_noise_pos_cm=5.0, obs_noise_rot_deg=5.0, pos_threshold=0.5,
-                                             reward="sum"), mj_model=env.mj_model)
+                                             reward="sum", action_rate_coef=0.5), mj_model=env.mj_model)
+    assert float(env.settings.action_rate_coef) == 0.0 and float(noisy.settings.action_rate_coef) == 0.5
     assert int(env.settings.reward) == mutual_reward.KINDS.index("mutual")
     assert int(noisy.settings.reward) == mutual_reward.KINDS.index("sum")
     np.testing.assert_allclose(np.asarray(noisy.settings.thresholds), [0.5, 0.1, 0.2])
@@ -323,3 +327,64 @@ def test_cpu_compile_flags_only_where_jax_runs_on_the_cpu_alone(monkeypatch):
     common.enable_compilation_cache(cache)
     assert os.environ["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=1 {common.CPU_XLA_FLAGS}"
     assert jax.config.jax_compilation_cache_dir == cache
+
+
+def _with_action_rate(state, coef):
+    """`state` with per-env action-rate weights `coef` (BATCH,) in its settings: data of the session's step."""
+    settings = state.info["settings"]._replace(action_rate_coef=jnp.asarray(coef, jnp.float32))
+    return state.replace(info={**state.info, "settings": settings})
+
+
+def test_action_rate_penalty_weighs_the_change_of_the_executed_action(env, fns):
+    """EnvConfig.action_rate_coef (ours), data of the session's compiled step: the reward adds -C ||a_t - a_{t-1}||^2
+    over the 26 clipped actions, a_{-1} = 0 at an episode's start (the previous action restarts with it); C = 0 is
+    the paper's reward bit for bit; the logged terms add up to the reward and the psi's are the paper's."""
+    coef = np.array([0.0, 0.5, 1.0, 2.0], np.float32)
+    state = fns["reset"](_keys(11))
+    np.testing.assert_array_equal(np.asarray(state.info["prev_action"]), 0.0)
+    rng = np.random.default_rng(0)
+    a1, a2 = (jnp.asarray(rng.uniform(-1.5, 1.5, (BATCH, E.ACTION_DIM)), jnp.float32) for _ in range(2))
+    c1, c2 = np.clip(np.asarray(a1), -1, 1), np.clip(np.asarray(a2), -1, 1)
+    paper = fns["step"](state, a1)  # the session env's weight: 0
+    s1 = fns["step"](_with_action_rate(state, coef), a1)
+    np.testing.assert_array_equal(np.asarray(s1.data.qpos), np.asarray(paper.data.qpos))  # the same physics
+    np.testing.assert_allclose(np.asarray(s1.metrics["reward/action_rate"]), -coef * (c1**2).sum(1), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(s1.reward - paper.reward), -coef * (c1**2).sum(1), rtol=1e-4, atol=1e-3)
+    assert float(s1.reward[0]) == float(paper.reward[0]) and float(paper.metrics["reward/action_rate"][0]) == 0.0
+    s2 = fns["step"](s1, a2)
+    change = ((c2 - c1) ** 2).sum(1)
+    np.testing.assert_allclose(np.asarray(s2.metrics["reward/action_rate"]), -coef * change, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(s2.metrics["action/change"]), change, rtol=1e-5)
+    m = {k: np.asarray(v) for k, v in s2.metrics.items()}
+    terms = m["reward/distance"] + m["reward/action_penalty"] + m["reward/bonus"] + m["reward/action_rate"]
+    np.testing.assert_allclose(terms, np.asarray(s2.reward), rtol=1e-5, atol=1e-4)
+    psi = [eps / (m[f"dist/{d}"] + eps) for d, eps in zip(("pos", "ori", "joint"), mutual_reward.EPS, strict=True)]
+    for name, want in zip(("psi_pos", "psi_ori", "psi_joint", "psi_min"), (*psi, np.min(psi, 0)), strict=True):
+        np.testing.assert_allclose(m[f"reward/{name}"], want, rtol=1e-5)
+    np.testing.assert_allclose(m["reward/action_penalty"], -0.01 * np.linalg.norm(c2[:, :6], axis=1), rtol=1e-5)
+    # env 1's episode ends at this step: its next starts against a zero previous action, with its weight kept
+    last = s2.replace(info={**s2.info, "step": s2.info["step"].at[1].set(env.config.episode_length - 1)})
+    s3 = fns["step"](last, a1)
+    assert np.asarray(s3.done).tolist() == [0, 1, 0, 0]
+    prev = np.asarray(s3.info["prev_action"])
+    np.testing.assert_array_equal(prev[1], 0.0)
+    np.testing.assert_array_equal(prev[[0, 2, 3]], c1[[0, 2, 3]])
+    np.testing.assert_array_equal(np.asarray(s3.info["settings"].action_rate_coef), coef)
+
+
+def test_a_hand_action_moves_its_targets_by_the_finger_action_scale(env, tasks, fns):
+    """A full hand action moves each of the 20 hand targets by finger_action_scale * dt in a step (the authors'
+    20 rad/s: 0.667 rad; the session's compiled step), clipped to the actuators' ranges and the action to [-1, 1];
+    EnvConfig(finger_action_scale=10) (ours) moves them half as far."""
+    state = fns["reset"](_keys(12))
+    hand = jnp.asarray([[1.0], [-1.0], [0.5], [2.0]]) * jnp.ones((1, 20))  # env 3's 2.0 is clipped to 1
+    stepped = fns["step"](state, jnp.zeros((BATCH, E.ACTION_DIM)).at[:, 6:].set(hand))
+    before, after = np.asarray(state.info["hand_target"]), np.asarray(stepped.info["hand_target"])
+    lo, hi = (np.asarray(r) for r in env.mj_model.actuator_ctrlrange[6:].T)
+    unit = np.clip(np.asarray(hand), -1, 1)
+    np.testing.assert_allclose(after, np.clip(before + unit * 20.0 / 30.0, lo, hi), atol=1e-6)
+    assert np.sum(np.isclose(np.abs(after - before), 2 / 3, atol=1e-5)) >= 20  # not all of them at a range limit
+    slow = E.PregraspEnv(tasks, E.EnvConfig(finger_action_scale=10.0), mj_model=env.mj_model)
+    np.testing.assert_allclose(np.asarray(slow.hand_target_after(before, unit)),
+                               np.clip(before + unit * 10.0 / 30.0, lo, hi), atol=1e-6)
+    assert slow.program_key() != env.program_key()  # a constant of the compiled step, unlike the settings

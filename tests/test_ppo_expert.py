@@ -271,7 +271,9 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     rows = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
     assert [(r["update"], r["global_step"]) for r in rows] == [(1, 32), (2, 64)]
     for key in ("success_rate", "episode_return", "episode_length", "env/reward/total", "env/reward/action",
-                "env/dist/pos", "sps", "lr", "kl", "loss/policy", "loss/value", "policy_std", "grad_norm/actor",
+                "env/reward/psi_pos", "env/reward/psi_ori", "env/reward/psi_joint", "env/reward/psi_min",
+                "env/reward/distance", "env/reward/action_penalty", "env/reward/bonus", "env/reward/action_rate",
+                "env/action/change", "env/dist/pos", "sps", "lr", "kl", "loss/policy", "loss/value", "policy_std", "grad_norm/actor",
                 "grad_norm/critic", "grad_clip_scale"):
         assert key in rows[0], key
     for r in rows:  # the scale optax's global-norm clip applied, from the two networks' gradient norms
@@ -304,6 +306,19 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     mutual, summed = rows[0], json.loads((tmp_path / "sum" / "metrics.jsonl").read_text().splitlines()[0])
     assert summed["env/dist/pos"] == mutual["env/dist/pos"]
     assert summed["env/reward/total"] > mutual["env/reward/total"]  # the min factor of the mutual reward is < 1
+    assert summed["env/reward/psi_min"] == mutual["env/reward/psi_min"]  # the same distances, another reward
+    # the terms average to the total (the action rate's weight is 0 by default)
+    terms = sum(mutual[f"env/reward/{t}"] for t in ("distance", "action_penalty", "bonus", "action_rate"))
+    assert mutual["env/reward/action_rate"] == 0.0 and terms == pytest.approx(mutual["env/reward/total"], rel=1e-4)
+    # the action-rate penalty (ours) is data too: the same program, the same first rollout, its weight in the reward
+    capsys.readouterr()
+    PE.main(_tiny_args(clustered_data, tmp_path / "rate", total_timesteps=32, eval_episodes=0, action_rate_coef=0.5))
+    assert "the update chunk is an earlier run's" in capsys.readouterr().out
+    rate = json.loads((tmp_path / "rate" / "metrics.jsonl").read_text().splitlines()[0])
+    assert rate["env/dist/pos"] == mutual["env/dist/pos"] and rate["env/action/change"] == mutual["env/action/change"]
+    assert rate["env/reward/action_rate"] == pytest.approx(-0.5 * mutual["env/action/change"], rel=1e-4)
+    assert rate["env/reward/total"] == pytest.approx(mutual["env/reward/total"] + rate["env/reward/action_rate"],
+                                                     rel=1e-4)
 
     # RESUME: same directory, budget for four updates but a time limit that one chunk exceeds: the third
     # continues from checkpoint 2, is checkpointed, and the run stops there without evaluating
@@ -398,7 +413,8 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
     data = dataset.load(clustered_data)
     tasks = tasks_from_dataset(data)
     base = E.PregraspEnv(tasks, E.EnvConfig(episode_length=8), goal_ids=[0])
-    settings = E.EnvConfig(episode_length=8, reward="sum", pos_threshold=0.5, obs_noise_pos_cm=2.0)
+    settings = E.EnvConfig(episode_length=8, reward="sum", pos_threshold=0.5, obs_noise_pos_cm=2.0,
+                           action_rate_coef=0.3)
     other = E.PregraspEnv(tasks, settings, goal_ids=[1, 2], mj_model=base.mj_model)
     assert other.program_key(pool_as_data=True) == base.program_key(pool_as_data=True)
     assert other.program_key() != base.program_key()  # for programs that close over the env's own pool
@@ -409,9 +425,15 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
     mesh = PE.data_mesh()
     args = _tiny_args(clustered_data, "unused")
     key = PE.program_key(args, base, mesh)
-    assert PE.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum", total_timesteps=999), other,
-                          mesh) == key
+    assert PE.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum", total_timesteps=999,
+                                              action_rate_coef=0.3), other, mesh) == key
     assert PE.program_key(dataclasses.replace(args, hidden_sizes=(16,)), base, mesh) != key
+    assert PE.program_key(dataclasses.replace(args, bounded_mean=True), base, mesh) != key  # another network
+    # the smoothing flags reach the env's config (ours; off: the paper's)
+    _, config = PE.training_tasks(dataclasses.replace(args, action_rate_coef=0.3, finger_action_scale=10.0), data)
+    assert (config.action_rate_coef, config.finger_action_scale) == (0.3, 10.0)
+    _, paper = PE.training_tasks(args, data)
+    assert (paper.action_rate_coef, paper.finger_action_scale) == (0.0, E.HAND_SPEED) == (0.0, 20.0)
 
 
 def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
@@ -608,3 +630,40 @@ def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys
     # --eval-at-stop: a run stopped by --time-limit is still evaluated, at the update it reached
     stopped = PE.main(dataclasses.replace(args, out_dir=str(tmp_path / "stopped"), time_limit=1e-6, eval_at_stop=True))
     assert [r["update"] for r in stopped] == [1, 1]
+
+
+def test_bounded_mean_stays_in_the_action_box_and_a_record_keeps_it(tmp_path):
+    """--bounded-mean (ours): the Gaussian's mean is tanh of the unbounded one, inside [-1, 1] however large the
+    network's output, with the same parameters; a compact record and its config.json rebuild the expert bounded
+    (load_expert, expert_action: demonstrations, DAgger, videos), its meta refuses a resume without the flag, and an
+    expert from before the flag acts unbounded."""
+    obs_dim, action_dim, hidden = 6, 4, (16, 16)
+    like = PE.expert_state_like(obs_dim, action_dim, hidden, key=jax.random.PRNGKey(3))
+    params = jax.tree_util.tree_map_with_path(  # a last layer large enough to push the unbounded mean past the clip
+        lambda p, x: x * 300.0 if "Dense_2" in jax.tree_util.keystr(p) else x, like.params)
+    state = like.replace(params=params)
+    obs = 10.0 * jax.random.normal(jax.random.PRNGKey(4), (64, obs_dim))
+    free, _ = PE.Actor(action_dim, hidden, 0.8).apply(params["actor"], obs)
+    bounded, _ = PE.Actor(action_dim, hidden, 0.8, bounded_mean=True).apply(params["actor"], obs)
+    assert float(jnp.max(jnp.abs(free))) > 2.0
+    assert float(jnp.max(jnp.abs(bounded))) <= 1.0
+    np.testing.assert_allclose(np.asarray(bounded), np.tanh(np.asarray(free)), rtol=1e-5, atol=1e-6)
+
+    args = PE.Args(hidden_sizes=hidden, bounded_mean=True)
+    trainer = PE.Trainer(None, None, None, num_updates=1, steps_per_update=1, obs_dim=obs_dim, action_dim=action_dim)
+    meta = PE.checkpoint_meta(args, trainer, 3, 96)
+    dataset.write_json(tmp_path / "config.json", {"args": dataclasses.asdict(args)})
+    PE.save_record(tmp_path, state, meta, "digest")
+    assert PE.read_record(tmp_path / PE.RECORD_FILE)[1]["run"]["bounded_mean"] is True
+    expert = PE.load_expert(tmp_path)  # from the record: no checkpoints
+    act = np.asarray(PE.expert_action(expert, obs))
+    assert expert.step == 3 and np.abs(act).max() <= 1.0 and np.abs(act).max() > 0.9
+    # float16 weights: the record's mean is the bounded one of its own rounded parameters
+    again, _ = PE.Actor(action_dim, hidden, 0.8, True).apply(expert.actor_params, PE.normalize(expert.obs_norm, obs))
+    np.testing.assert_array_equal(act, np.asarray(again))
+    with pytest.raises(PE.UsageError, match="was trained with --bounded-mean True, not False"):
+        PE.check_checkpoint_run(meta, "record", dataclasses.replace(args, bounded_mean=False))
+    old = dataclasses.asdict(args)
+    del old["bounded_mean"]  # a run from before the flag
+    dataset.write_json(tmp_path / "config.json", {"args": old})
+    assert np.abs(np.asarray(PE.expert_action(PE.load_expert(tmp_path), obs))).max() > 2.0
