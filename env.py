@@ -8,12 +8,10 @@ Sec. III and V-A; the action scales and the observation layout are the authors' 
     state = jax.vmap(env.reset)(keys)               # (B,) batch of envs, each its own object and goal
     state = jax.vmap(env.step)(state, actions)      # actions: (B, 26) in [-1, 1]; done envs auto-reset
 
-The goals drawn at reset are `env.goal_pool`, a `GoalPool` (assets/tasks.py) that `reset` and `step` also take as an
-argument: passed as data (`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), the goal subset is
-not a constant of the compiled program, so one compilation serves every cluster's expert of a data set.
-Likewise the success thresholds, observation noise, reward kind and action-rate weight (`env.settings`, from the
-config) live in info["settings"]: `reset(key, settings=...)` sets them as data, and auto-resets keep them. Each
-term of the reward is logged as metrics["reward/<term>"] (mutual_reward.reward_terms).
+Resets draw goals from `env.goal_pool` (assets/tasks.py's GoalPool), which `reset` and `step` also take as data
+(`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), so one compilation serves every cluster's expert.
+The success thresholds, observation noise, reward kind, curriculum and action-rate weight (`env.settings`) are data
+too, in info["settings"] (`reset(key, settings=...)`). metrics["reward/<term>"]: mutual_reward.reward_terms.
 
 One compiled program serves envs holding different objects: the object body is a fixed template of geom
 slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
@@ -48,7 +46,6 @@ import mutual_reward
 from assets import scene
 from assets.backend import check_impl, mjx, quiet_solver_warnings, select, warp_buffer_sizes  # mjx: imported quietly
 from assets.rotations import (
-    orientation_distance,
     quat_canonical,
     quat_conj,
     quat_from_rotvec,
@@ -58,6 +55,7 @@ from assets.rotations import (
     to_unit_range,
 )
 from assets.tasks import GoalPool, TaskSet, digest, draw_goal, make_goal_pool
+from mutual_reward import distances, is_success  # noqa: F401 (E.distances, E.is_success)
 
 ACTION_DIM = 26  # 6 hand-base delta + 20 hand joint-target deltas (the authors' code)
 # The paper's 208-D teacher vector, then the 20 hand actuators' targets (scaled to [-1, 1] by their ranges). Not in
@@ -129,11 +127,10 @@ class EnvConfig:
     """impl="warp" only: the most envs one vmapped call steps (per device). MuJoCo Warp holds the contacts of all
     the envs of a call in one buffer, sized from this and the scene's contact cap (warp_buffer_sizes)."""
     rest_start_prob: float = 0.0
-    """Ours, not the paper's (a start curriculum; 0 is the paper's resets): the share of resets that drop the
-    object in one of its resting poses from which the goal is reachable with the object on the table
-    (assets/reachability.py), at a random yaw, instead of the nominal / uniform orientation. Needs a task set
-    with rest poses (assets.tasks.tasks_from_dataset(..., rest_poses=True)); goals without a reachable pose keep the
-    paper's draw. Data (env.Settings), so a trainer can anneal it without recompiling."""
+    """Ours (a start curriculum; 0: the paper's resets): the share of resets that drop the object, at a random yaw,
+    in one of its resting poses from which the goal is reachable on the table (assets/reachability.py; a task set
+    with rest_poses=True), not the nominal / uniform orientation; goals without such a pose keep the paper's draw.
+    Data (env.Settings), so a trainer can anneal it without recompiling."""
     action_rate_coef: float = 0.0
     """Ours (0: the paper's reward): the reward adds -C ||a_t - a_{t-1}||^2 over the 26 dimensions of the executed
     (clipped) actions, a_{-1} = 0 at an episode's start, for a smoother teacher. Data (env.Settings)."""
@@ -179,23 +176,6 @@ class State:
     info: dict[str, Any]
 
 
-# ----------------------------------------------------------------------------------------------------------
-# Distances and success (Sec. III-A, V-B)
-
-
-def distances(obj_pos_palm, obj_quat_palm, finger_joints, goal_pos, goal_quat, goal_joints):
-    """(position m, orientation rad, finger-joint L2 rad) between the current and the goal grasp."""
-    return (jnp.linalg.norm(obj_pos_palm - goal_pos, axis=-1), orientation_distance(obj_quat_palm, goal_quat),
-            jnp.linalg.norm(finger_joints - goal_joints, axis=-1))
-
-
-def is_success(pos_dist, ori_dist, joint_dist, thresholds=(0.01, 0.1, 0.2)):
-    return (pos_dist <= thresholds[0]) & (ori_dist <= thresholds[1]) & (joint_dist <= thresholds[2])
-
-
-# ----------------------------------------------------------------------------------------------------------
-
-
 # The Data fields a reset sets: the state, and the kinematics that observations and IK read before the next
 # mjx.step recomputes everything. Selecting only these (not the constraint and contact arrays) between a
 # stepped and a reset env keeps large constants out of the compiled step.
@@ -225,15 +205,10 @@ class PregraspEnv:
         if not (0 <= config.action_rate_coef < np.inf and 0 < config.finger_action_scale < np.inf):
             raise ValueError(f"action_rate_coef must be finite and >= 0 ({config.action_rate_coef}), "
                              f"finger_action_scale finite and > 0 ({config.finger_action_scale})")
-        goal_ids = np.arange(tasks.num_goals) if goal_ids is None else np.asarray(goal_ids, np.int32).reshape(-1)
-        if goal_ids.size == 0:
-            raise ValueError("the goal set is empty: pass at least one goal id")
-        if goal_ids.min() < 0 or goal_ids.max() >= tasks.num_goals:
-            raise ValueError(f"goal id {int(goal_ids.max())} is out of range: the task set has {tasks.num_goals} goals")
         nb, nc = tasks.box_size.shape[1], tasks.capsule_size.shape[1]
         self.config = config
         self.tasks = tasks
-        self.goal_pool = make_goal_pool(goal_ids, tasks.num_goals)
+        self.goal_pool = make_goal_pool(np.arange(tasks.num_goals) if goal_ids is None else goal_ids, tasks.num_goals)
         self.settings = make_settings(config)
         self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
         m = self.mj_model
@@ -270,16 +245,13 @@ class PregraspEnv:
         self._tip_sites = np.array([m.site(scene.HAND_PREFIX + "S_" + t).id for t in scene.FINGERTIPS])
         self._tip_bodies = m.site_bodyid[self._tip_sites]
         self._tip_roots = m.body_rootid[self._tip_bodies]
-        jnt_range = m.jnt_range
-        self._arm_lo = jnp.asarray(jnt_range[self._arm_qpos, 0])
-        self._arm_hi = jnp.asarray(jnt_range[self._arm_qpos, 1])
         hand_jnt = [m.joint(scene.HAND_PREFIX + j).id for j in scene.HAND_JOINTS]
-        self._hand_lo, self._hand_hi = jnp.asarray(jnt_range[hand_jnt, 0]), jnp.asarray(jnt_range[hand_jnt, 1])
-        self._ctrl_lo = jnp.asarray(m.actuator_ctrlrange[6:, 0])
-        self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[6:, 1])
+        # (low, high) limits of the arm joints, the hand joints and the hand actuators' targets
+        self._arm_lo, self._arm_hi = jnp.asarray(m.jnt_range[self._arm_qpos]).T
+        self._hand_lo, self._hand_hi = jnp.asarray(m.jnt_range[hand_jnt]).T
+        self._ctrl_lo, self._ctrl_hi = jnp.asarray(m.actuator_ctrlrange[6:]).T
         key = m.key("home")
-        self._home_qpos = jnp.asarray(key.qpos)
-        self._home_ctrl = jnp.asarray(key.ctrl)
+        self._home_qpos, self._home_ctrl = jnp.asarray(key.qpos), jnp.asarray(key.ctrl)
         # Every episode starts with the robot at the same pose, so its kinematics are computed once, here,
         # on the CPU; a reset only moves the object (whose own kinematics mjx.step recomputes).
         home = mujoco.MjData(m)

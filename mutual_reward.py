@@ -1,4 +1,5 @@
-"""The mutual reward of Wu et al. (RA-L 2024), Sec. III-B, as pure `jax.numpy` functions.
+"""The distances to a goal, success, and the mutual reward of Wu et al. (RA-L 2024), Sec. III-A, III-B and V-B,
+as pure `jax.numpy` functions.
 
 Each distance phi (object position, object orientation, finger joints) is normalised to
 psi = eps / (phi + eps) in [0, 1]; the mutual reward scales the weighted sum of the three by the
@@ -15,6 +16,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from assets.rotations import orientation_distance
+
 # Sec. III-B and IV-C: eps_p = 1 cm, eps_theta = 0.1 rad, eps_j = 0.2 rad (equal to the success
 # thresholds); w_p = w_theta = w_j = 3, w_ap = -0.01, w_succ = 800.
 EPS = (0.01, 0.1, 0.2)
@@ -22,6 +25,18 @@ WEIGHTS = (3.0, 3.0, 3.0)
 ACTION_PENALTY_WEIGHT = -0.01
 SUCCESS_WEIGHT = 800.0
 KINDS = ("mutual", "sum", "authors")  # total_reward's kinds; env.Settings holds an index into these
+
+
+def distances(obj_pos_palm, obj_quat_palm, finger_joints, goal_pos, goal_quat, goal_joints):
+    """(position m, orientation rad, finger-joint L2 rad) between the current and the goal grasp, the object's pose
+    in the palm frame (Sec. III-A)."""
+    return (jnp.linalg.norm(obj_pos_palm - goal_pos, axis=-1), orientation_distance(obj_quat_palm, goal_quat),
+            jnp.linalg.norm(finger_joints - goal_joints, axis=-1))
+
+
+def is_success(pos_dist, ori_dist, joint_dist, thresholds=(0.01, 0.1, 0.2)):
+    """All three distances within the thresholds (Sec. V-B: 1 cm, 0.1 rad, 0.2 rad)."""
+    return (pos_dist <= thresholds[0]) & (ori_dist <= thresholds[1]) & (joint_dist <= thresholds[2])
 
 
 class RewardTerms(NamedTuple):

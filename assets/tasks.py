@@ -134,8 +134,12 @@ class GoalPool(NamedTuple):
 
 
 def make_goal_pool(goal_ids, num_goals: int) -> GoalPool:
-    """A GoalPool of `goal_ids` (ids into a task set of `num_goals` goals)."""
+    """A GoalPool of `goal_ids` (ids into a task set of `num_goals` goals), refused empty or out of range."""
     goal_ids = np.asarray(goal_ids, np.int32).reshape(-1)
+    if goal_ids.size == 0:
+        raise ValueError("the goal set is empty: pass at least one goal id")
+    if goal_ids.min() < 0 or goal_ids.max() >= num_goals:
+        raise ValueError(f"goal id {int(goal_ids.max())} is out of range: the task set has {num_goals} goals")
     padded = np.resize(goal_ids, num_goals)  # the padding repeats ids and is never drawn
     return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(len(goal_ids), jnp.int32),
                     start=jnp.zeros((), jnp.int32))
