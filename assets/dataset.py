@@ -8,6 +8,8 @@ Layout of a data set directory (schema version `SCHEMA_VERSION`):
     DIR/objects.npz    per-object arrays, in objects.json's order: points (O, 512, 3) in the object frame,
                        mass (O,) at 1000 kg/m^3, inertia (O, 3), iquat (O, 4), bbox (O, 2, 3)
     DIR/goals.npz      per-goal arrays, GOAL_FIELDS below
+    DIR/fit_report.*   (a data set built from meshes: python -m assets --meshes) how each object's primitives fit
+                       its mesh and where its part labels came from, in JSON and Markdown
     DIR/clusters.npz   (added by cluster_ae.py, or imported with the authors' data) `cluster` (G,) int32 per
                        goal and `source`; see save_clusters / load_clusters
 
@@ -207,8 +209,9 @@ def _object_record(obj: objects_lib.ObjectGeometry, instance: int, split: str) -
 
 
 def save(root, objs: list[objects_lib.ObjectGeometry], instances, splits, goals: dict[str, np.ndarray],
-         meta: dict) -> pathlib.Path:
-    """Writes a data set to `root` (created if needed); meta.json goes last."""
+         meta: dict, files: dict[str, str] | None = None) -> pathlib.Path:
+    """Writes a data set to `root` (created if needed); `files` (name -> text: a mesh build's fit report) go
+    beside it; meta.json goes last."""
     root = pathlib.Path(root)
     root.mkdir(parents=True, exist_ok=True)
     check_goals(goals)
@@ -224,6 +227,8 @@ def save(root, objs: list[objects_lib.ObjectGeometry], instances, splits, goals:
         "iquat": np.stack([o.iquat for o in objs]).astype(np.float32),
         "bbox": np.stack([o.bbox for o in objs]).astype(np.float32)})
     write_npz(root / "goals.npz", {k: np.asarray(goals[k], GOAL_FIELDS[k][0]) for k in GOAL_FIELDS})
+    for name, text in (files or {}).items():
+        write_text(root / name, text)
     meta = dict(meta, schema_version=SCHEMA_VERSION, num_objects=len(objs), num_goals=len(goals["object_id"]))
     write_json(root / "meta.json", meta)
     return root

@@ -4,11 +4,15 @@ The batched simulator holds every object in one fixed template of geom slots (as
 `NUM_BOX_SLOTS` boxes and `NUM_CAPSULE_SLOTS` capsules, a sphere being a capsule of zero half-length),
 so a mesh has to become a compound of at most that many primitives. The method, per file:
 
-1. Load with trimesh, apply `scale` (the file's unit to metres) and check that the longest side is
-   between `MIN_SIDE` and `MAX_SIDE`; otherwise the error names the file and a scale that would fit (a
-   mesh in millimetres read as metres is 1000 times too large). Recentre on the bounding-box centre.
+1. Load with trimesh (.obj, .stl, .ply, .glb, .gltf), apply `scale` (the file's unit to metres) and check
+   that the longest side is between `MIN_SIDE` and `MAX_SIDE`; otherwise the error names the file and a
+   scale that would fit (a mesh in millimetres read as metres is 1000 times too large). Recentre on the
+   bounding-box centre. A .glb/.gltf scene's nodes and an .obj's objects and groups are kept by name.
+   Part labels (`label_groups`): a labels file's entry for the mesh (one label, or sub-mesh -> label),
+   else the sub-meshes whose names name a part ("Handle.001" -> handle), else none yet (see 4b).
 2. Split into convex parts with CoACD (`coacd` on PyPI), at most `DecompositionConfig.max_hulls`
-   of them. Without coacd the whole mesh's convex hull is the one part (with a warning).
+   of them, each labelled part apart, so that no part spans two labels. Without coacd each labelled
+   part's convex hull is one part (with a warning).
 3. Fit every part with the best box, capsule and sphere: candidates from the part's minimum-volume
    oriented bounding box and its principal axis, with radii at quantiles of the surface points' distance
    to the axis or centre. A candidate's score is the symmetric mean surface distance between it and the
@@ -19,7 +23,10 @@ so a mesh has to become a compound of at most that many primitives. The method, 
    most adjacent / smallest pair) until the parts are no more than the slots, and on down to one part.
    Every level with few enough parts gets the kinds that fit the budget with the least area-weighted
    fit error (an exhaustive search over 3 kinds per part, a few hundred assignments); the level whose
-   compound is closest to the original mesh wins.
+   compound is closest to the original mesh wins. Parts of one label merge first, and no level that
+   loses a label competes while the slots allow one primitive per label.
+4b. A mesh without labels gets them from its shape (`guess_labels`), for the labels its category's
+   intents name: the largest primitive is the body, a thin one beside it a handle, one on top a cap or neck.
 5. `make_object` builds the object from the primitives (frame at their centre of mass, mass at 1000
    kg/m^3; MuJoCo adds up the primitives' masses, so an overlap counts twice) with its point cloud
    sampled from the original mesh. A `FitReport` gives each primitive's kind and size and the
@@ -31,6 +38,8 @@ so a mesh has to become a compound of at most that many primitives. The method, 
 mapping. The CLI prints the fit table:
 
     python -m assets.mesh_import DIR --scale 1.0
+
+and `python -m assets --meshes DIR --out data/mine` (assets/build.py, build_meshes) makes a data set of them.
 """
 
 from __future__ import annotations
@@ -40,9 +49,10 @@ import importlib.metadata
 import itertools
 import math
 import pathlib
+import re
 import time
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from typing import Literal
 
 import mujoco
@@ -51,17 +61,18 @@ import trimesh
 import tyro
 from scipy.spatial import cKDTree
 
-from assets import objects, scene
+from assets import object_set, objects, scene
 
 try:
     import coacd
 except ImportError:  # optional (the `mesh` extra); without it every mesh is one convex hull
     coacd = None
 
-MESH_SUFFIXES = (".obj", ".stl", ".ply")
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf")
 MIN_SIDE, MAX_SIDE = 0.02, 0.50  # m, the longest side of a graspable object (2 cm to 50 cm)
 TYPICAL_SIDE = math.sqrt(MIN_SIDE * MAX_SIDE)  # m, what a suggested scale aims at
 UNIT_NAMES = {1e-3: "millimetres", 1e-2: "centimetres", 1e-1: "decimetres", 1.0: "metres"}
+UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}  # python -m assets --units: the files' unit in metres
 NEAR_RANGE = math.sqrt(10.0)  # a side within this factor of the range is more likely an odd object than a wrong unit
 
 KINDS = ("box", "capsule", "sphere")
@@ -86,6 +97,14 @@ MAX_DENSE_SAMPLES = 200_000  # ... but no more samples than this (a 50 cm object
 MIN_PART_VOLUME = 1e-9  # m^3 (1 mm^3): a decomposition part below this is a sliver, dropped
 INSIDE_TOL = 1e-6  # m: a sample deeper than this inside another primitive is not on the compound's surface
 M_TO_MM = 1000.0
+
+# Part labels (step 1b). A sub-mesh's name is a label where it names a part that some category's intents go on.
+PART_LABELS = frozenset({"body"} | {label for c in object_set.CATEGORIES.values() for labels in c.intents.values()
+                                    for label in labels})
+THIN_LABELS = ("handle", "grip", "stem")  # the geometric fallback's thin part off the body (guess_labels) ...
+TOP_LABELS = ("cap", "neck", "lid", "top", "pump")  # ... and its top part
+THIN_RATIO = 0.5  # a thin part is at most this thick, relative to the body (a mug's handle: about 0.2)
+TOP_RATIO = 0.85  # a top part is at most this thick (a bottle's neck: about 0.4, a pill bottle's cap 0.6)
 
 
 class MeshImportError(ValueError):
@@ -135,6 +154,8 @@ class FitReport:
     volume_ratio: float | None
     mass_volume_ratio: float | None  # sum of primitive volumes (what MuJoCo's mass is made of) / mesh volume
     seconds: float
+    labels_from: str = "geometry"  # where the parts' labels come from: "file", "sidecar" or "geometry" (label_groups)
+    sub_meshes: tuple = ()  # of (name, label), the file's named sub-meshes
 
 
 # ---------------------------------------------------------------------------------------------
@@ -147,6 +168,7 @@ class _Primitive:
     size: tuple  # box: half-extents; capsule: (radius, half-length); sphere: (radius,)
     pos: np.ndarray  # (3,)
     rot: np.ndarray  # (3, 3), columns are the local axes (a capsule's axis is local z)
+    label: str = "body"  # the functional part it belongs to (objects.Part.label)
 
     def local(self, points: np.ndarray) -> np.ndarray:
         return (points - self.pos) @ self.rot
@@ -199,11 +221,22 @@ class _Primitive:
             x[~on_side, 2] += np.sign(x[~on_side, 2]) * half  # the hemispheres sit at the segment's ends
         return x @ self.rot.T + self.pos
 
-    def part(self, label: str = "body") -> objects.Part:
+    def part(self) -> objects.Part:
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, np.ascontiguousarray(self.rot, float).ravel())
         return objects.Part(self.kind, tuple(float(s) for s in self.size), pos=tuple(float(p) for p in self.pos),
-                            quat=tuple(float(q) for q in quat), label=label)
+                            quat=tuple(float(q) for q in quat), label=self.label)
+
+    def thickness(self) -> float:
+        """Its middle full dimension: a box's middle side, a capsule's or a sphere's diameter."""
+        return float(2 * np.sort(self.size)[1]) if self.kind == "box" else 2.0 * self.size[0]
+
+    def top(self) -> float:
+        """The height of its highest point (parent frame z)."""
+        if self.kind == "box":
+            return float(self.pos[2] + np.abs(self.rot[2]) @ np.asarray(self.size))
+        half = self.size[1] if self.kind == "capsule" else 0.0
+        return float(self.pos[2] + abs(self.rot[2, 2]) * half + self.size[0])
 
 
 def _frame(axis: np.ndarray) -> np.ndarray:
@@ -269,8 +302,18 @@ class _MeshDistance:
 # 1. Loading.
 
 
-def load_mesh(path: str | pathlib.Path, scale: float = 1.0) -> trimesh.Trimesh:
+def load_mesh(path: str | pathlib.Path, scale: float = 1.0, hint_flag: Literal["scale", "units"] = "scale"
+              ) -> trimesh.Trimesh:
     """The mesh in `path` in metres (`scale` is the file's unit in metres), recentred on its bounding box."""
+    return load_parts(path, scale, hint_flag)[0]
+
+
+def load_parts(path: str | pathlib.Path, scale: float = 1.0, hint_flag: Literal["scale", "units"] = "scale"
+               ) -> tuple[trimesh.Trimesh, dict[str, trimesh.Trimesh]]:
+    """The mesh in `path` in metres, recentred on its bounding box, and its named sub-meshes in the same frame: a
+    .glb/.gltf scene's nodes, an .obj's objects (`o`) and groups (`g`); none for a file of one mesh. A size out of
+    range is refused with the scale (hint_flag "scale": python -m assets.mesh_import's --scale) or the unit
+    (hint_flag "units": python -m assets --units) that would fit."""
     path = pathlib.Path(path)
     if not (math.isfinite(scale) and scale > 0):
         raise MeshImportError(f"--scale {scale:g}: the files' unit in metres must be a finite number above 0 "
@@ -278,9 +321,20 @@ def load_mesh(path: str | pathlib.Path, scale: float = 1.0) -> trimesh.Trimesh:
     if not path.is_file():
         raise MeshImportError(f"{path}: no such file")
     try:
-        loaded = trimesh.load(path, force="mesh")
+        split = {"split_objects": True, "split_groups": True} if path.suffix.lower() == ".obj" else {}
+        loaded = trimesh.load(path, **split)
     except Exception as e:  # trimesh raises many kinds; all mean the same to the caller
         raise MeshImportError(f"{path}: cannot be read as a mesh ({type(e).__name__}: {e})") from e
+    named = {}
+    if isinstance(loaded, trimesh.Scene):
+        for node in loaded.graph.nodes_geometry:
+            transform, geometry = loaded.graph[node]
+            piece = loaded.geometry[geometry]
+            if isinstance(piece, trimesh.Trimesh) and len(piece.faces):
+                piece = piece.copy()
+                piece.apply_transform(transform)
+                named[str(node)] = trimesh.util.concatenate([named[str(node)], piece]) if node in named else piece
+        loaded = trimesh.util.concatenate(list(named.values())) if named else None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshImportError(f"{path}: holds no triangles (is it a point cloud, or not a mesh file?)")
     if not np.all(np.isfinite(loaded.vertices)):
@@ -290,22 +344,98 @@ def load_mesh(path: str | pathlib.Path, scale: float = 1.0) -> trimesh.Trimesh:
     side = float(mesh.extents.max())
     if not MIN_SIDE <= side <= MAX_SIDE:
         raise MeshImportError(f"{path}: the longest side is {side * M_TO_MM:.1f} mm at scale {scale:g}, outside "
-                              f"{MIN_SIDE * M_TO_MM:g}-{MAX_SIDE * M_TO_MM:g} mm; {_scale_hint(side, scale)}")
-    mesh.apply_translation(-mesh.bounds.mean(axis=0))
-    return mesh
+                              f"{MIN_SIDE * M_TO_MM:g}-{MAX_SIDE * M_TO_MM:g} mm; "
+                              f"{_scale_hint(side, scale, hint_flag)}")
+    centre = mesh.bounds.mean(axis=0)
+    mesh.apply_translation(-centre)
+    for piece in named.values():
+        piece.apply_scale(scale)
+        piece.apply_translation(-centre)
+    return mesh, (named if len(named) > 1 else {})
 
 
-def _scale_hint(side: float, scale: float) -> str:
+def _scale_hint(side: float, scale: float, flag: Literal["scale", "units"] = "scale") -> str:
     """What to do about a longest side out of range: the power-of-ten scale that brings it nearest the
     typical object size (named by its unit), and whether the object may just be too small or large."""
     if not side > 0:
         return "check that the file holds one object"
     suggested = scale * 10.0 ** round(math.log10(TYPICAL_SIDE / side))
     unit = next((name for s, name in UNIT_NAMES.items() if math.isclose(suggested, s)), None)
-    hint = f"if the file is in {unit}, pass --scale {suggested:g}" if unit else f"try --scale {suggested:g}"
+    if flag == "units":
+        short = next((u for u, s in UNITS.items() if math.isclose(suggested, s)), None)
+        hint = (f"if the file is in {unit}, pass --units {short}" if short else
+                f"its unit is none of {', '.join(UNITS)} (a scale of {suggested:g} to metres would fit): convert it")
+    else:
+        hint = f"if the file is in {unit}, pass --scale {suggested:g}" if unit else f"try --scale {suggested:g}"
     if MIN_SIDE / NEAR_RANGE < side < MAX_SIDE * NEAR_RANGE:  # the unit may be right, the object odd
         hint += f" (or the object is too {'small' if side < MIN_SIDE else 'large'} to grasp)"
     return hint
+
+
+# ---------------------------------------------------------------------------------------------
+# 1b. Part labels.
+
+
+def label_from_name(name: str) -> str | None:
+    """The part label a sub-mesh's name gives (PART_LABELS), case, numbering and separators aside: "Handle.001",
+    "mug_handle" and "HandleMesh" give "handle"; "Cylinder.002" none."""
+    words = [w for w in re.split(r"[^a-z0-9]+", re.sub(r"(?<=[a-z])(?=[A-Z])", "_", name).lower())
+             if w and not w.isdigit()]
+    for n in (len(words), 2, 1):  # the whole name, then two-word labels (ear_cup), then single words, last first
+        for k in range(len(words) - n, -1, -1):
+            if "_".join(words[k:k + n]) in PART_LABELS:
+                return "_".join(words[k:k + n])
+    return None
+
+
+def label_groups(mesh: trimesh.Trimesh, named: Mapping[str, trimesh.Trimesh], entry: str | Mapping | None = None,
+                 name: str = "the mesh", where: str = "the labels") -> tuple[dict, tuple, str]:
+    """The mesh split by part label, (label -> mesh, ((sub-mesh, label), ...), where the labels come from).
+
+    `entry` is the labels file's entry for mesh `name` (`where` names that file in errors): one label for the whole
+    mesh, or sub-mesh name -> label (sub-meshes it leaves out are labelled by their names, else "body"); that is
+    "sidecar". Without one, sub-mesh names that name a part (label_from_name) label their sub-meshes and the rest
+    are "body" ("file"); where none does, the whole mesh is "body" and guess_labels labels the fitted
+    primitives ("geometry")."""
+    if isinstance(entry, str):
+        return {entry: mesh}, (), "sidecar"
+    if entry is not None:
+        unknown = sorted(set(entry) - set(named))
+        if unknown:
+            has = f"its sub-meshes are {', '.join(map(repr, named))}" if named else (
+                "it has no named sub-meshes: give one label for the whole mesh as a string")
+            raise MeshImportError(f"{where}: its entry {name!r} labels sub-meshes {', '.join(map(repr, unknown))} "
+                                  f"that {name} does not have; {has}")
+    labels = {sub: (entry or {}).get(sub) or label_from_name(sub) for sub in named}
+    if entry is None and not any(labels.values()):
+        return {"body": mesh}, tuple((sub, "body") for sub in named), "geometry"
+    labels = {sub: label or "body" for sub, label in labels.items()}
+    groups = {label: trimesh.util.concatenate([named[s] for s in named if labels[s] == label])
+              for label in dict.fromkeys(labels.values())}
+    return groups, tuple(labels.items()), "sidecar" if entry is not None else "file"
+
+
+def guess_labels(prims: list[_Primitive], wanted: Collection[str]) -> list[_Primitive]:
+    """The geometric fallback for a mesh without part names: the primitive of most volume is the body, and so is
+    every other one unless `wanted` (the labels its category's intents go on) names a top part (TOP_LABELS: the
+    primitives at most TOP_RATIO as thick centred above the middle of the body's upper half: a bottle's neck or
+    cap, which the body's primitive may reach over, as a capsule on a flat-topped can does) or a thin part
+    (THIN_LABELS: the others at most THIN_RATIO as thick whose centre lies outside the body: a mug's handle).
+    Shapes these rules miss (a hammer's handle is as thick as its head) need their parts named."""
+    body = prims[int(np.argmax([p.volume() for p in prims]))]
+    thin = next((label for label in THIN_LABELS if label in wanted), None)
+    top = next((label for label in TOP_LABELS if label in wanted), None)
+    out = []
+    for p in prims:
+        ratio, label = p.thickness() / body.thickness(), "body"
+        if p is body:
+            pass
+        elif top and ratio <= TOP_RATIO and p.pos[2] > (body.pos[2] + body.top()) / 2:
+            label = top
+        elif thin and ratio <= THIN_RATIO and body.sdf(p.pos[None])[0] > 0:
+            label = thin
+        out.append(dataclasses.replace(p, label=label))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -331,6 +461,23 @@ def decompose(mesh: trimesh.Trimesh, config: DecompositionConfig = Decomposition
     if not hulls:  # CoACD found nothing usable (a flat or broken input): the hull is still an answer
         return [mesh.convex_hull], "convex hull"
     return hulls, f"coacd {importlib.metadata.version('coacd')}"
+
+
+def decompose_labelled(groups: Mapping[str, trimesh.Trimesh], config: DecompositionConfig = DecompositionConfig()
+                       ) -> tuple[list, str]:
+    """Convex parts of each labelled group of sub-meshes (label -> mesh), decomposed apart so that no part spans
+    two labels; each hull's label is in its metadata["label"]."""
+    hulls, method = [], "convex hull"
+    for label, group in groups.items():
+        parts, method = decompose(group, config)
+        for hull in parts:
+            hull.metadata["label"] = label
+        hulls += parts
+    return hulls, method
+
+
+def _label(hull: trimesh.Trimesh) -> str:
+    return hull.metadata.get("label", "body")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -422,14 +569,18 @@ def assign_kinds(fits: list[dict[str, _Fit]], weights: np.ndarray) -> tuple | No
 
 
 def _merge_cheapest(hulls: list[trimesh.Trimesh]) -> list[trimesh.Trimesh]:
-    """The hulls with the pair whose joint hull adds the least volume replaced by that joint hull."""
+    """The hulls with the pair whose joint hull adds the least volume replaced by that joint hull. Pairs of one
+    label (metadata["label"]) go first; only when every label is down to one hull do two labels merge, into the
+    label of the larger."""
+    pairs = list(itertools.combinations(range(len(hulls)), 2))
     best = None
-    for i, j in itertools.combinations(range(len(hulls)), 2):
+    for i, j in [(i, j) for i, j in pairs if _label(hulls[i]) == _label(hulls[j])] or pairs:
         joint = trimesh.convex.convex_hull(np.concatenate([hulls[i].vertices, hulls[j].vertices]))
         added = joint.volume - hulls[i].volume - hulls[j].volume
         if best is None or added < best[0]:
             best = (added, i, j, joint)
     _, i, j, joint = best
+    joint.metadata["label"] = _label(max(hulls[i], hulls[j], key=lambda h: h.volume))
     return [h for k, h in enumerate(hulls) if k not in (i, j)] + [joint]
 
 
@@ -440,7 +591,10 @@ def _surface_errors(prims: list[_Primitive], mesh_points: np.ndarray, to_mesh: _
 
 
 def fit_compound(mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], seed: int = 0) -> tuple[list, list]:
-    """Primitives (within the slot budget) for a mesh split into convex `hulls`, and each one's fit error."""
+    """Primitives (within the slot budget) for a mesh split into convex `hulls`, and each one's fit error. Each
+    primitive takes its hull's label (metadata["label"], default "body"); among the merge levels, only those that
+    keep as many labels as the first level within the budget are candidates, so a labelled part keeps a
+    primitive of its own while the slots allow."""
     mesh_points, _ = trimesh.sample.sample_surface(mesh, NUM_LEVEL_SAMPLES, seed=seed)
     to_mesh = _MeshDistance(mesh, seed)
     cache = {}  # id(hull) -> its fits; every merge level shares all but one hull with the one before
@@ -450,13 +604,16 @@ def fit_compound(mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], seed: int 
             cache[id(hull)] = (hull, fit_part(hull, seed))
         return cache[id(hull)][1]
 
-    best = None
+    best, num_labels = None, None
     while True:
         if len(hulls) <= MAX_PARTS:
+            num_labels = num_labels or len({_label(h) for h in hulls})
+            if len({_label(h) for h in hulls}) < num_labels:  # merging on would lose a labelled part
+                return best[1], best[2]
             fits = [fits_of(h) for h in hulls]
             kinds = assign_kinds(fits, np.array([h.area for h in hulls]))
             chosen = [f[k] for f, k in zip(fits, kinds, strict=True)]
-            prims = [c.prim for c in chosen]
+            prims = [dataclasses.replace(c.prim, label=_label(h)) for c, h in zip(chosen, hulls, strict=True)]
             error = _surface_errors(prims, mesh_points, to_mesh, NUM_LEVEL_SAMPLES, np.random.default_rng(seed)).mean()
             if best is None or error < best[0]:
                 best = (error, prims, [c.error for c in chosen])
@@ -470,15 +627,21 @@ def fit_compound(mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], seed: int 
 
 
 def import_mesh(path: str | pathlib.Path, category: str, *, name: str | None = None, scale: float = 1.0,
-                config: DecompositionConfig = DecompositionConfig(),
-                seed: int = 0) -> tuple[objects.ObjectGeometry, FitReport]:
-    """One mesh file as an object (primitives within the slot budget, point cloud from the mesh)."""
+                config: DecompositionConfig = DecompositionConfig(), seed: int = 0,
+                labels: str | Mapping[str, str] | None = None, wanted: Collection[str] = (),
+                where: str = "the labels") -> tuple[objects.ObjectGeometry, FitReport]:
+    """One mesh file as an object (primitives within the slot budget, point cloud from the mesh), its parts
+    labelled by `labels` (the labels file's entry for it; `where` names that file), else by its sub-meshes'
+    names, else by guess_labels for the labels in `wanted` (label_groups)."""
     start = time.perf_counter()
     path = pathlib.Path(path)
     name = name or path.stem
-    mesh = load_mesh(path, scale)
-    hulls, method = decompose(mesh, config)
+    mesh, named = load_parts(path, scale)
+    groups, sub_meshes, labels_from = label_groups(mesh, named, labels, name, where)
+    hulls, method = decompose_labelled(groups, config)
     prims, part_errors = fit_compound(mesh, hulls, seed)
+    if labels_from == "geometry":
+        prims = guess_labels(prims, wanted)
     obj = objects.make_object(name, category, [p.part() for p in prims], seed=seed, surface=mesh)
 
     # The report, in the object's frame (make_object moved it to the primitives' centre of mass).
@@ -494,13 +657,13 @@ def import_mesh(path: str | pathlib.Path, category: str, *, name: str | None = N
     union, total = _union_volume(prims, rng), sum(p.volume() for p in prims)
     report = FitReport(
         name=name, category=category, file=str(path), scale=scale, decomposition=method, num_hulls=len(hulls),
-        parts=tuple(dict(kind=p.kind, size_mm=tuple(round(s * M_TO_MM, 2) for s in p.size),
+        parts=tuple(dict(kind=p.kind, label=p.label, size_mm=tuple(round(s * M_TO_MM, 2) for s in p.size),
                          pos_mm=tuple(round(float(x) * M_TO_MM, 2) for x in p.pos), fit_mm=round(e * M_TO_MM, 3))
                     for p, e in zip(prims, part_errors, strict=True)),
         mean_mm=float(errors.mean()), p95_mm=float(np.quantile(errors, 0.95)), max_mm=float(errors.max()),
         volume_ratio=None if mesh_volume is None else union / mesh_volume,
         mass_volume_ratio=None if mesh_volume is None else total / mesh_volume,
-        seconds=time.perf_counter() - start)
+        seconds=time.perf_counter() - start, labels_from=labels_from, sub_meshes=sub_meshes)
     return obj, report
 
 
@@ -511,26 +674,43 @@ def mesh_files(root: str | pathlib.Path) -> list[pathlib.Path]:
     return sorted(p for p in candidates if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
 
 
-def import_folder(path: str | pathlib.Path,
-                  category_from: Literal["subfolder"] | Mapping[str, str] | Callable[[pathlib.Path], str] = "subfolder",
-                  scale: float = 1.0, config: DecompositionConfig = DecompositionConfig(), seed: int = 0,
-                  on_error: Literal["raise", "skip"] = "raise") -> tuple[list, list]:
-    """Every mesh file under `path` as an object, with its fit report.
+@dataclasses.dataclass(frozen=True)
+class MeshFile:
+    """One mesh file of a folder to import: its object's name and category, and its entry in a labels file."""
 
-    The category is the name of the file's folder ("subfolder"; a file directly in `path` takes the name
-    of `path`), or `category_from[file stem]`, or `category_from(file)`. Names are the file stems, prefixed
-    with the category where two files share a stem. With on_error="skip", a file that cannot be imported
-    is left out with a warning instead of stopping the import.
-    """
+    path: pathlib.Path
+    name: str
+    category: str
+    labels: str | Mapping[str, str] | None = None
+
+
+def mesh_keys(file: pathlib.Path, root: pathlib.Path) -> set[str]:
+    """The names a labels or categories file may give a mesh by: its stem, or its path under the folder with or
+    without the suffix ("mug", "mugs/mug", "mugs/mug.glb")."""
+    rel = file.relative_to(root) if file != root else pathlib.Path(file.name)
+    return {file.stem, rel.with_suffix("").as_posix(), rel.as_posix()}
+
+
+def plan_folder(path: str | pathlib.Path,
+                category_from: Literal["subfolder"] | Mapping[str, str] | Callable[[pathlib.Path], str] = "subfolder",
+                labels: Mapping[str, str | Mapping[str, str]] | None = None,
+                where: str = "the labels") -> list[MeshFile]:
+    """The mesh files under `path`, each with its object's name, category and labels entry (import_folder's
+    rules); refuses a missing or empty folder, and a labels mapping (read from `where`) that names no mesh."""
     root = pathlib.Path(path)
     if not root.exists():
-        raise MeshImportError(f"{root}: no such file or folder; give a folder of .obj/.stl/.ply files")
+        raise MeshImportError(f"{root}: no such file or folder; give a folder of {'/'.join(MESH_SUFFIXES)} files")
     files = mesh_files(root)
     if not files:
-        raise MeshImportError(f"{root}: no {'/'.join(MESH_SUFFIXES)} files under it")
+        raise MeshImportError(f"{root}: no {'/'.join(MESH_SUFFIXES)} files under it; put each category's meshes "
+                              "in a subfolder named after it")
+    keys = [mesh_keys(f, root) for f in files]
+    if labels is not None and (unknown := sorted(set(labels) - set().union(*keys))):
+        raise MeshImportError(f"{where} names meshes that are not under {root}: {', '.join(map(repr, unknown))}; "
+                              f"name each by its file stem or its path in the folder (e.g. {files[0].stem!r})")
     stems = [f.stem for f in files]
-    objs, reports = [], []
-    for file in files:
+    planned, names = [], set()
+    for file, key in zip(files, keys, strict=True):
         if category_from == "subfolder":
             category = file.parent.name
         elif isinstance(category_from, Mapping):
@@ -540,8 +720,32 @@ def import_folder(path: str | pathlib.Path,
         else:
             category = category_from(file)
         name = file.stem if stems.count(file.stem) == 1 else f"{category}_{file.stem}"
+        while name in names:  # two files of one stem in one category (in different folders)
+            name += "_"
+        names.add(name)
+        entry = next((labels[k] for k in sorted(key) if labels is not None and k in labels), None)
+        planned.append(MeshFile(file, name, category, entry))
+    return planned
+
+
+def import_folder(path: str | pathlib.Path,
+                  category_from: Literal["subfolder"] | Mapping[str, str] | Callable[[pathlib.Path], str] = "subfolder",
+                  scale: float = 1.0, config: DecompositionConfig = DecompositionConfig(), seed: int = 0,
+                  on_error: Literal["raise", "skip"] = "raise",
+                  labels: Mapping[str, str | Mapping[str, str]] | None = None) -> tuple[list, list]:
+    """Every mesh file under `path` as an object, with its fit report.
+
+    The category is the name of the file's folder ("subfolder"; a file directly in `path` takes the name
+    of `path`), or `category_from[file stem]`, or `category_from(file)`. Names are the file stems, prefixed
+    with the category where two files share a stem. `labels` maps a mesh (mesh_keys) to its part labels
+    (label_groups); without an entry, its sub-meshes' names label it. With on_error="skip", a file that cannot
+    be imported is left out with a warning instead of stopping the import.
+    """
+    objs, reports = [], []
+    for job in plan_folder(path, category_from, labels):
         try:
-            obj, report = import_mesh(file, category, name=name, scale=scale, config=config, seed=seed)
+            obj, report = import_mesh(job.path, job.category, name=job.name, scale=scale, config=config, seed=seed,
+                                      labels=job.labels)
         except MeshImportError as e:
             if on_error == "raise":
                 raise
@@ -553,7 +757,7 @@ def import_folder(path: str | pathlib.Path,
 
 
 def format_table(reports: list[FitReport]) -> str:
-    """One line per object (error figures) and one per primitive (kind, size)."""
+    """One line per object (error figures) and one per primitive (kind, label, size)."""
     def ratio(r):
         return "-" if r is None else f"{r:.2f}"
 
@@ -564,14 +768,15 @@ def format_table(reports: list[FitReport]) -> str:
                      f"{r.max_mm:>7.2f} {ratio(r.volume_ratio):>5} {ratio(r.mass_volume_ratio):>8} {r.seconds:>6.1f}")
         for part in r.parts:
             size = " x ".join(f"{s:g}" for s in part["size_mm"])
-            lines.append(f"    {part['kind']:<8} size {size} mm at {part['pos_mm']} mm, fit {part['fit_mm']:.2f} mm")
+            lines.append(f"    {part['kind']:<8} {part.get('label', 'body'):<10} size {size} mm "
+                         f"at {part['pos_mm']} mm, fit {part['fit_mm']:.2f} mm")
     return "\n".join(lines)
 
 
 @dataclasses.dataclass
 class Args:
     directory: tyro.conf.Positional[pathlib.Path]
-    """Folder of .obj/.stl/.ply files; the category is each file's subfolder."""
+    """Folder of .obj/.stl/.ply/.glb/.gltf files; the category is each file's subfolder."""
     scale: float = 1.0
     """The files' unit in metres (0.001 for millimetres)."""
     threshold: float = DecompositionConfig.threshold

@@ -188,3 +188,57 @@ def test_impl_warp_without_warp_lang_is_one_sentence_and_the_import_is_quiet(tmp
 def test_stacked_experts_refuse_distributed(tmp_path):
     with pytest.raises(PE.UsageError, match="--cluster each runs in one process: leave out --distributed"):
         PE.main(PE.Args(data=str(tmp_path / "no-data"), cluster="each", distributed=True))
+
+
+def test_a_data_set_from_meshes_refuses_bad_input_in_one_sentence_and_writes_nothing(tmp_path):
+    """python -m assets --meshes: each bad input is refused, naming the problem and the fix, before any mesh is
+    decomposed; what lies in --out is left as it was."""
+    import trimesh  # noqa: PLC0415
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "meta.json").write_text('{"kept": true}')
+    good = tmp_path / "good" / "box"
+    good.mkdir(parents=True)
+    trimesh.creation.box(extents=[0.08, 0.05, 0.03]).export(good / "block.stl")  # metres
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "text" / "mug").mkdir(parents=True)
+    (tmp_path / "text" / "mug" / "text.obj").write_text("this is not a mesh\n")
+    (tmp_path / "mm" / "box").mkdir(parents=True)
+    trimesh.creation.box(extents=[80.0, 50.0, 30.0]).export(tmp_path / "mm" / "box" / "block.stl")
+    labels = tmp_path / "labels.json"
+
+    def refused(meshes, match, labels_text=None, **kw):
+        if labels_text is not None:
+            labels.write_text(labels_text)
+        with pytest.raises(mesh_import.MeshImportError, match=match):
+            build.build_meshes(meshes, kw.pop("out", out), labels=labels if labels_text is not None else None,
+                               workers=1, progress=False, **kw)
+        assert [p.name for p in out.iterdir()] == ["meta.json"] and (out / "meta.json").read_text() == '{"kept": true}'
+
+    refused(tmp_path / "missing", "missing: no such file or folder")
+    refused(tmp_path / "empty", r"empty: no \.obj/\.stl/\.ply/\.glb/\.gltf files under it; put each category's")
+    refused(tmp_path / "text", r"text\.obj: .*; or pass --skip-bad-meshes to leave it out$")
+    with pytest.warns(UserWarning, match=r"skipped: .*text\.obj"):
+        refused(tmp_path / "text", "none of the 1 mesh files could be imported", skip_bad_meshes=True)
+    refused(tmp_path / "mm", r"block\.stl: the longest side is 80000\.0 mm .* if the file is in millimetres, pass "
+                             "--units mm")
+    refused(good.parent, r"block\.stl: the longest side is 0\.1 mm .* if the file is in metres, pass --units m",
+            units="mm")
+    refused(good.parent, "--units inch: pass one of m, cm, mm", units="inch")
+    refused(good.parent, r"--labels .*labels\.json names meshes that are not under .*: 'mug'; name each by its",
+            labels_text='{"mug": "body"}')
+    refused(good.parent, r"labels\.json: its entry 'block' labels sub-meshes 'lid' that block does not have; it has "
+                         "no named sub-meshes: give one label for the whole mesh as a string",
+            labels_text='{"block": {"lid": "cap"}}')
+    refused(good.parent, r"labels\.json: not a JSON file", labels_text="block: body")
+    refused(good.parent, r"labels\.json: each entry must map a mesh's name to a label", labels_text='{"block": 3}')
+    (tmp_path / "cats.json").write_text('{"tin": "cylinder_bottle"}')
+    refused(good.parent, r"--categories .*cats\.json names meshes that are not under .*: 'tin'",
+            categories=tmp_path / "cats.json")
+    refused(good.parent, "is the meshes folder; pass another directory", out=good.parent)
+    # the command line: one line, no traceback
+    run = subprocess.run([sys.executable, "-m", "assets", "--meshes", str(tmp_path / "empty"), "--out", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "Traceback" not in run.stderr
+    assert run.stderr.strip().splitlines()[-1].startswith("python -m assets: ") and "files under it" in run.stderr

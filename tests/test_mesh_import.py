@@ -186,3 +186,59 @@ def test_imported_objects_pack_into_the_batched_env(hull_import):
     tasks = make_task_set(objs, np.arange(g), np.zeros((g, 3)), np.tile([1.0, 0, 0, 0], (g, 1)),
                             np.zeros((g, len(scene.FINGER_JOINTS))))
     assert tasks.box_size.shape == (g, scene.NUM_BOX_SLOTS, 3)
+
+
+def test_part_labels_from_sub_mesh_names():
+    assert [mi.label_from_name(n) for n in ("Handle.001", "mug_handle", "HandleMesh", "Body", "ear_cup_L", "Cap 2")] \
+        == ["handle", "handle", "handle", "body", "ear_cup", "cap"]
+    assert mi.label_from_name("Cylinder.002") is None and mi.label_from_name("geometry_0") is None
+
+
+def test_named_sub_meshes_are_read_from_glb_and_obj(folder, tmp_path):
+    """A .glb's nodes and an .obj's groups come back by name, in the frame of the whole (recentred) mesh."""
+    body = trimesh.creation.cylinder(radius=MUG_RADIUS, height=MUG_HEIGHT)
+    lid = trimesh.creation.box(extents=[0.05, 0.05, 0.01]).apply_translation([0, 0, MUG_HEIGHT / 2 + 0.005])
+    scene_ = trimesh.Scene()
+    scene_.add_geometry(body, node_name="Body", geom_name="Body")
+    scene_.add_geometry(lid, node_name="Lid.001", geom_name="Lid.001")
+    scene_.export(tmp_path / "jar.glb")
+    (tmp_path / "jar.obj").write_text(scene_.export(file_type="obj").replace("\no ", "\ng "))
+    for name in ("jar.glb", "jar.obj"):
+        mesh, named = mi.load_parts(tmp_path / name)
+        assert sorted(named) == ["Body", "Lid.001"], name
+        np.testing.assert_allclose(mesh.bounds.mean(axis=0), 0.0, atol=1e-9)  # recentred, the parts with it
+        assert named["Lid.001"].bounds[1, 2] == pytest.approx(mesh.bounds[1, 2])
+        groups, subs, source = mi.label_groups(mesh, named)
+        assert source == "file" and dict(subs) == {"Body": "body", "Lid.001": "body"} and list(groups) == ["body"]
+        groups, subs, source = mi.label_groups(mesh, named, {"Lid.001": "cap"})
+        assert source == "sidecar" and dict(subs) == {"Body": "body", "Lid.001": "cap"}
+        assert groups["cap"].bounds[0, 2] == pytest.approx(named["Lid.001"].bounds[0, 2])
+    assert mi.load_parts(folder / "pen" / "pen.stl")[1] == {}  # a file of one mesh has no sub-meshes
+    with pytest.raises(mi.MeshImportError, match="labels sub-meshes 'Spout' that jar does not have; its sub-meshes"):
+        mi.label_groups(mesh, named, {"Spout": "handle"}, "jar")
+
+
+def test_merging_keeps_a_labelled_part():
+    """Seven touching cubes, the last one labelled `head`: within the slot budget the head keeps a primitive of its
+    own (merging goes within a label first), where unlabelled the bar would be merged into fewer, mixed boxes."""
+    side, count = 0.02, 7
+    cubes = [trimesh.creation.box(extents=[side] * 3).apply_translation([i * side, 0, 0]) for i in range(count)]
+    hulls = [c.convex_hull for c in cubes]
+    for i, hull in enumerate(hulls):
+        hull.metadata["label"] = "head" if i == count - 1 else "body"
+    prims, _ = mi.fit_compound(trimesh.util.concatenate(cubes), hulls)
+    head = [p for p in prims if p.label == "head"]
+    assert {p.label for p in prims} == {"body", "head"} and len(head) == 1
+    np.testing.assert_allclose(head[0].pos, [(count - 1) * side, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(sorted(head[0].size), [side / 2] * 3, atol=1e-6)
+
+
+def test_geometric_guess_finds_a_handle_and_a_top_part():
+    eye, x_to_z = np.eye(3), np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # columns: a capsule's axis along x
+    body = mi._Primitive("capsule", (0.04, 0.03), np.zeros(3), eye)
+    handle = mi._Primitive("capsule", (0.006, 0.02), np.array([0.06, 0.0, 0.0]), eye)
+    inner = mi._Primitive("capsule", (0.006, 0.02), np.array([0.0, 0.0, 0.01]), x_to_z)  # thin but inside the body
+    neck = mi._Primitive("capsule", (0.012, 0.02), np.array([0.0, 0.0, 0.08]), eye)
+    labels = [p.label for p in mi.guess_labels([body, handle, inner, neck], {"handle", "body", "neck"})]
+    assert labels == ["body", "handle", "body", "neck"]
+    assert [p.label for p in mi.guess_labels([body, handle, neck], {"body"})] == ["body"] * 3  # nothing asked for
