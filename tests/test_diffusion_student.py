@@ -211,16 +211,23 @@ def test_point_cloud_geometry_trains_and_acts(tmp_path):
 # learning
 
 
+def bimodal_demos(path: pathlib.Path, rng: np.random.Generator) -> tuple[D.Demos, np.ndarray, np.ndarray]:
+    """64 demonstrations of 8 steps whose 1-D actions sit at +0.8 or -0.8 (half each, small noise), whatever the
+    3-D observation (small noise): the bimodal toy; the demos, observations and actions."""
+    K, L = 64, 8
+    sign = np.where(np.arange(K) % 2 == 0, 1.0, -1.0)
+    obs = rng.normal(size=(K * L, 3)) * 0.1
+    actions = np.repeat(sign, L)[:, None] * 0.8 + rng.normal(size=(K * L, 1)) * 0.05
+    demos = D.write(path, {"student": obs}, actions, np.full(K, L), np.arange(K) % 4, {"data_root": "x"})
+    return demos, obs, actions
+
+
 def test_student_fits_a_bimodal_action_distribution(tmp_path):
     """1-D actions at +0.8 or -0.8 (half the trajectories each, whatever the observation): the student's samples
     fall into both modes, 30-70% each, and fewer than 5% near the mean 0 (within 0.2), where least squares lands;
     the mean of 128 samples per step (--action-samples) lands there too."""
     rng = np.random.default_rng(0)
-    K, L = 64, 8
-    sign = np.where(np.arange(K) % 2 == 0, 1.0, -1.0)
-    obs = rng.normal(size=(K * L, 3)) * 0.1
-    actions = np.repeat(sign, L)[:, None] * 0.8 + rng.normal(size=(K * L, 1)) * 0.05
-    demos = D.write(tmp_path / "demos", {"student": obs}, actions, np.full(K, L), np.arange(K) % 4, {"data_root": "x"})
+    demos, obs, actions = bimodal_demos(tmp_path / "demos", rng)
     args = dataclasses.replace(SMALL, train_steps=1000, batch_size=128)
     state = S.fit(args, demos, tmp_path / "student")
     policy = jax.jit(S.make_policy(args, action_dim=1))

@@ -14,9 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_diffusion_student import SMALL, synthetic_demos, tiny_args
+from test_diffusion_student import SMALL, bimodal_demos, synthetic_demos, tiny_args
 
-import demos as D
 import diffusion_student as S
 import env as E
 from common import UsageError
@@ -84,12 +83,8 @@ def test_the_one_step_sampler_keeps_both_modes_of_a_bimodal_toy(tmp_path):
     mode and < 10% between them, and the distilled sampler sends >= 90% of the noises to the mode the teacher's
     DDIM-4 sends them to; the teacher's own one-step DDIM (from t = 0, the leading spacing) puts > 10% between."""
     rng = np.random.default_rng(0)
-    K, L = 64, 8
-    sign = np.where(np.arange(K) % 2 == 0, 1.0, -1.0)
-    obs = rng.normal(size=(K * L, 3)) * 0.1
-    actions = np.repeat(sign, L)[:, None] * 0.8 + rng.normal(size=(K * L, 1)) * 0.05
-    demos = D.write(tmp_path / "demos", {"student": obs}, actions, np.full(K, L), np.arange(K) % 4, {"data_root": "x"})
-    args = dataclasses.replace(SMALL, train_steps=800, batch_size=128)
+    demos, _, _ = bimodal_demos(tmp_path / "demos", rng)
+    args = dataclasses.replace(SMALL, train_steps=500, batch_size=128)
     state = S.fit(args, demos, tmp_path / "teacher")
     history = {"obs": jnp.asarray(rng.normal(size=(256, 2, 3)) * 0.1, jnp.float32)}
     key = jax.random.PRNGKey(1)
