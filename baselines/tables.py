@@ -228,7 +228,10 @@ def is_finished(run: Run) -> bool:
         return False
     before = json.loads(config_path.read_text()).get("args", {})
     now = _json(dataclasses.asdict(run.args))
-    if any(before.get(k) != v for k, v in now.items() if k not in FREE_FIELDS):
+    # a field the run's config lacks (a flag added after it ran) counts as that field's default: the run ran
+    # with what the default does
+    defaults = _json(dataclasses.asdict(type(run.args)()))
+    if any(before.get(k, defaults.get(k)) != v for k, v in now.items() if k not in FREE_FIELDS):
         return False
     report = json.loads(report_path.read_text())
     if any(report.get(key, getattr(run.args, field)) != getattr(run.args, field)

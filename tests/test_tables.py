@@ -203,6 +203,12 @@ def test_a_changed_run_is_run_again_and_a_missing_one_shows_as_a_dash(world, cap
     assert not T.is_finished(run)
     dataset.write_json(run.out_dir / "eval.json", report)
     assert T.is_finished(run)
+    # a run from before a flag existed ran with what its default does: still finished, unless the plan sets it
+    config = json.loads((run.out_dir / "config.json").read_text())
+    del config["args"]["action_rate_coef"]
+    dataset.write_json(run.out_dir / "config.json", config)
+    assert T.is_finished(run)
+    assert not T.is_finished(dataclasses.replace(run, args=dataclasses.replace(run.args, action_rate_coef=0.01)))
     (run.out_dir / "eval.json").unlink()
     written = T.main(T.Args(table="2", scale="tiny", data=str(root), report_only=True))
     assert "| 1 object | - | 98.2 |" in written["2"]
