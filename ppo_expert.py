@@ -1618,11 +1618,9 @@ def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[Ta
     return tasks, config
 
 
-def main(args: Args) -> dict | None:
-    """Trains (or resumes) one expert and evaluates it; returns the eval report (None without evaluation)."""
-    check_args(args)
-    each = args.cluster.startswith("each")
-    if each and args.distributed:
+def make_mesh(args: Args) -> tuple[Args, Mesh]:
+    """The devices the envs are split over (every host's with --distributed), and args as they run there."""
+    if args.cluster.startswith("each") and args.distributed:
         raise UsageError("--cluster each runs in one process: leave out --distributed")
     if args.distributed:
         jax.distributed.initialize()
@@ -1636,61 +1634,49 @@ def main(args: Args) -> dict | None:
     if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
         raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
                          f"use a multiple of {mesh.size}")
-    if each:
-        return main_each(args, mesh)
-    data, data_name = load_data(args.data)
-    goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
-    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
-    ckpt_dir = out_dir / "checkpoints"
-    logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
-    tasks, config = training_tasks(args, data)
-    env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
-    programs = program_key(args, env, mesh)
-    trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
-    num_updates = count_updates(args)  # trainer.num_updates may be another run's
+    return args, mesh
 
-    # RESUME (this run's last checkpoint), FINE-TUNE (--init-from) OR START; checked before anything compiles
+
+def start(args: Args, trainer: Trainer, env: E.PregraspEnv, out_dir: pathlib.Path,
+          digest: str) -> tuple[Runner, int, int]:
+    """The runner a run starts from, and its update and env steps: RESUMED from the run's last checkpoint (the whole
+    train state), CONTINUED from its compact record (parameters, normalisers, learning rate, counts; Adam anew),
+    FINE-TUNED from --init-from (parameters and normalisers), or fresh; every check before anything compiles."""
+    ckpt_dir = out_dir / "checkpoints"
     resume = latest_checkpoint(ckpt_dir)
-    finetune = None
     # a compact record brought from another machine (save_record) continues the run it belongs to, whatever
     # that run was fine-tuned from
     record = out_dir / RECORD_FILE if resume is None and (out_dir / RECORD_FILE).exists() else None
+    finetune = None
     if resume is not None:
         check_compatible(resume[1], ckpt_dir, trainer, args)
         check_same_run(out_dir / "config.json", args)
         check_checkpoint_run(resume[1], ckpt_dir, args)
     elif record is not None:
         check_same_run(out_dir / "config.json", args)
-    digest = dataset.content_digest(data)
-    if resume is None and record is None and args.init_from:
+    elif args.init_from:
         finetune = initial_expert(args, trainer, digest)
-
-    if logs:
-        write_config(out_dir, args, data, digest, goals, trainer)
-    print(f"expert on {len(goals.train)} training goals ({len(goals.objects)} objects), {len(goals.test)} test "
-          f"goals; {args.num_envs} envs on {mesh.size} device(s); writing {out_dir}")
-
     runner = trainer.init(jax.random.PRNGKey(args.seed), env.goal_pool, env.settings)
-    update, env_steps = 0, 0
-    if resume is not None:  # the whole train state; the envs start afresh
+    if resume is not None:  # the envs start afresh
         train, meta = restore_checkpoint(ckpt_dir, resume[0], runner.train, with_meta=True)
-        runner = runner.replace(train=train)
-        update, env_steps = int(meta["update"]), int(meta["env_steps"])
-        print(f"resuming from update {update} ({env_steps} env steps)")
-    elif record is not None:  # the record's parameters, normaliser, learning rate and counts; Adam anew
+        print(f"resuming from update {meta['update']} ({meta['env_steps']} env steps)")
+    elif record is not None:
         train, meta = load_record(record, runner.train, digest)
-        runner = runner.replace(train=train)
-        update, env_steps = int(meta["update"]), int(meta["env_steps"])
-        print(f"continuing from the compact record {record} (update {update}, {env_steps} env steps)")
-    elif finetune is not None:  # what the other expert learnt; optimizer, learning rate and counts anew
-        runner = runner.replace(train=finetune(runner.train))
-    metrics_path = out_dir / "metrics.jsonl"
-    if logs:
-        dataset.trim_jsonl(metrics_path, "update", update)
+        print(f"continuing from the compact record {record} (update {meta['update']}, {meta['env_steps']} env steps)")
+    else:
+        return runner.replace(train=finetune(runner.train)) if finetune is not None else runner, 0, 0
+    return runner.replace(train=train), int(meta["update"]), int(meta["env_steps"])
 
-    # TRAIN: chunks of K updates, each one call of the compiled chunk; logs and checkpoints between calls
+
+def train_chunks(args: Args, trainer: Trainer, runner: Runner, programs: tuple, update: int, env_steps: int,
+                 goals: GoalSelection, out_dir: pathlib.Path, digest: str, logs: bool) -> tuple[Runner, int, int]:
+    """TRAIN to the run's last update or --time-limit: chunks of --updates-per-call updates, each one call of the
+    compiled chunk; logs between calls, checkpoints (and the compact record) when due. Returns the runner, update
+    and env steps reached."""
+    num_updates = count_updates(args)  # trainer.num_updates may be another run's
+    metrics_path = out_dir / "metrics.jsonl"
     options = ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep)
-    mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=options)  # writes atomically, asynchronously
+    mgr = ocp.CheckpointManager((out_dir / "checkpoints").resolve(), options=options)  # atomic, asynchronous
     num_chunks = -(-(num_updates - update) // args.updates_per_call)
     t_start = time.time()
     if num_chunks > 0:
@@ -1727,15 +1713,18 @@ def main(args: Args) -> dict | None:
             writer.close()
     mgr.wait_until_finished()
     mgr.close()
+    return runner, update, env_steps
 
-    # EVALUATE on the cluster's training goals and, if any, its test goals
-    if not evaluates_now(args, update, num_updates):
-        return None
+
+def evaluate_expert(args: Args, data: dataset.Dataset, goals: GoalSelection, tasks: TaskSet, config: E.EnvConfig,
+                    env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
+                    logs: bool) -> dict:
+    """EVALUATE on the cluster's training goals and, if any, its test goals; the report (eval.json)."""
     eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or min(args.num_envs, E.EnvConfig.warp_envs))
     eval_env = evaluation_env(tasks, config, env, envs=eval_args.eval_envs)  # as main_each's, for the same reason
     t0 = time.time()
     print(f"evaluating on {len(goals.train) + len(goals.test)} goals x {args.eval_episodes} episodes", flush=True)
-    success, dist = evaluate(eval_args, eval_env, runner.train, np.concatenate([goals.train, goals.test]),
+    success, dist = evaluate(eval_args, eval_env, train, np.concatenate([goals.train, goals.test]),
                              jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True,
                              progress=args.progress and logs)
     report = expert_report(data, goals, update, env_steps, args, success, dist)
@@ -1744,6 +1733,36 @@ def main(args: Args) -> dict | None:
           + (f", {report['test']['success']:.3f} on test goals" if report["test"] else "")
           + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
           f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
+    return report
+
+
+def main(args: Args) -> dict | None:
+    """Trains (or resumes) one expert and evaluates it; returns the eval report (None without evaluation)."""
+    check_args(args)
+    args, mesh = make_mesh(args)
+    if args.cluster.startswith("each"):
+        return main_each(args, mesh)
+    data, data_name = load_data(args.data)
+    goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
+    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
+    logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
+    tasks, config = training_tasks(args, data)
+    env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
+    programs = program_key(args, env, mesh)
+    trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
+    digest = dataset.content_digest(data)
+
+    runner, update, env_steps = start(args, trainer, env, out_dir, digest)
+    if logs:
+        write_config(out_dir, args, data, digest, goals, trainer)
+        dataset.trim_jsonl(out_dir / "metrics.jsonl", "update", update)
+    print(f"expert on {len(goals.train)} training goals ({len(goals.objects)} objects), {len(goals.test)} test "
+          f"goals; {args.num_envs} envs on {mesh.size} device(s); writing {out_dir}")
+    runner, update, env_steps = train_chunks(args, trainer, runner, programs, update, env_steps, goals, out_dir,
+                                             digest, logs)
+    if not evaluates_now(args, update, num_updates=count_updates(args)):
+        return None
+    report = evaluate_expert(args, data, goals, tasks, config, env, runner.train, update, env_steps, mesh, logs)
     if logs:
         dataset.write_json(out_dir / "eval.json", report)
     return report
