@@ -1430,22 +1430,11 @@ def stacked_pool(experts: list[StackedExpert], num_goals: int) -> GoalPool:
     return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
 
 
-def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
-    """Trains (or resumes) one expert per cluster side by side in one compiled program (make_train's
-    num_experts), each written to its own run directory as a single-expert run writes it; evaluates them.
-    main has checked the arguments and made the mesh."""
-    data, data_name = load_data(args.data)
-    experts = stacked_experts(args, data, data_name)
-    X = len(experts)
-    tasks, config = training_tasks(args, data, envs=X * args.num_envs // mesh.size)
-    train_goals = np.unique(np.concatenate([e.goals.train for e in experts]))
-    env = E.PregraspEnv(tasks, config, goal_ids=train_goals)
-    key = ("train-each", X, program_key(args, env, mesh))
-    trainer, _ = shared(key, lambda: make_train(args, env, mesh, num_experts=X))
-    num_updates = count_updates(args)
-    digest = dataset.content_digest(data)
-
-    # RESUME: every expert from its checkpoint or compact record, all at the same update, or none
+def start_stacked(args: Args, experts: list[StackedExpert], trainer: Trainer, env: E.PregraspEnv, num_goals: int,
+                  digest: str) -> tuple[Runner, int, int]:
+    """The stacked runner, update and env steps a --cluster each run starts from: every expert from its checkpoint
+    or compact record, all at the same update, or none (then from --init-from's expert, or fresh); every check
+    before anything compiles."""
     found = []
     for e in experts:
         ckpt = latest_checkpoint(e.out_dir / "checkpoints")
@@ -1472,18 +1461,10 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     update, env_steps = starts[0][1], starts[0][2]
     finetune = initial_expert(args, trainer, digest) if args.init_from and update == 0 else None
 
-    for e in experts:
-        write_config(e.out_dir, e.args, data, digest, e.goals, trainer,
-                     stacked={"experts": [x.out_dir.name for x in experts], "command_cluster": args.cluster})
-        dataset.trim_jsonl(e.out_dir / "metrics.jsonl", "update", update)
-    print(f"{X} experts in one program ({', '.join(f'c{e.args.cluster}/s{e.args.seed}' for e in experts)}), "
-          f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
-
     keys = jnp.stack([jax.random.PRNGKey(e.args.seed) for e in experts])
     # each expert's key from its own seed, folded with its cluster so that two clusters do not share draws
     keys = jax.vmap(jax.random.fold_in)(keys, jnp.asarray([int(e.args.cluster) for e in experts]))
-    settings = env.settings
-    runner = trainer.init(keys, stacked_pool(experts, tasks.num_goals), settings)
+    runner = trainer.init(keys, stacked_pool(experts, num_goals), env.settings)
     if finetune is not None:
         runner = runner.replace(train=finetune(runner.train))
     if update > 0:
@@ -1500,8 +1481,15 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
             else:
                 states.append(records[x][0])
         runner = runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states))
-        print(f"resuming {X} experts from update {update} ({', '.join(sorted({s[0] for s in starts}))})")
+        print(f"resuming {len(experts)} experts from update {update} ({', '.join(sorted({s[0] for s in starts}))})")
+    return runner, update, env_steps
 
+
+def train_stacked(args: Args, experts: list[StackedExpert], trainer: Trainer, runner: Runner, key: tuple,
+                  update: int, env_steps: int, digest: str) -> tuple[Runner, int, int]:
+    """TRAIN the stacked experts to the run's last update or --time-limit, as train_chunks does one expert: each
+    expert's metrics, checkpoints and compact record in its own run directory."""
+    X, num_updates = len(experts), count_updates(args)
     managers = [ocp.CheckpointManager((e.out_dir / "checkpoints").resolve(),
                                       options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
                 for e in experts]
@@ -1554,10 +1542,15 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     for m in managers:
         m.wait_until_finished()
         m.close()
+    return runner, update, env_steps
 
-    if not evaluates_now(args, update, num_updates):
-        return None
-    # EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets
+
+def evaluate_stacked(args: Args, data: dataset.Dataset, experts: list[StackedExpert], tasks: TaskSet,
+                     config: E.EnvConfig, env: E.PregraspEnv, train: TrainState, update: int, env_steps: int,
+                     mesh: Mesh) -> list[dict]:
+    """EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets; each
+    expert's eval.json."""
+    X = len(experts)
     # At most EnvConfig's default warp_envs (16384) envs per evaluation batch: MuJoCo Warp's collision scratch
     # grows with the envs of a call and lives outside JAX's memory pool, beside the training program's; an H100
     # ran out of memory evaluating 40960 envs after training 40960 (2026-12-24).
@@ -1567,7 +1560,7 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
     t0 = time.time()
     print(f"evaluating {X} experts on {len(goal_ids)} goals x {args.eval_episodes} episodes", flush=True)
-    success, dist = evaluate(eval_args, eval_env, runner.train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
+    success, dist = evaluate(eval_args, eval_env, train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
                              share=True, distances=True, experts=owner, progress=args.progress)
     reports = []
     for x, e in enumerate(experts):
@@ -1582,6 +1575,33 @@ def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
     mixture = sum(r["train"]["success"] * r["train"]["num_goals"] for r in reports) / train_n
     print(f"evaluated in {time.time() - t0:.0f} s; goal-weighted over the experts: {mixture:.3f} on training goals")
     return reports
+
+
+def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
+    """Trains (or resumes) one expert per cluster side by side in one compiled program (make_train's
+    num_experts), each written to its own run directory as a single-expert run writes it; evaluates them.
+    main has checked the arguments and made the mesh."""
+    data, data_name = load_data(args.data)
+    experts = stacked_experts(args, data, data_name)
+    X = len(experts)
+    tasks, config = training_tasks(args, data, envs=X * args.num_envs // mesh.size)
+    train_goals = np.unique(np.concatenate([e.goals.train for e in experts]))
+    env = E.PregraspEnv(tasks, config, goal_ids=train_goals)
+    key = ("train-each", X, program_key(args, env, mesh))
+    trainer, _ = shared(key, lambda: make_train(args, env, mesh, num_experts=X))
+    digest = dataset.content_digest(data)
+
+    runner, update, env_steps = start_stacked(args, experts, trainer, env, tasks.num_goals, digest)
+    for e in experts:
+        write_config(e.out_dir, e.args, data, digest, e.goals, trainer,
+                     stacked={"experts": [x.out_dir.name for x in experts], "command_cluster": args.cluster})
+        dataset.trim_jsonl(e.out_dir / "metrics.jsonl", "update", update)
+    print(f"{X} experts in one program ({', '.join(f'c{e.args.cluster}/s{e.args.seed}' for e in experts)}), "
+          f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
+    runner, update, env_steps = train_stacked(args, experts, trainer, runner, key, update, env_steps, digest)
+    if not evaluates_now(args, update, count_updates(args)):
+        return None
+    return evaluate_stacked(args, data, experts, tasks, config, env, runner.train, update, env_steps, mesh)
 
 
 # ----------------------------------------------------------------------------------------------------------
