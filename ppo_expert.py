@@ -1322,13 +1322,16 @@ def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
     return args.eval_episodes > 0
 
 
-def evaluation_env(tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv, envs: int = 0) -> E.PregraspEnv:
-    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets; with
-    `envs`, its Warp buffers sized for that many envs per call instead of the training env's."""
-    config = dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0)
-    if envs:
-        config = dataclasses.replace(config, warp_envs=envs)
-    return E.PregraspEnv(tasks, config, mj_model=env.mj_model)
+def evaluation_env(args: Args, tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv,
+                   training_envs: int) -> tuple[Args, E.PregraspEnv]:
+    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets; and args
+    with its batch (--eval-envs, else the training envs but at most EnvConfig's default warp_envs, 16384), for
+    which its Warp buffers are sized. MuJoCo Warp's collision scratch grows with the envs of a call and lives
+    outside JAX's memory pool, beside the training program's: an H100 ran out of memory evaluating 40960 envs after
+    training 40960 (2026-12-24)."""
+    args = dataclasses.replace(args, eval_envs=args.eval_envs or min(training_envs, E.EnvConfig.warp_envs))
+    config = dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0, warp_envs=args.eval_envs)
+    return args, E.PregraspEnv(tasks, config, mj_model=env.mj_model)
 
 
 def expert_report(data: dataset.Dataset, goals: GoalSelection, update: int, env_steps: int, args: Args,
@@ -1551,11 +1554,7 @@ def evaluate_stacked(args: Args, data: dataset.Dataset, experts: list[StackedExp
     """EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets; each
     expert's eval.json."""
     X = len(experts)
-    # At most EnvConfig's default warp_envs (16384) envs per evaluation batch: MuJoCo Warp's collision scratch
-    # grows with the envs of a call and lives outside JAX's memory pool, beside the training program's; an H100
-    # ran out of memory evaluating 40960 envs after training 40960 (2026-12-24).
-    eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or min(X * args.num_envs, E.EnvConfig.warp_envs))
-    eval_env = evaluation_env(tasks, config, env, envs=eval_args.eval_envs)
+    eval_args, eval_env = evaluation_env(args, tasks, config, env, X * args.num_envs)
     goal_ids = np.concatenate([np.concatenate([e.goals.train, e.goals.test]) for e in experts])
     owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
     t0 = time.time()
@@ -1740,8 +1739,7 @@ def evaluate_expert(args: Args, data: dataset.Dataset, goals: GoalSelection, tas
                     env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
                     logs: bool) -> dict:
     """EVALUATE on the cluster's training goals and, if any, its test goals; the report (eval.json)."""
-    eval_args = dataclasses.replace(args, eval_envs=args.eval_envs or min(args.num_envs, E.EnvConfig.warp_envs))
-    eval_env = evaluation_env(tasks, config, env, envs=eval_args.eval_envs)  # as main_each's, for the same reason
+    eval_args, eval_env = evaluation_env(args, tasks, config, env, args.num_envs)
     t0 = time.time()
     print(f"evaluating on {len(goals.train) + len(goals.test)} goals x {args.eval_episodes} episodes", flush=True)
     success, dist = evaluate(eval_args, eval_env, train, np.concatenate([goals.train, goals.test]),
