@@ -31,7 +31,7 @@ say "3/7 the PPO expert (shipped record, evaluated here; ppo_expert.py)"
 mkdir -p "$OUT/expert"
 for f in config.json record.npz; do [ -f "$OUT/expert/$f" ] || cp "assets/first/expert/$f" "$OUT/expert/$f"; done
 python ppo_expert.py --data "$DATA" --goals 31 --nominal-orientation-prob 1.0 --init-std 0.8 \
-    --num-envs 256 --num-steps 8 --num-epochs 5 --total-timesteps 4096 --updates-per-call 1 \
+    --num-envs 256 --num-steps 8 --num-epochs 5 --no-normalize-value --total-timesteps 4096 --updates-per-call 1 \
     --eval-episodes $EPISODES --eval-envs $ENVS --out-dir "$OUT/expert"
 
 say "4/7 demonstrations: the expert's successful episodes, student observations and actions (demos.py)"

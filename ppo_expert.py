@@ -207,11 +207,12 @@ class Args:
     clip_separately: bool = False
     """Ours: clip the actor's and the critic's gradients to --max-grad-norm each, so that a large value error
     does not shrink the actor's step (off: the authors' one joint norm; both scales are logged)."""
-    normalize_value: bool = False
-    """Ours (rl_games' `normalize_value`, which the authors' config leaves off): the critic regresses the
-    value targets standardised by their running mean and std (per expert, updated from each rollout's
-    targets before its epochs), and its output is de-standardised where GAE reads it. The returns here are
-    O(100-1000) with the +800 success bonus; off: the critic regresses them as they are (the paper's)."""
+    normalize_value: bool = True
+    """Ours, on by default (rl_games' `normalize_value`, which the authors' config leaves off): the critic
+    regresses the value targets standardised by their running mean and std (per expert, updated from each
+    rollout's targets before its epochs), and its output is de-standardised where GAE reads it. The returns
+    here are O(100-1000) with the +800 success bonus; on four clusters it beat the raw targets on two seeds
+    each (results/RESULTS.md 7e). --no-normalize-value: the critic regresses them as they are (the paper's)."""
     clip_value_loss: bool = False
     """Clip the value update to +-clip_eps around the rollout's value. Off as in the authors' PPO
     (use_clipped_value_loss defaults to False there): returns here are unnormalised, O(100-1000), and a
@@ -1055,11 +1056,23 @@ def run_defining(args: Args) -> dict:
     return json.loads(json.dumps({k: getattr(args, k) for k in RUN_DEFINING}))
 
 
+# a flag whose default changed after runs were kept: a config without its key ran with this value (the
+# behaviour before the flag existed), not with today's default
+FORMER_DEFAULTS = {"normalize_value": False}
+
+
+def recorded_args(before: dict) -> dict:
+    """A config's or a checkpoint's recorded arguments, with FORMER_DEFAULTS for the keys it predates (an
+    empty record, from before arguments were recorded, stays empty)."""
+    return {**FORMER_DEFAULTS, **before} if before else before
+
+
 def changed_run_args(before: dict, args: Args) -> list[str]:
     """The RUN_DEFINING arguments whose recorded JSON values (`before`: a config's or a checkpoint's) differ from
     `args`'; a fine-tuned run continues without its --init-from (its own checkpoint or record holds what it
-    learnt), so a missing --init-from is no change."""
-    now = run_defining(args)
+    learnt), so a missing --init-from is no change. A key the record lacks is no change, except for a flag
+    whose default has changed since (FORMER_DEFAULTS)."""
+    now, before = run_defining(args), recorded_args(before)
     return [k for k in RUN_DEFINING if k in before and before[k] != now[k]
             and not (k == "init_from" and now[k] is None)]
 
@@ -1067,7 +1080,7 @@ def changed_run_args(before: dict, args: Args) -> list[str]:
 def check_checkpoint_run(meta: dict, where, args: Args) -> None:
     """Refuses to resume a checkpoint trained with other run-defining arguments (the reward, the goals, ...)
     than `args`; checkpoints from before they were recorded pass (config.json is checked for them)."""
-    before, now = meta.get("run", {}), run_defining(args)
+    before, now = recorded_args(meta.get("run", {})), run_defining(args)
     changed = changed_run_args(before, args)
     if changed:
         k = changed[0]
@@ -1095,7 +1108,7 @@ def check_same_run(config_path: pathlib.Path, args: Args) -> None:
     """Refuses to resume a run directory with arguments that would make it another run."""
     if not config_path.exists():
         return
-    before = json.loads(config_path.read_text())["args"]
+    before = recorded_args(json.loads(config_path.read_text())["args"])
     now = dataclasses.asdict(args)
     changed = changed_run_args(before, args)
     if changed:
@@ -1350,6 +1363,13 @@ def initial_expert(args: Args, trainer: Trainer, digest: str) -> Callable[[Train
     train state (its optimizer, learning rate and counts kept). A stacked state (--cluster each) gets them in
     every expert: the paper's MoEF, cluster experts fine-tuned from one expert trained on all the goals."""
     path = pathlib.Path(args.init_from)
+    config_path = path / "config.json" if (path / "config.json").exists() else path.parent / "config.json"
+    if config_path.exists():  # a critic trained on raw returns predicts other units than standardised ones
+        theirs = recorded_args(json.loads(config_path.read_text()).get("args", {})).get("normalize_value")
+        if theirs is not None and theirs != args.normalize_value:
+            flag, ours = ("--normalize-value", "--no-normalize-value")[::1 if theirs else -1]
+            raise UsageError(f"--init-from {args.init_from} was trained with {flag} and this run has {ours}: its "
+                             f"critic predicts values in other units; pass {flag} to fine-tune from it")
     ckpt_dir = path / "checkpoints" if (path / "checkpoints").is_dir() else path
     found = latest_checkpoint(ckpt_dir)
     if found is not None:

@@ -229,8 +229,10 @@ def is_finished(run: Run) -> bool:
     before = json.loads(config_path.read_text()).get("args", {})
     now = _json(dataclasses.asdict(run.args))
     # a field the run's config lacks (a flag added after it ran) counts as that field's default: the run ran
-    # with what the default does
+    # with what the default does; unless the default has changed since (PE.FORMER_DEFAULTS)
     defaults = _json(dataclasses.asdict(type(run.args)()))
+    if isinstance(run.args, PE.Args):
+        defaults.update(PE.FORMER_DEFAULTS)
     if any(before.get(k, defaults.get(k)) != v for k, v in now.items() if k not in FREE_FIELDS):
         return False
     report = json.loads(report_path.read_text())

@@ -333,6 +333,15 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     with pytest.raises(PE.UsageError, match="is a run with --reward 'mutual', not 'sum'"):
         PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=0, reward="sum"))
 
+    # a run kept from before --normalize-value became the default (its config lacks the key) ran without it
+    config = json.loads((out / "config.json").read_text())
+    kept = dict(config["args"])
+    del config["args"]["normalize_value"]
+    dataset.write_json(out / "config.json", config)
+    with pytest.raises(PE.UsageError, match="is a run with --normalize-value False, not True"):
+        PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=0))
+    dataset.write_json(out / "config.json", {**config, "args": kept})
+
     # FINE-TUNE from it (MoEF): the counts start afresh, the parameters are the expert's
     ft = tmp_path / "ft"
     PE.main(_tiny_args(clustered_data, ft, total_timesteps=32, eval_episodes=0, init_from=str(out)))
@@ -369,6 +378,10 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     assert expert.step == 1 and expert.obs == "teacher"
     np.testing.assert_allclose(np.asarray(expert.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"]),
                                kernel(tuned), rtol=1e-2, atol=1e-3)
+    # nor a run whose critic regresses raw returns from one that regressed standardised ones
+    with pytest.raises(PE.UsageError, match="trained with --normalize-value and this run has --no-normalize-value"):
+        PE.main(_tiny_args(clustered_data, tmp_path / "raw", total_timesteps=32, normalize_value=False,
+                           init_from=str(out)))
     # a student-observation run cannot fine-tune from this expert (checked before anything compiles)
     with pytest.raises(PE.UsageError, match=f"228-D observations .* {E.STUDENT_OBS_DIM}-D"):
         PE.main(_tiny_args(clustered_data, tmp_path / "st", total_timesteps=32, obs="student", init_from=str(out)))
@@ -532,7 +545,7 @@ def test_normalize_value_standardises_the_critic_targets(tmp_path):
     pool = GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([2, 2], jnp.int32),
                       start=jnp.asarray([0, 2], jnp.int32))
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
-    args = dataclasses.replace(TOY, normalize_value=True)
+    args = TOY  # on by default
     runner, metrics = PE.make_train(args, env, num_experts=2).train(keys, pool)
     std, mean = np.asarray(metrics["value_norm/std"]), np.asarray(metrics["value_norm/mean"])
     assert std.shape == (40, 2) and np.all(np.isfinite(std)) and np.all(std > 0)
@@ -542,7 +555,7 @@ def test_normalize_value_standardises_the_critic_targets(tmp_path):
     z = PE.standardize(first, jnp.asarray([mean[-1, 0], 2.0 * mean[-1, 0]]))
     np.testing.assert_allclose(float(z[0]), 0.0, atol=1e-4)  # the mean the statistics logged
     np.testing.assert_allclose(np.asarray(PE.destandardize(first, z)), [mean[-1, 0], 2.0 * mean[-1, 0]], rtol=1e-5)
-    _, off = PE.make_train(TOY, env, num_experts=2).train(keys, pool)
+    _, off = PE.make_train(dataclasses.replace(TOY, normalize_value=False), env, num_experts=2).train(keys, pool)
     np.testing.assert_array_equal(np.asarray(off["value_norm/std"]), 1.0)
     one = jax.tree.map(lambda x: x[1], runner.train)
     PE.save_record(tmp_path, one, {"update": 40, "obs": "teacher", "obs_dim": 4, "action_dim": 2,

@@ -209,6 +209,11 @@ def test_a_changed_run_is_run_again_and_a_missing_one_shows_as_a_dash(world, cap
     dataset.write_json(run.out_dir / "config.json", config)
     assert T.is_finished(run)
     assert not T.is_finished(dataclasses.replace(run, args=dataclasses.replace(run.args, action_rate_coef=0.01)))
+    # ... but a flag whose default changed since: without the key, it ran with the former default
+    del config["args"]["normalize_value"]
+    dataset.write_json(run.out_dir / "config.json", config)
+    assert run.args.normalize_value and not T.is_finished(run)
+    assert T.is_finished(dataclasses.replace(run, args=dataclasses.replace(run.args, normalize_value=False)))
     (run.out_dir / "eval.json").unlink()
     written = T.main(T.Args(table="2", scale="tiny", data=str(root), report_only=True))
     assert "| 1 object | - | 98.2 |" in written["2"]
