@@ -20,6 +20,11 @@ resets), the drop probability of the reachable poses, and the share of env reset
 pose; per category, the share of reachable goals.
 The arm's reach and the wrist's limits are not checked: a goal reachable here may still be out of the
 arm's workspace in a given resting pose.
+
+`--edge` also checks each goal with the object resting at the table's edge (its centre of mass EDGE_MARGIN
+inside it, at any yaw): hand points beyond the edge may then reach below the top, as they can in the authors'
+scene, where the hand collides with the table's box; in ours the hand collides with the table-top plane
+(assets/scene.py), so this is what a box for the hand would add.
 """
 
 from __future__ import annotations
@@ -73,11 +78,30 @@ def clearances(points: np.ndarray, hand: np.ndarray, rotations: np.ndarray) -> n
     return height(hand).min(axis=1) - height(points).min(axis=1)
 
 
+EDGE_MARGIN = 0.01  # m: the centre of mass this far inside the table's edge (the object still rests on the table)
+EDGE_YAWS = 72  # yaws tried at the edge (every 5 degrees)
+
+
+def edge_clearances(points: np.ndarray, hand: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """(P,) the best clearance over yaws of each resting pose with the object at the table's edge: the lowest
+    of the hand points above the table (not beyond the edge) over the object's lowest point. The edge is the
+    line x = 0, the table at x < 0, the centre of mass at x = -EDGE_MARGIN; 1 m where every hand point is
+    beyond the edge. Arguments as clearances'."""
+    yaw = np.linspace(0.0, 2 * np.pi, EDGE_YAWS, endpoint=False)
+    world = lambda p: np.einsum("pij,nj->pni", rotations, p)  # (P, N, 3) each point at each rotation, no yaw
+    h, low = world(hand), world(points)[..., 2].min(axis=1)  # (P, M, 3), (P,)
+    x = np.cos(yaw)[None, :, None] * h[:, None, :, 0] - np.sin(yaw)[None, :, None] * h[:, None, :, 1]
+    over = x - EDGE_MARGIN < 0  # (P, Y, M): above the table top's footprint
+    z = np.where(over, h[:, None, :, 2], np.inf).min(axis=2)  # lowest point over the table
+    return np.where(np.isfinite(z), z - low[:, None], 1.0).max(axis=1)
+
+
 @dataclasses.dataclass(frozen=True)
 class GoalReach:
     best: float  # m, largest clearance over the resting poses
     nominal: float  # m, clearance at the nominal orientation (identity)
     reachable_probability: float  # drop probability of the resting poses with clearance >= -TOLERANCE
+    edge: float | None = None  # m, largest clearance at the table's edge (edge_clearances; None: not checked)
 
     @property
     def reachable(self) -> bool:
@@ -90,18 +114,21 @@ class GoalReach:
         return NOMINAL_SHARE * (self.nominal >= -TOLERANCE) + (1 - NOMINAL_SHARE) * self.reachable_probability
 
 
-def goal_reach(points, hand_points, obj_pos, obj_quat, poses: RestingPoses | None = None) -> GoalReach:
-    """Whether one goal can be met with its object resting on the table (module docstring)."""
+def goal_reach(points, hand_points, obj_pos, obj_quat, poses: RestingPoses | None = None,
+               edge: bool = False) -> GoalReach:
+    """Whether one goal can be met with its object resting on the table (module docstring); `edge`: also at
+    the table's edge."""
     points = np.asarray(points, np.float64)
     poses = resting_poses(points) if poses is None else poses
     hand = hand_in_object_frame(hand_points, obj_pos, obj_quat)
     c = clearances(points, hand, poses.rotations)
     nominal = float(clearances(points, hand, np.eye(3)[None])[0])
     return GoalReach(best=float(c.max()), nominal=nominal,
-                     reachable_probability=float(poses.probability[c >= -TOLERANCE].sum()))
+                     reachable_probability=float(poses.probability[c >= -TOLERANCE].sum()),
+                     edge=float(edge_clearances(points, hand, poses.rotations).max()) if edge else None)
 
 
-def dataset_reach(data: dataset.Dataset) -> list[GoalReach]:
+def dataset_reach(data: dataset.Dataset, edge: bool = False) -> list[GoalReach]:
     """goal_reach for every goal of a data set (resting poses computed once per object)."""
     poses = {}
     out = []
@@ -110,7 +137,7 @@ def dataset_reach(data: dataset.Dataset) -> list[GoalReach]:
         if o not in poses:
             poses[o] = resting_poses(data.objects[o].points)
         out.append(goal_reach(data.objects[o].points, data.goals["hand_points"][i], data.goals["obj_pos"][i],
-                              data.goals["obj_quat"][i], poses[o]))
+                              data.goals["obj_quat"][i], poses[o], edge))
     return out
 
 
@@ -148,7 +175,7 @@ def report(data: dataset.Dataset, reach: list[GoalReach]) -> dict:
     by_category = collections.defaultdict(list)
     for c, r in zip(category, ok, strict=True):
         by_category[str(c)].append(bool(r))
-    return {
+    rep = {
         "data_root": str(data.root.resolve()), "tolerance_m": TOLERANCE, "num_goals": len(reach),
         "reachable": float(ok.mean()) if len(ok) else 0.0,
         "reachable_by_split": {s: float(ok[split == s].mean()) for s in ("train", "test") if np.any(split == s)},
@@ -158,8 +185,16 @@ def report(data: dataset.Dataset, reach: list[GoalReach]) -> dict:
                    "part": str(data.goals["part"][i]), "split": str(split[i]), "reachable": r.reachable,
                    "best_clearance_m": round(r.best, 4), "nominal_clearance_m": round(r.nominal, 4),
                    "reachable_probability": round(r.reachable_probability, 4),
-                   "reset_share": round(r.reset_share, 4)} for i, r in enumerate(reach)],
+                   "reset_share": round(r.reset_share, 4)}
+                  | ({} if r.edge is None else {"edge_clearance_m": round(r.edge, 4)}) for i, r in enumerate(reach)],
     }
+    if reach and reach[0].edge is not None:
+        at_edge = np.array([r.edge >= -TOLERANCE for r in reach])
+        rep["edge_margin_m"] = EDGE_MARGIN
+        rep["reachable_at_edge"] = float(at_edge.mean())
+        rep["reachable_at_edge_by_split"] = {s: float(at_edge[split == s].mean()) for s in ("train", "test")
+                                             if np.any(split == s)}
+    return rep
 
 
 @dataclasses.dataclass
@@ -170,13 +205,18 @@ class Args:
     """Where to write the JSON report ('' to only print the summary)."""
     top: int = 10
     """Also print this many training goals whose env resets most often start in a reachable resting pose."""
+    edge: bool = False
+    """Also check every goal with the object at the table's edge (module docstring; minutes, not seconds)."""
 
 
 def main(args: Args) -> dict:
     data, _ = build.load(args.data)
-    rep = report(data, dataset_reach(data))
+    rep = report(data, dataset_reach(data, args.edge))
     print(f"{rep['num_goals']} goals; reachable with the object at rest on the table: {100 * rep['reachable']:.1f}% "
           + ", ".join(f"({s} {100 * v:.1f}%)" for s, v in rep["reachable_by_split"].items()))
+    if args.edge:
+        print(f"at the table's edge, the hand free below the top beyond it: {100 * rep['reachable_at_edge']:.1f}% "
+              + ", ".join(f"({s} {100 * v:.1f}%)" for s, v in rep["reachable_at_edge_by_split"].items()))
     print("| category | goals | reachable at rest |\n| --- | --- | --- |")
     for c, v in rep["reachable_by_category"].items():
         print(f"| {c} | {v['goals']} | {100 * v['share']:.0f}% |")

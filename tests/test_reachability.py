@@ -59,8 +59,27 @@ def test_nominal_share_is_the_envs():
 
 def test_report_on_the_tiny_data_set(tiny_data, tmp_path):
     out = tmp_path / "reach.json"
-    rep = R.main(R.Args(data=str(tiny_data.root), out=str(out), top=3))
+    rep = R.main(R.Args(data=str(tiny_data.root), out=str(out), top=3, edge=True))
     assert out.exists() and rep["num_goals"] == tiny_data.num_goals == len(rep["goals"])
     assert 0.0 <= rep["reachable"] <= 1.0
     assert sum(v["goals"] for v in rep["reachable_by_category"].values()) == tiny_data.num_goals
     assert all(g["reachable"] == (g["best_clearance_m"] >= -R.TOLERANCE - 1e-4) for g in rep["goals"])
+    # at the edge the hand is only freer: no goal's clearance is lower there
+    assert all(g["edge_clearance_m"] >= g["best_clearance_m"] - 1e-4 for g in rep["goals"])
+    assert rep["reachable_at_edge"] >= rep["reachable"]
+
+
+def test_a_grasp_round_one_end_is_reachable_lying_flat_only_at_the_edge(box_points):
+    """Fingers round the box's +x end (below its bottom face too): lying flat, the likeliest pose, the hand
+    is under the table top, unless the box rests at the table's edge with that end beyond it (a box table)."""
+    ring = np.array([[x, y, z] for x in (0.03, 0.045, 0.06) for y in (-0.04, 0.0, 0.04) for z in (-0.02, 0.0, 0.02)
+                     if abs(y) > 0.035 or abs(z) > 0.015])
+    flat = np.eye(3)[None]
+    assert R.clearances(box_points, ring, flat)[0] == pytest.approx(-0.01, abs=1e-3)
+    assert R.edge_clearances(box_points, ring, flat)[0] == 1.0  # every hand point beyond the edge
+    reach = R.goal_reach(box_points, ring, np.zeros(3), np.array([1.0, 0, 0, 0]), edge=True)
+    assert reach.edge == 1.0 and reach.nominal < -R.TOLERANCE
+    shell = np.random.default_rng(0).normal(size=(400, 3))  # fingers all round it: under it at the edge too
+    reach = R.goal_reach(box_points, 0.07 * shell / np.linalg.norm(shell, axis=1, keepdims=True), np.zeros(3),
+                         np.array([1.0, 0, 0, 0]), edge=True)
+    assert reach.edge < -0.01
