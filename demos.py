@@ -207,10 +207,12 @@ class Windows(NamedTuple):
 def make_env(tasks: TaskSet, episode_length: int = 300, success_scale: float = 1.0, point_cloud: bool = False,
              obs_noise_pos_cm: float = 0.0, obs_noise_rot_deg: float = 0.0, impl: str = "jax",
              mj_model=None, nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob,
-             finger_action_scale: float = E.EnvConfig.finger_action_scale) -> E.PregraspEnv:
+             finger_action_scale: float = E.EnvConfig.finger_action_scale,
+             robot_table: str = E.EnvConfig.robot_table) -> E.PregraspEnv:
     """The env that collects demonstrations and evaluates students: every env keeps its goal at auto-reset,
     success thresholds scaled by `success_scale`, the object upright in `nominal_orientation_prob` of the resets
-    (the authors' 0.2), hand actions scaled as the expert's (finger_action_scale). Built the same way for both, so
+    (the authors' 0.2), hand actions scaled and the table touched as the expert's (expert_dynamics). Built the same
+    way for both, so
     that on a CPU the student's evaluation finds the demonstrations' compiled env step in the persistent
     compilation cache."""
     paper = E.EnvConfig()
@@ -220,14 +222,16 @@ def make_env(tasks: TaskSet, episode_length: int = 300, success_scale: float = 1
                          ori_threshold=paper.ori_threshold * success_scale,
                          joint_threshold=paper.joint_threshold * success_scale,
                          obs_noise_pos_cm=obs_noise_pos_cm, obs_noise_rot_deg=obs_noise_rot_deg, impl=impl,
-                         finger_action_scale=finger_action_scale)
+                         finger_action_scale=finger_action_scale, robot_table=robot_table)
     return E.PregraspEnv(tasks, config, mj_model=mj_model)
 
 
-def finger_action_scale(record: dict) -> float:
-    """The hand's action scale (env.EnvConfig.finger_action_scale) that an expert's config.json "args" or a
-    demonstration set's meta.json records; the authors' where it records none (made before the option)."""
-    return float(record.get("finger_action_scale", E.EnvConfig.finger_action_scale))
+def expert_dynamics(record: dict) -> dict:
+    """The env settings an expert trained with that its demonstrations, students and videos run too (make_env's
+    finger_action_scale and robot_table), from its config.json "args" or a demonstration set's meta.json; the
+    defaults where it records none (made before the option)."""
+    return {"finger_action_scale": float(record.get("finger_action_scale", E.EnvConfig.finger_action_scale)),
+            "robot_table": str(record.get("robot_table", E.EnvConfig.robot_table))}
 
 
 def expert_policy(template: PE.Expert) -> Callable:
@@ -777,7 +781,7 @@ def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
             raise UsageError(f"the experts differ: {run} reads {ex.obs} with hidden sizes {ex.args['hidden_sizes']}, "
                              f"{found[0][2]} {template.obs} with {template.args['hidden_sizes']}; {user} runs "
                              "experts of one architecture")
-        for k in ("bounded_mean", "finger_action_scale"):  # one compiled policy and one env serve all the experts
+        for k in ("bounded_mean", "finger_action_scale", "robot_table"):  # one policy and one env serve all experts
             mine, first = ex.args.get(k, getattr(PE.Args, k)), template.args.get(k, getattr(PE.Args, k))
             if mine != first:
                 raise UsageError(f"the experts differ: {run} was trained with --{k.replace('_', '-')} {mine}, "
@@ -806,9 +810,9 @@ def main(args: Args) -> dict:
     check_data_root(out_dir, str(data.root.resolve()))
     found, experts, nominal = find_experts(data, data_name, args, "one collection")
     template = experts[0]
-    scale = finger_action_scale(template.args)
+    dynamics = expert_dynamics(template.args)
     env = make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, args.point_cloud,
-                   impl=args.impl, nominal_orientation_prob=nominal, finger_action_scale=scale)
+                   impl=args.impl, nominal_orientation_prob=nominal, **dynamics)
     check_expert_obs(env, template)
     obs_keys = ["student", "bbox", *(["points"] if args.point_cloud else []),
                 *(["teacher"] if args.teacher_obs else [])]
@@ -819,7 +823,7 @@ def main(args: Args) -> dict:
                 "episode_length": args.episode_length, "success_scale": args.success_scale,
                 "expert_obs": template.obs, "episodes": args.episodes,
                 **({"action_noise": args.action_noise} if args.action_noise else {}),
-                **({"finger_action_scale": scale} if scale != E.EnvConfig.finger_action_scale else {})}
+                **{k: v for k, v in dynamics.items() if v != getattr(E.EnvConfig, k)}}
     jobs = [Job(label=label, params=(ex.actor_params, ex.obs_norm), goals=goals, source=str(run))
             for (label, goals, run), ex in zip(found, experts, strict=True)]
     rollout = make_rollout(env, stateless(expert_policy(template)), args.episode_length, obs_keys, args.rollout,

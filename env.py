@@ -19,10 +19,9 @@ mass and inertia gathered from the task set by index. Inside `vmap` those fields
 MJX honours for boxes, capsules and spheres (measured with mujoco-mjx 3.17; cylinders and ellipsoids against
 boxes or capsules are not).
 
-Timing: observations, distances and success read the kinematics that MJX computed inside the last physics
-substep (positions at its start, 1/60 s old), so palm and object poses are consistent with each other; the
-joint positions are current. Resets compute no physics: the robot always starts at the same pose, whose
-kinematics are computed once on the CPU.
+Timing: observations, distances and success read the kinematics of the last physics substep (positions at its
+start, 1/60 s old), so palm and object poses agree in time; the joint positions are current. Resets compute no
+physics: the robot always starts at the same pose, whose kinematics are computed once on the CPU.
 
 Conventions: quaternions are MuJoCo's (w, x, y, z); positions in metres; the palm frame is the ShadowHand
 palm body's frame (z along the fingers, -y the palm normal); the "hand base" is the forearm's mount on the
@@ -68,8 +67,8 @@ STUDENT_OBS_DIM = 69 + 20
 STUDENT_SEEN_POSE = slice(37, 44)  # the observed object pose in the palm frame in the student vector (position, quat)
 NUM_FINGER_JOINTS = len(scene.FINGER_JOINTS)  # 18
 
-# Action scales of the authors' code: translation a * 1 m/s * dt, norm-clipped
-# to 1/30 m; rotation a * pi * dt; hand targets += a * 20 * dt rad; damped least squares, damping 0.05.
+# Action scales of the authors' code: translation a * 1 m/s * dt, norm-clipped to 1/30 m; rotation a * pi * dt;
+# hand targets += a * 20 * dt rad; damped least squares, damping 0.05.
 BASE_SPEED = 1.0
 BASE_MAX_STEP = 0.0333
 BASE_ANGULAR_SPEED = np.pi
@@ -103,7 +102,7 @@ class EnvConfig:
     obs_noise_rot_deg: float = 0.0
     """Std of Gaussian noise on the observed object orientation, in degrees (Table V: 2 or 5)."""
     mass_range: tuple[float, float] = (0.01, 0.5)
-    """Object mass is uniform in this range at each reset (kg) (Sec. V-A)."""
+    """Object mass (kg), uniform in this range at each reset (Sec. V-A)."""
     nominal_orientation_prob: float = 0.2
     """Share of resets with the object at its nominal orientation; the rest are uniform (authors' code)."""
     object_xy_range: tuple[float, float] = (0.1, 0.1)
@@ -111,16 +110,14 @@ class EnvConfig:
     fall_depth: float = 0.1
     """Done when the object is this far below the table top (authors' code: 0.1 m)."""
     escape_margin: float = 0.5
-    """Also done (counted as a fall) when the object's centre is this far outside the table's footprint or
-    this far above its top. Not in the paper: a hard impact can launch the object, which the depth test
-    alone would let fly for many steps (up to tens of metres) before it ends the episode."""
+    """Also done (a fall) when the object's centre is this far outside the table's footprint or above its top.
+    Not in the paper: an impact can launch the object, flying tens of metres before the depth test ends it."""
     resample_goal: bool = True
     """At auto-reset, draw a new goal from the env's goal set (else keep the env's goal: evaluation)."""
     point_cloud: bool = False
     """Add the object's point cloud, placed by its observed pose in the palm frame, to the observations that
     PregraspEnv.observations gives (not to State.obs: the step is the same program with or without it)."""
-    num_substeps: int = scene.N_SUBSTEPS
-    """Physics steps per 1/30 s control step."""
+    num_substeps: int = scene.N_SUBSTEPS  # physics steps per 1/30 s control step
     impl: str = "jax"
     """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs; it also runs, slowly, on a CPU)."""
     warp_envs: int = 16384
@@ -137,6 +134,9 @@ class EnvConfig:
     finger_action_scale: float = HAND_SPEED
     """rad/s at full hand action: a step moves each of the 20 hand targets by a * this * dt (the authors' 20: 0.667
     rad per step at full action). Lower is ours, for a smoother teacher; a constant of the compiled step."""
+    robot_table: str = "plane"
+    """What the robot collides with: the table-top plane (ours: cheaper; the hand never goes below the top, not even
+    beyond the edge) or "box", the table's box, as in the authors' scene (assets/scene.py)."""
 
 
 class Settings(NamedTuple):
@@ -210,7 +210,7 @@ class PregraspEnv:
         self.tasks = tasks
         self.goal_pool = make_goal_pool(np.arange(tasks.num_goals) if goal_ids is None else goal_ids, tasks.num_goals)
         self.settings = make_settings(config)
-        self.mj_model = scene.build_model(nb, nc) if mj_model is None else mj_model
+        self.mj_model = scene.build_model(nb, nc, robot_table=config.robot_table) if mj_model is None else mj_model
         m = self.mj_model
         self.mjx_model = mjx.put_model(m, impl=config.impl)
         if config.impl == "warp":

@@ -232,6 +232,11 @@ class Args:
     finger_action_scale: float = E.EnvConfig.finger_action_scale
     """rad/s at full hand action (env.EnvConfig): the authors' 20 moves a hand target by 0.667 rad per step;
     lower (ours) moves the 20 hand targets less per step. Demonstrations and students run the expert's."""
+    robot_table: Literal["plane", "box"] = "plane"
+    """What the arm and hand collide with (env.EnvConfig): the table-top plane (ours, cheaper contacts; the hand
+    cannot reach below the top beyond the table's edge) or the table's box (the authors' scene: 78% instead of 57%
+    of the default training goals reachable without a lift, results/RESULTS.md 7f). Demonstrations and students
+    run the expert's."""
 
     # EVALUATION
     eval_episodes: int = 10
@@ -1101,7 +1106,7 @@ def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
 # the arguments that define what a run learns: a rerun into the same directory must repeat them to resume it
 RUN_DEFINING = ("data", "cluster", "goals", "objects", "objects_seed", "reward", "obs", "init_from", "seed",
                 "episode_length", "hidden_sizes", "nominal_orientation_prob", "normalize_value", "action_rate_coef",
-                "bounded_mean", "finger_action_scale")
+                "bounded_mean", "finger_action_scale", "robot_table")
 
 
 def check_same_run(config_path: pathlib.Path, args: Args) -> None:
@@ -1653,7 +1658,7 @@ def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[Ta
                          nominal_orientation_prob=args.nominal_orientation_prob,
                          warp_envs=max(envs or args.num_envs, args.eval_envs),
                          rest_start_prob=args.rest_start_prob, action_rate_coef=args.action_rate_coef,
-                         finger_action_scale=args.finger_action_scale)
+                         finger_action_scale=args.finger_action_scale, robot_table=args.robot_table)
     return tasks, config
 
 

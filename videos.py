@@ -90,7 +90,7 @@ class Policy:
     goals: dict[str, list[int]] | None  # default goals per split; None: the data set's
     point_cloud: bool
     nominal: float  # share of upright resets the run is evaluated with
-    finger_action_scale: float = E.EnvConfig.finger_action_scale  # the hand's action scale its expert trained with
+    dynamics: dict = dataclasses.field(default_factory=dict)  # the env settings its expert trained with (demos)
 
 
 def load_policy(run) -> Policy:
@@ -106,7 +106,7 @@ def load_policy(run) -> Policy:
                       carry=lambda env, batch: (), record=config,
                       goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False,
                       nominal=float(args.get("nominal_orientation_prob", E.EnvConfig.nominal_orientation_prob)),
-                      finger_action_scale=D.finger_action_scale(args))
+                      dynamics=D.expert_dynamics(args))
     if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
 
@@ -128,7 +128,7 @@ def load_policy(run) -> Policy:
                       carry=carry, record=demos_meta, goals=None,
                       point_cloud=student.args.geometry == "pose+pointcloud",
                       nominal=DS.eval_nominal_prob(student.args, demos_meta),
-                      finger_action_scale=D.finger_action_scale(demos_meta))
+                      dynamics=D.expert_dynamics(demos_meta))
     raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
                      "diffusion_student.py or baselines/bc.py run directory")
 
@@ -278,7 +278,7 @@ def main(args: Args) -> list[dict]:
     nominal = policy.nominal if args.nominal_orientation_prob is None else \
         common.check_nominal_prob(args.nominal_orientation_prob)
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, policy.point_cloud,
-                     nominal_orientation_prob=nominal, finger_action_scale=policy.finger_action_scale)
+                     nominal_orientation_prob=nominal, **policy.dynamics)
     recs = rollout(env, policy, slots, jax.random.PRNGKey(args.seed))
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else pathlib.Path(args.run) / "videos"
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -13,8 +13,10 @@ measured on an H100):
   * object geoms collide with the hand and with the table box;
   * the table is two geoms at the same top surface: a box that supports the object (so that an object
     pushed over the edge falls off, which ends the episode) and a plane that only the robot touches
-    (capsule-plane is far cheaper than capsule-box; the hand never leaves the space above the table);
-  * arm links collide only with the table plane (their collisions with the object are off);
+    (capsule-plane is far cheaper than capsule-box; the hand never goes below the table top, not even
+    beyond the table's edge, where the authors' hand can: build_spec(robot_table="box") has the robot
+    collide with the box instead, the plane then colliding with nothing);
+  * arm links collide only with the table plane (or box; their collisions with the object are off);
   * visual meshes never collide. The one mesh collision geom of the model (the forearm's convex
     hull) is replaced by a capsule.
 """
@@ -246,15 +248,23 @@ def _add_hand(spec: mujoco.MjSpec, flange: mujoco.MjsSite) -> None:
         spec.attach(hand, site=flange, prefix="")  # the file's names already carry "robot0:"
 
 
-def _add_table_and_object(spec: mujoco.MjSpec, num_boxes: int, num_capsules: int) -> None:
+ROBOT_TABLES = ("plane", "box")  # what the robot collides with: the table-top plane (ours), the table's box
+
+
+def _add_table_and_object(spec: mujoco.MjSpec, num_boxes: int, num_capsules: int, robot_table: str = "plane") -> None:
+    if robot_table not in ROBOT_TABLES:
+        raise ValueError(f"robot_table must be one of {ROBOT_TABLES}, got {robot_table!r}")
+    box = robot_table == "box"
     world = spec.worldbody
     world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], contype=0,
                    conaffinity=0, rgba=[0.6, 0.6, 0.62, 1])
     world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(TABLE_SIZE) / 2,
-                   pos=TABLE_CENTER, contype=TABLE_BOX_BITS[0], conaffinity=TABLE_BOX_BITS[1],
+                   pos=TABLE_CENTER, contype=TABLE_BOX_BITS[0],
+                   conaffinity=TABLE_BOX_BITS[1] | (ROBOT_BITS[0] if box else 0),
                    friction=FRICTION, condim=3, rgba=[0.72, 0.58, 0.42, 1])
     world.add_geom(name="table_plane", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                   pos=[0, 0, TABLE_TOP_Z], contype=TABLE_PLANE_BITS[0], conaffinity=TABLE_PLANE_BITS[1],
+                   pos=[0, 0, TABLE_TOP_Z], contype=0 if box else TABLE_PLANE_BITS[0],
+                   conaffinity=0 if box else TABLE_PLANE_BITS[1],
                    friction=FRICTION, condim=3, rgba=[0, 0, 0, 0], group=5)
     for leg, (sx, sy) in enumerate([(1, 1), (1, -1), (-1, 1), (-1, -1)]):
         world.add_geom(name=f"table_leg{leg}", type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -322,9 +332,10 @@ def _add_actuators(spec: mujoco.MjSpec) -> None:
 
 
 def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS,
-               max_contact_points: int = MAX_CONTACT_POINTS) -> mujoco.MjSpec:
+               max_contact_points: int = MAX_CONTACT_POINTS, robot_table: str = "plane") -> mujoco.MjSpec:
     """The whole scene as an MjSpec (arm, hand, table, object template with the given slot counts, at most
-    `max_contact_points` contacts per step in MJX; 0: all)."""
+    `max_contact_points` contacts per step in MJX; 0: all; the robot colliding with the table-top plane or the
+    table's box: ROBOT_TABLES)."""
     spec = _new_spec("pregrasp_scene")
     if max_contact_points < 0:
         raise ValueError(f"max_contact_points must be 0 (no cap) or positive, got {max_contact_points}")
@@ -332,7 +343,7 @@ def build_spec(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_S
         spec.add_numeric(name="max_contact_points", data=[max_contact_points])
     flange = _add_arm(spec)
     _add_hand(spec, flange)
-    _add_table_and_object(spec, num_boxes, num_capsules)
+    _add_table_and_object(spec, num_boxes, num_capsules, robot_table)
     _add_actuators(spec)
     return spec
 
@@ -391,10 +402,10 @@ def solve_arm_ik(model: mujoco.MjModel, pos, mat, seed=_HOME_SEED, site: str = "
 
 
 def build_model(num_boxes: int = NUM_BOX_SLOTS, num_capsules: int = NUM_CAPSULE_SLOTS,
-                max_contact_points: int = MAX_CONTACT_POINTS) -> mujoco.MjModel:
+                max_contact_points: int = MAX_CONTACT_POINTS, robot_table: str = "plane") -> mujoco.MjModel:
     """The compiled scene, with a keyframe "home": the arm at the start pose, the hand open, the object
     resting at the table centre."""
-    spec = build_spec(num_boxes, num_capsules, max_contact_points)
+    spec = build_spec(num_boxes, num_capsules, max_contact_points, robot_table)
     with _without_prefix_notice():
         model = spec.compile()
     qpos = model.qpos0.copy()

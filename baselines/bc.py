@@ -395,7 +395,7 @@ def main(args: Args) -> dict | None:
     nominal = S.eval_nominal_prob(args, demo_set.meta)
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
-                     nominal_orientation_prob=nominal, finger_action_scale=D.finger_action_scale(demo_set.meta))
+                     nominal_orientation_prob=nominal, **D.expert_dynamics(demo_set.meta))
     S.check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     state = fit(args, D.select(demo_set, args.demos), out_dir)

@@ -483,7 +483,7 @@ def main(args: Args) -> dict | None:
     eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_goals=found[0][1] if args.expert_run else None)
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
-                     nominal_orientation_prob=nominal, finger_action_scale=D.finger_action_scale(template.args))
+                     nominal_orientation_prob=nominal, **D.expert_dynamics(template.args))
     D.check_expert_obs(env, template)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
     settings = {"data_root": str(data.root.resolve()), "data_name": data_name,

@@ -395,7 +395,7 @@ def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):
         D.main(dataclasses.replace(tiny_args(clustered_data, tmp_path), experts="single",
                                    experts_dir=str(tmp_path / "stale")))
     # experts trained with another --bounded-mean or --finger-action-scale: one compiled policy and env serve all
-    for flag, value in (("bounded_mean", True), ("finger_action_scale", 10.0)):
+    for flag, value in (("bounded_mean", True), ("finger_action_scale", 10.0), ("robot_table", "box")):
         mixed = tmp_path / f"mixed-{flag}"
         fake_expert(mixed, "0")
         odd = fake_expert(mixed, "2")
@@ -404,8 +404,10 @@ def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):
         with pytest.raises(PE.UsageError, match=f"the experts differ: .*tiny-c2.* was trained with "
                                                 f"--{flag.replace('_', '-')} {value}, .* with"):
             D.main(dataclasses.replace(tiny_args(clustered_data, tmp_path), experts_dir=str(mixed)))
-    assert D.finger_action_scale({}) == E.EnvConfig.finger_action_scale == 20.0  # collections from before the flag
-    assert D.finger_action_scale({"finger_action_scale": 10.0}) == 10.0
+    # collections from before the flags: the authors' hand speed, the plane
+    assert D.expert_dynamics({}) == {"finger_action_scale": 20.0, "robot_table": "plane"}
+    assert D.expert_dynamics({"finger_action_scale": 10.0, "robot_table": "box"}) == {"finger_action_scale": 10.0,
+                                                                                     "robot_table": "box"}
     (tmp_path / "demos").mkdir()
     (tmp_path / "demos" / "collection.json").write_text(json.dumps({"data_root": "/elsewhere"}))
     with pytest.raises(PE.UsageError, match="holds demonstrations of the data set /elsewhere, not"):

@@ -7,6 +7,7 @@ import os
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 from conftest import BATCH
@@ -211,6 +212,26 @@ def test_bad_arguments_get_one_clear_error(env, tasks):
             E.PregraspEnv(tasks, E.EnvConfig(**bad), mj_model=env.mj_model)
     with pytest.raises(ValueError, match="max_contact_points"):
         scene.build_spec(max_contact_points=-1)
+
+
+def test_the_robot_touches_the_table_plane_or_with_robot_table_box_the_table_box():
+    """The palm 3 cm below the top, 12 cm beyond the table's +y edge: under the plane (ours) the hand touches
+    it; with the box (the authors' scene) it is free there, and pressed onto the top it touches the box."""
+    for mode in scene.ROBOT_TABLES:
+        m = scene.build_model(robot_table=mode)
+        d = mujoco.MjData(m)
+        table = {m.geom("table").id: "table", m.geom("table_plane").id: "table_plane"}
+        touched = []
+        for pos in ((-0.1, 0.52, scene.TABLE_TOP_Z - 0.03), (-0.1, 0.0, scene.TABLE_TOP_Z + 0.02)):
+            d.qpos[:] = m.qpos0
+            d.qpos[:6] = scene.solve_arm_ik(m, np.asarray(pos), scene.HOME_PALM_MAT)
+            adr = m.jnt_qposadr[m.body("object").jntadr[0]]
+            d.qpos[adr:adr + 3] = (0.3, 0.3, 1.5)  # the object out of the way
+            mujoco.mj_forward(m, d)
+            touched.append({table.get(g) for c in d.contact[:d.ncon] for g in (c.geom1, c.geom2)} - {None})
+        assert touched == ([{"table_plane"}, {"table_plane"}] if mode == "plane" else [set(), {"table"}])
+    with pytest.raises(ValueError, match="robot_table must be one of"):
+        scene.build_spec(robot_table="floor")
 
 
 def test_the_solver_gets_at_most_the_scenes_contact_cap(env):

@@ -443,8 +443,9 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
     assert PE.program_key(dataclasses.replace(args, hidden_sizes=(16,)), base, mesh) != key
     assert PE.program_key(dataclasses.replace(args, bounded_mean=True), base, mesh) != key  # another network
     # the smoothing flags reach the env's config (ours; off: the paper's)
-    _, config = PE.training_tasks(dataclasses.replace(args, action_rate_coef=0.3, finger_action_scale=10.0), data)
-    assert (config.action_rate_coef, config.finger_action_scale) == (0.3, 10.0)
+    _, config = PE.training_tasks(dataclasses.replace(args, action_rate_coef=0.3, finger_action_scale=10.0,
+                                                      robot_table="box"), data)
+    assert (config.action_rate_coef, config.finger_action_scale, config.robot_table) == (0.3, 10.0, "box")
     _, paper = PE.training_tasks(args, data)
     assert (paper.action_rate_coef, paper.finger_action_scale) == (0.0, E.HAND_SPEED) == (0.0, 20.0)
 
