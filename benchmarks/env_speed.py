@@ -46,6 +46,8 @@ class Args:
     """Contacts handed to the solver per physics step (the scene's cap; 0: all 222)."""
     cone: str = "pyramidal"
     """Friction cone: pyramidal (the scene's) or elliptic (grasps hold better; 24x slower in MJX-JAX)."""
+    robot_table: Literal["plane", "box"] = "plane"
+    """What the robot collides with: the table-top plane (the scene's) or the table's box (the authors')."""
     data: str = "primitives"
     """Objects and goals: 'primitives' (six plain shapes, nothing to build), a preset (tiny, default, paper:
     built if missing) or a data set directory."""
@@ -60,7 +62,8 @@ def main(args: Args) -> None:
                                 np.tile([1.0, 0, 0, 0], (g, 1)), np.zeros((g, 18)))
     else:
         tasks = tasks_from_dataset(build.load(args.data)[0])
-    model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1], args.max_contact_points)
+    model = E.scene.build_model(tasks.box_size.shape[1], tasks.capsule_size.shape[1], args.max_contact_points,
+                                args.robot_table)
     cones = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
     model.opt.cone = cones[args.cone]
     config = E.EnvConfig(impl=args.impl, num_substeps=args.substeps, warp_envs=max(args.batch))
@@ -86,7 +89,7 @@ def main(args: Args) -> None:
         jax.block_until_ready(state)
         elapsed = time.time() - t
         row = dict(benchmark="env_speed", batch=batch, impl=args.impl, substeps=args.substeps, cone=args.cone,
-                   max_contact_points=args.max_contact_points,
+                   max_contact_points=args.max_contact_points, robot_table=args.robot_table,
                    data=args.data, matmul_precision=args.matmul_precision,
                    control_steps_per_s=round(batch * args.steps * args.repeats / elapsed),
                    warmup_s=round(compile_s, 1), finite=bool(jnp.all(jnp.isfinite(state.obs["teacher"]))),
