@@ -5,7 +5,7 @@ cell from the runs' eval.json files and writes the table in markdown with the pa
 
     python -m baselines.tables --table all --scale default     # every table; trains whatever is missing
     python -m baselines.tables --table 1 --scale paper         # Table I at the paper's scale
-    python -m baselines.tables --table 3 --dry-run             # list the runs Table III needs, finished or not
+    python -m baselines.tables --table 3 --dry-run             # Table III's runs, finished or not; GPU minutes left
     python -m baselines.tables --table all --report-only       # tables from finished runs only ("-" elsewhere)
     python -m baselines.tables --table 3 --expert-updates 1500  # longer experts: finished ones continue
 
@@ -40,6 +40,7 @@ table's wall time and that of each run it trained or evaluated, with the date an
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gzip
 import json
 import math
@@ -55,6 +56,7 @@ import cluster_ae as AE
 import common
 import demos as D
 import diffusion_student as S
+import env as E
 import ppo_expert as PE
 from assets import build, dataset
 from baselines import bc as BC
@@ -143,6 +145,31 @@ SCALES = {
     "paper": Scale(ppo={}, os_objects=(1, 9, 100, 0), demos={}, student={}, bc={}, dagger={}),
 }
 
+# What --dry-run's planned GPU minutes (estimate_seconds) are made of: one H100 with MuJoCo Warp, each figure with
+# where results/RESULTS.md measured it. Env steps/s by envs per program are read log-linearly between the measured
+# env counts (the end values beyond them). The PPO figures are H100 measurements of PPO runs; the rest is rough
+# (marked so in the listing): the students' training speeds are an H200's with five runs sharing it, and the
+# rollouts of evaluation, demonstrations and DAgger all use the experts' evaluation speed.
+THROUGHPUT = {
+    # PPO training, env steps/s: 1024 envs section 5 (224K); 4096 section 6 (the harness's experts, 8 steps x 5
+    # epochs: 494-575K, 48-64 s each for 19.7M env steps with their evaluation); 16384 section 7e (0.75M); 40960
+    # sections 7d, 7f (0.88M)
+    "ppo": {1024: 224e3, 4096: 500e3, 16384: 750e3, 40960: 880e3},
+    # the first expert of a process compiles: section 6, 93-116 s against 48-64 s for the next ones
+    "ppo_compile_s": 45.0,
+    # rollouts of one slot per episode (episode_length steps a round of the batch), env steps/s: section 6, an
+    # expert's evaluation of one 4096-env round in 9-15 s (two rounds in 22 s); 7f, three 16384-env rounds in 51 s
+    "rollout": {4096: 110e3, 16384: 290e3},
+    # the students' sampling, s per control step at up to 4096 envs (section 5's H100 rows, student_latency.jsonl):
+    # diffusion 2 ms + 4.2 ms per denoising step (DDPM 100: 0.41 s, DDIM 10: 44 ms), BC 0.6 ms
+    "diffusion_call_s": (2e-3, 4.2e-3),
+    "bc_call_s": 0.6e-3,
+    # rough: training steps/s on an H200 beside four other runs (section 4: the diffusion student 133, BC 5700,
+    # DAgger's BC fits 3800-8900)
+    "diffusion_train": 133.0,
+    "bc_train": 4000.0,
+}
+
 # arguments that do not change what a run computes (display, bookkeeping, where its evaluation is written);
 # everything else must match config.json for a run to be reused
 FREE_FIELDS = frozenset({"progress", "time_limit", "eval_at_stop", "out_dir", "max_to_keep", "checkpoint_every",
@@ -175,7 +202,8 @@ class Args:
     out_dir: str | None = None
     """Where the tables go (default runs/tables/{scale})."""
     dry_run: bool = False
-    """List the runs the tables need and whether each is finished; run nothing, write nothing."""
+    """List the runs the tables need and whether each is finished, with the estimated GPU minutes of each
+    unfinished run on one H100 with MuJoCo Warp (THROUGHPUT), per table and in all; run nothing, write nothing."""
     report_only: bool = False
     """Run nothing: write the tables from the finished runs, '-' where a run is missing."""
     stack_experts: bool = False
@@ -298,6 +326,85 @@ def read_report(run: Run) -> dict | None:
 
 
 # ----------------------------------------------------------------------------------------------------------
+# ESTIMATES: GPU seconds of a run on one H100 with MuJoCo Warp, from THROUGHPUT
+
+
+def estimate_seconds(run: Run, first: bool = False) -> float | None:
+    """GPU seconds `run` takes on one H100 with MuJoCo Warp (None: not timed, a DAgger with a diffusion student).
+    Training counts from the run's last checkpoint (PPO, students) or finished iteration (DAgger) on; a run with
+    another eval file than eval.json only evaluates (its eval.json run trains). first: the first PPO run of its
+    program in the process, which compiles. Demonstrations count as if every first episode succeeded."""
+    a, data = run.args, _data(run.args.data)
+    split = data.goal_split()
+    trains = run.eval_file == "eval.json"
+    found = common.latest_checkpoint(run.out_dir / "checkpoints") if trains and run.kind != "dagger" else None
+    done = found[0] if found else 0
+    eval_goals = len(a.eval_goals) if getattr(a, "eval_goals", ()) else int(
+        sum((split == s).sum() for s in getattr(a, "eval_splits", ())))
+    # demos.py's and DAgger's experts each roll out on their own goals: a cluster's training goals, or all of them
+    jobs = lambda: (np.bincount(common.read_clusters(data)[split == "train"]).tolist()
+                    if a.experts == "moe" and not a.expert_run else [int((split == "train").sum())])
+    if run.kind == "ppo":
+        goals = PE.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
+        env_steps = max(0, PE.count_updates(a) - done) * a.num_envs * a.num_steps
+        batch = a.eval_envs or min(a.num_envs, E.EnvConfig.warp_envs)  # ppo_expert.evaluation_env's
+        return (env_steps / _speed("ppo", a.num_envs) + first * THROUGHPUT["ppo_compile_s"]
+                + _rollouts((len(goals.train) + len(goals.test)) * a.eval_episodes, batch, a.episode_length))
+    if run.kind == "demos":  # at most max_rounds rounds per expert
+        return sum(_rollouts(min(n * a.per_goal, a.max_rounds * a.num_envs), a.num_envs, a.episode_length)
+                   for n in jobs())
+    if run.kind in ("student", "bc"):
+        diffusion = run.kind == "student"
+        base, per_step = THROUGHPUT["diffusion_call_s"]
+        call = base + per_step * (a.inference_steps or a.num_train_timesteps) if diffusion else THROUGHPUT["bc_call_s"]
+        train = max(0, a.train_steps - done) / THROUGHPUT["diffusion_train" if diffusion else "bc_train"]
+        call *= max(1.0, a.eval_envs / 4096)  # measured at 4096 envs; more cost proportionally more
+        return trains * train + _rollouts(eval_goals * a.eval_episodes, a.eval_envs, a.episode_length, call)
+    if run.kind == "dagger" and a.student == "bc":
+        left = sum(not (run.out_dir / f"iter_{i:02d}" / "eval.json").exists() for i in range(a.iterations))
+        call = THROUGHPUT["bc_call_s"]
+        iteration = (sum(_rollouts(n * a.episodes_per_goal, a.num_envs, a.episode_length, call) for n in jobs())
+                     + a.train_steps / THROUGHPUT["bc_train"]
+                     + _rollouts(int((split == "train").sum()) * a.iteration_eval_episodes, a.num_envs,
+                                 a.episode_length, call))
+        return left * iteration + _rollouts(eval_goals * a.eval_episodes, a.num_envs, a.episode_length, call)
+    return None
+
+
+@functools.cache
+def _data(spec: str) -> dataset.Dataset:
+    return common.load_data(spec)[0]
+
+
+def _speed(name: str, envs: int) -> float:
+    """Env steps/s of THROUGHPUT[name] at `envs` envs: log-linear between the measured env counts."""
+    measured = sorted(THROUGHPUT[name].items())
+    return float(np.interp(math.log(envs), [math.log(n) for n, _ in measured], [v for _, v in measured]))
+
+
+def _rollouts(slots: int, batch: int, steps: int, call_s: float = 0.0) -> float:
+    """Seconds of the rounds of `batch` envs that run `slots` episodes of `steps` control steps, each step also
+    paying call_s for a student's policy (an expert's MLP is in the rollout speed)."""
+    return -(-slots // batch) * steps * (batch / _speed("rollout", batch) + call_s)
+
+
+def about(run: Run, seconds: float | None) -> str:
+    """A listed run's estimate: ' (~1.2 min)', rough beyond PPO (THROUGHPUT)."""
+    if seconds is None:
+        return " (not timed)"
+    return f" (~{seconds / 60:.1f} min{'' if run.kind == 'ppo' else ', rough'})"
+
+
+def planned(estimates: list[float | None]) -> str:
+    """'N unfinished runs, about M GPU minutes' of some runs' estimate_seconds."""
+    timed = [s for s in estimates if s is not None]
+    minutes = sum(timed) / 60
+    untimed = len(estimates) - len(timed)
+    return (f"{len(estimates)} unfinished run{'' if len(estimates) == 1 else 's'}, about "
+            f"{minutes:.{0 if minutes >= 10 else 1}f} GPU minutes" + (f" ({untimed} not timed)" if untimed else ""))
+
+
+# ----------------------------------------------------------------------------------------------------------
 # PLANS: the runs behind each table, by the scripts' own argument classes and default out dirs
 
 
@@ -402,6 +509,9 @@ class Harness:
         self.execute = not (args.dry_run or args.report_only)
         self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
         self.ran: list[dict] = []  # the runs this harness trained or evaluated, with their wall times
+        self.estimates: dict[tuple, float | None] = {}  # dry run: each unfinished run's estimate_seconds
+        self.listed: list[tuple] = []  # dry run: the unfinished runs as listed, a table's a slice (repeats too)
+        self.compiled: set[str] = set()  # dry run: the observations of the PPO programs estimated as compiled
         self.header = (f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"
                        + (f", {args.expert_updates} PPO updates per expert" if args.expert_updates else ""))
 
@@ -418,13 +528,26 @@ class Harness:
         for r in runs:
             key = (str(r.out_dir), r.eval_file)
             if not self.seen.get(key):
-                runs_now = self.execute and not is_finished(r)
+                finished = is_finished(r)
+                runs_now = self.execute and not finished
+                note = self.estimate(r) if self.args.dry_run and not finished else ""  # for its "missing" line
                 start = time.monotonic()
-                self.seen[key] = ensure(r, self.execute)
+                self.seen[key] = ensure(r, self.execute, lambda line, note=note: print(line + note))
                 if runs_now:
                     self.ran.append({"run": str(r.out_dir), "eval_file": r.eval_file, "kind": r.kind,
                                      "seconds": round(time.monotonic() - start, 1)})
         return all(self.seen[(str(r.out_dir), r.eval_file)] for r in runs)
+
+    def estimate(self, run: Run) -> str:
+        """Lists an unfinished run for the dry run's planned minutes; its estimate, for its line."""
+        key = (str(run.out_dir), run.eval_file)
+        if key not in self.estimates:
+            first = run.kind == "ppo" and run.args.obs not in self.compiled  # a program per PPO observation
+            self.estimates[key] = estimate_seconds(run, first)
+            if run.kind == "ppo":
+                self.compiled.add(run.args.obs)
+        self.listed.append(key)
+        return about(run, self.estimates[key])
 
     def ensure_stacked(self, group: list[Run]) -> None:
         """Trains a stackable_groups group in one program (ppo_expert.py --cluster each:IDS); the loop in ensure
@@ -463,6 +586,8 @@ class Harness:
             rows["Ours (sub)"] = self.plan.ppo_variant("moe-sub", sub)
             if self.ensure(rows["Ours-SE (sub)"]) or not self.execute:  # MoEF (sub) starts from SE (sub)
                 rows["Ours-MoEF (sub)"] = self.plan.ppo_variant("moef-sub", sub)
+        elif self.args.dry_run:
+            print("  (the sub rows wait on Ours-SE's evaluation for their clusters: not listed or counted yet)")
         return rows
 
     def table1(self) -> str:
@@ -510,9 +635,10 @@ class Harness:
         return rows
 
     def table3(self) -> str:
-        experts_ready = self.moe_experts() and self.ensure(self.plan.ppo_variant("se"))
+        experts_ready = all([self.moe_experts(), self.ensure(self.plan.ppo_variant("se"))])  # a dry run lists both
         rows = self.student_rows()
-        if self.ensure_after(experts_ready, [self.plan.demos(per_goal=max(self.scale.demo_counts))]):
+        demos = self.plan.demos(per_goal=max(self.scale.demo_counts))
+        if self.ensure_after(experts_ready, [demos]) or not self.execute:  # a dry run lists the students too
             for runs in rows.values():
                 self.ensure(runs)
         body = [[name, fmt(success(rows[name], "train")), fmt(PAPER_T3[name][0]), fmt(success(rows[name], "test")),
@@ -530,7 +656,7 @@ class Harness:
     def table4(self) -> str:
         n = self.scale.table4_demos
         rows = {g: [self.plan.student(n, g, points=True)] for g in PAPER_T4}
-        if self.ensure_after(self.moe_experts(), [self.plan.demos(point_cloud=True, per_goal=n)]):
+        if self.ensure_after(self.moe_experts(), [self.plan.demos(point_cloud=True, per_goal=n)]) or not self.execute:
             for runs in rows.values():
                 self.ensure(runs)
         names = {"pose+pointcloud": "pose + point cloud", "pose+bbox": "pose + bounding box", "pose": "pose"}
@@ -707,15 +833,13 @@ def main(args: Args) -> dict[str, str]:
     written = {}
     for name in TABLES if args.table == "all" else (args.table,):
         print(f"Table {name}:" if name != "fig5" else "Fig. 5 and learning curves:")
-        start, ran_before = time.monotonic(), len(harness.ran)
-        if name == "fig5":
-            if args.dry_run:
-                harness.ensure([harness.plan.student(harness.scale.demo_counts[-1])])
-                continue
-            text = harness.fig5(out_dir)
+        start, ran_before, listed_before = time.monotonic(), len(harness.ran), len(harness.listed)
+        if name == "fig5" and args.dry_run:
+            harness.ensure([harness.plan.student(harness.scale.demo_counts[-1])])
         else:
-            text = getattr(harness, f"table{name}")()
+            text = harness.fig5(out_dir) if name == "fig5" else getattr(harness, f"table{name}")()
         if args.dry_run:
+            print(f"  {planned([harness.estimates[k] for k in dict.fromkeys(harness.listed[listed_before:])])}")
             continue
         written[name] = text
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -723,6 +847,10 @@ def main(args: Args) -> dict[str, str]:
             dataset.write_text(out_dir / f"table{name}.md", text)
         if not args.report_only:
             record_timings(out_dir / "timings.jsonl", name, time.monotonic() - start, harness.ran[ran_before:])
+    if args.dry_run:
+        print(f"planned: {planned(list(harness.estimates.values()))} on one H100 (Warp)"
+              + ("" if args.impl == "warp" else f"; with --impl {args.impl} PPO trains 4.2-5.7x slower there "
+                 "(results/RESULTS.md section 5)"))
     if written and not args.dry_run:
         summary = "\n".join(written[k] for k in TABLES if k in written)
         dataset.write_text(out_dir / ("summary.md" if args.table == "all" else f"summary_{args.table}.md"), summary)

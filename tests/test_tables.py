@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import re
 import shutil
 
 import numpy as np
@@ -261,6 +262,34 @@ def test_expert_updates_lengthens_every_expert_and_finished_ones_are_continued(w
             if json.loads(json.dumps(v)) != before[k]} == {"total_timesteps"}
     with pytest.raises(PE.UsageError, match="at least 1"):
         T.main(T.Args(table="2", scale="tiny", data=str(root), dry_run=True, expert_updates=0))
+
+
+def test_dry_run_prints_the_planned_gpu_minutes(world, capsys):
+    """--dry-run gives each unfinished run its estimated minutes on one H100 (Warp), each table their sum and the
+    plan a total that counts a run shared by several tables once; a PPO run's estimate grows with its env steps."""
+    root, labels, calls = world
+    T.main(T.Args(table="all", scale="tiny", data=str(root), impl="warp", dry_run=True))
+    lines = capsys.readouterr().out.splitlines()
+    assert calls == []
+    missing = [ln for ln in lines if ln.startswith("  missing")]
+    assert {ln.split()[1] for ln in missing} == {"ppo", "demos", "student", "bc", "dagger"}
+    assert all(re.search(r" \(~\d+\.\d min(, rough)?\)$", ln) for ln in missing)
+    assert all(", rough" in ln for ln in missing if ln.split()[1] != "ppo")
+    per_table = r"  \d+ unfinished runs?, about ([\d.]+) GPU minutes"
+    tables = [float(m[1]) for ln in lines if (m := re.fullmatch(per_table, ln))]
+    assert len(tables) == len(T.TABLES)
+    total = re.fullmatch(r"planned: (\d+) unfinished runs, about ([\d.]+) GPU minutes on one H100 \(Warp\)", lines[-1])
+    assert total, lines[-1]
+    runs = {ln.split(" (~")[0] for ln in missing}
+    assert int(total[1]) == len(runs) < len(missing)  # the cluster experts are listed by Tables I, III, IV and V
+    assert 0 < float(total[2]) < sum(tables)
+
+    run = T.Harness(T.Args(table="2", scale="tiny", data=str(root))).plan.ppo_variant("os", objects=1)[0]
+    longer = dataclasses.replace(run, args=dataclasses.replace(run.args, total_timesteps=run.args.total_timesteps * 99))
+    assert 0 < T.estimate_seconds(run) < T.estimate_seconds(longer) < T.estimate_seconds(longer, first=True)
+    # the default scale's expert on a few goals: about what results/RESULTS.md section 6 measured (48-64 s)
+    default = dataclasses.replace(run, args=PE.Args(**T.SCALES["default"].ppo, data=str(root), goals="0,1"))
+    assert 40 < T.estimate_seconds(default) < 70
 
 
 def test_bad_input_gets_one_sentence(world):
