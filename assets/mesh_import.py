@@ -15,16 +15,21 @@ so a mesh has to become a compound of at most that many primitives. The method, 
    part's convex hull is one part (with a warning).
 3. Fit every part with the best box, capsule and sphere: candidates from the part's minimum-volume
    oriented bounding box and its principal axis, with radii at quantiles of the surface points' distance
-   to the axis or centre. A candidate's score is the symmetric mean surface distance between it and the
-   part: part surface samples to the primitive (its exact signed distance function) and primitive
-   surface samples to the part (the distance to the part's face planes). The first term alone, which is
-   cheaper, picks the few candidates of each kind that are scored both ways.
+   to the axis or centre. MJX has no cylinder slot, so for a flat-ended round part (a can) each axis also
+   gets stars (KINDS): two square boxes of the part's length 45 degrees apart about the axis, their ends
+   flush with the part's, with or without a capsule on the axis (a 66 x 115 mm can: 3.4 mm at the 95th
+   percentile with the capsule, 3.9 mm without; one capsule alone 11.8 mm). A candidate's score is the
+   symmetric mean surface distance between it and the part: part surface samples to the primitives (their
+   exact signed distance functions) and the primitives' surface samples to the part (the distance to the
+   part's face planes). The first term alone, which is cheaper, picks the few candidates of each kind that
+   are scored both ways.
 4. Meet the slot budget: merge the pair of parts whose joint convex hull adds the least volume (the
    most adjacent / smallest pair) until the parts are no more than the slots, and on down to one part.
    Every level with few enough parts gets the kinds that fit the budget with the least area-weighted
-   fit error (an exhaustive search over 3 kinds per part, a few hundred assignments); the level whose
-   compound is closest to the original mesh wins. Parts of one label merge first, and no level that
-   loses a label competes while the slots allow one primitive per label.
+   fit error (an exhaustive search over 5 kinds per part, at most 3125 assignments; a star takes both box
+   slots and, with its capsule, a round one, so a part gets one only where the other parts can spare them,
+   else a single primitive); the level whose compound is closest to the original mesh wins. Parts of one
+   label merge first, and no level that loses a label competes while the slots allow one primitive per label.
 4b. A mesh without labels gets them from its shape (`guess_labels`), for the labels its category's
    intents name: the largest primitive is the body, a thin one beside it a handle, one on top a cap or neck.
 5. `make_object` builds the object from the primitives (frame at their centre of mass, mass at 1000
@@ -75,7 +80,12 @@ UNIT_NAMES = {1e-3: "millimetres", 1e-2: "centimetres", 1e-1: "decimetres", 1.0:
 UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}  # python -m assets --units: the files' unit in metres
 NEAR_RANGE = math.sqrt(10.0)  # a side within this factor of the range is more likely an odd object than a wrong unit
 
-KINDS = ("box", "capsule", "sphere")
+# A part's kinds: one primitive, or a compound for a part round about an axis (a can, a bottle's body; MJX has
+# no cylinder slot): two square boxes 45 degrees apart about the axis, each the part's full length, so that
+# their union is an 8-pointed star in section with the part's flat ends ("star"), and with a capsule on the axis
+# filling the star's notches ("star_capsule"). The primitives each kind takes from the slots:
+KINDS = {"box": ("box",), "capsule": ("capsule",), "sphere": ("sphere",), "star": ("box", "box"),
+         "star_capsule": ("box", "box", "capsule")}
 SLOT_BUDGET = {"box": scene.NUM_BOX_SLOTS, "round": scene.NUM_CAPSULE_SLOTS}  # capsules and spheres share
 MAX_PARTS = scene.NUM_BOX_SLOTS + scene.NUM_CAPSULE_SLOTS
 
@@ -84,6 +94,10 @@ RADIUS_QUANTILES = (0.5, 0.75, 0.9, 1.0)  # of the surface points' distance to a
 CAP_SHRINK = (0.0, 0.5, 1.0)  # capsule half-length = axial half-extent - CAP_SHRINK * radius
 BOX_SCALES = (1.0, 0.95, 0.9)  # of the oriented bounding box: a box a little inside can fit a round part better
 NUM_RESCORED = 4  # best candidates per kind by the one-way distance that are scored both ways
+# A star's box half-side, relative to the part's radius about the axis: 1/sqrt(2) has the corners on the round,
+# 0.8 has them out about as far as the notches between them are in (0.13 of the radius each).
+STAR_SIDES = (0.75, 0.8, 0.85)
+STAR_CAPSULE_RADII = (0.95, 1.0, 1.05)  # a star's capsule radius, relative to the part's; its ends meet the part's
 
 # Sample counts. Fitting compares many candidates on few samples, with the same random stream for all
 # (common random numbers, so that scores differ by the shapes, not by the draws); the report uses more.
@@ -487,17 +501,18 @@ def _label(hull: trimesh.Trimesh) -> str:
 @dataclasses.dataclass(frozen=True)
 class _Fit:
     error: float  # symmetric mean surface distance to the part (m), face-plane distance one way
-    prim: _Primitive
+    prims: tuple  # of _Primitive: one, or a star's (KINDS)
 
 
-def _candidates(hull: trimesh.Trimesh, points: np.ndarray) -> list[_Primitive]:
-    """Boxes, capsules and spheres that could fit the convex part `hull` (surface samples `points`)."""
+def _candidates(hull: trimesh.Trimesh, points: np.ndarray) -> list[tuple[str, tuple]]:
+    """(kind, primitives) that could fit the convex part `hull` (surface samples `points`): boxes, capsules,
+    spheres, and the stars (KINDS) on each capsule's axis."""
     obb = hull.bounding_box_oriented.primitive
     rot, centre = obb.transform[:3, :3].copy(), obb.transform[:3, 3].copy()
     if np.linalg.det(rot) < 0:  # a reflection; a box is symmetric, so flipping one axis changes nothing
         rot[:, 0] *= -1.0
     half_extents = np.asarray(obb.extents) / 2.0
-    cands = [_Primitive("box", tuple(half_extents * s), centre, rot) for s in BOX_SCALES]
+    cands = [("box", (_Primitive("box", tuple(half_extents * s), centre, rot),)) for s in BOX_SCALES]
 
     mean = points.mean(axis=0)
     _, _, principal = np.linalg.svd(points - mean, full_matrices=False)
@@ -512,11 +527,26 @@ def _candidates(hull: trimesh.Trimesh, points: np.ndarray) -> list[_Primitive]:
             for shrink in CAP_SHRINK:
                 half = (hi - lo) / 2.0 - shrink * radius
                 if radius > 0 and half > 0:
-                    cands.append(_Primitive("capsule", (float(radius), float(half)), mid, frame))
+                    cands.append(("capsule", (_Primitive("capsule", (float(radius), float(half)), mid, frame),)))
+        cands += _stars(mid, frame, float(radial.max()), float(hi - lo) / 2.0)
 
     for origin in (centre, mean):
         dist = np.linalg.norm(points - origin, axis=1)
-        cands += [_Primitive("sphere", (float(r),), origin, np.eye(3)) for r in np.quantile(dist, RADIUS_QUANTILES)]
+        cands += [("sphere", (_Primitive("sphere", (float(r),), origin, np.eye(3)),))
+                  for r in np.quantile(dist, RADIUS_QUANTILES)]
+    return cands
+
+
+def _stars(mid: np.ndarray, frame: np.ndarray, radius: float, half: float) -> list[tuple[str, tuple]]:
+    """Stars (KINDS) for a part of `radius` about the axis frame[:, 2], `half` its half-length along it, centred on
+    `mid`: the box half-sides STAR_SIDES, with no capsule or one of STAR_CAPSULE_RADII whose ends meet the part's."""
+    turn = np.cos(np.pi / 4) * np.array([[1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, np.sqrt(2.0)]])  # 45 deg about z
+    cands = []
+    for side in STAR_SIDES:
+        boxes = tuple(_Primitive("box", (side * radius, side * radius, half), mid, r) for r in (frame, frame @ turn))
+        cands.append(("star", boxes))
+        cands += [("star_capsule", boxes + (_Primitive("capsule", (r * radius, half - r * radius), mid, frame),))
+                  for r in STAR_CAPSULE_RADII if half > r * radius]
     return cands
 
 
@@ -530,22 +560,25 @@ def _convex_distance(hull: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
 
 
 def fit_part(hull: trimesh.Trimesh, seed: int = 0) -> dict[str, _Fit]:
-    """The best primitive of each kind for a convex part, by symmetric mean surface distance.
+    """The best primitive (or star) of each kind for a convex part, by symmetric mean surface distance.
 
-    Candidates are ranked first by the cheap one-way distance (part samples to the primitive's exact
-    signed distance); the best few of each kind are then scored both ways."""
+    Candidates are ranked first by the cheap one-way distance (part samples to the primitives' exact
+    signed distance); the best few of each kind are then scored both ways (a star's surface being the
+    samples of each primitive that the others do not cover)."""
     points, _ = trimesh.sample.sample_surface(hull, NUM_FIT_SAMPLES, seed=seed)
     by_kind = {}
-    for prim in _candidates(hull, points):
-        by_kind.setdefault(prim.kind, []).append((np.abs(prim.sdf(points)).mean(), prim))
+    for kind, prims in _candidates(hull, points):
+        by_kind.setdefault(kind, []).append((np.abs(_union_sdf(prims, points)).mean(), prims))
     best = {}
     for kind, ranked in by_kind.items():
         ranked.sort(key=lambda pair: pair[0])
-        for one_way, prim in ranked[:NUM_RESCORED]:
+        for one_way, prims in ranked[:NUM_RESCORED]:
             rng = np.random.default_rng(seed)  # the same stream for every candidate
-            error = 0.5 * (one_way + _convex_distance(hull, prim.sample(NUM_FIT_SAMPLES, rng)).mean())
+            surface = (prims[0].sample(NUM_FIT_SAMPLES, rng) if len(prims) == 1 else
+                       _compound_surface(list(prims), NUM_FIT_SAMPLES, rng))
+            error = 0.5 * (one_way + _convex_distance(hull, surface).mean())
             if kind not in best or error < best[kind].error:
-                best[kind] = _Fit(float(error), prim)
+                best[kind] = _Fit(float(error), prims)
     return best
 
 
@@ -554,13 +587,16 @@ def fit_part(hull: trimesh.Trimesh, seed: int = 0) -> dict[str, _Fit]:
 
 
 def _fits_budget(kinds: tuple) -> bool:
-    boxes = kinds.count("box")
-    return boxes <= SLOT_BUDGET["box"] and len(kinds) - boxes <= SLOT_BUDGET["round"]
+    """Whether parts of these kinds (KINDS: a star takes several slots) fit the slots."""
+    used = [prim for kind in kinds for prim in KINDS[kind]]
+    boxes = used.count("box")
+    return boxes <= SLOT_BUDGET["box"] and len(used) - boxes <= SLOT_BUDGET["round"]
 
 
 def assign_kinds(fits: list[dict[str, _Fit]], weights: np.ndarray) -> tuple | None:
     """The kinds, one per part, within the slot budget, with the least weighted fit error (None if the
-    parts outnumber the slots)."""
+    parts outnumber the slots). A star takes slots from the other parts: it is chosen only where that costs
+    them less than it gains."""
     options = [kinds for kinds in itertools.product(KINDS, repeat=len(fits))
                if _fits_budget(kinds) and all(k in f for f, k in zip(fits, kinds, strict=True))]
     if not options:
@@ -613,10 +649,11 @@ def fit_compound(mesh: trimesh.Trimesh, hulls: list[trimesh.Trimesh], seed: int 
             fits = [fits_of(h) for h in hulls]
             kinds = assign_kinds(fits, np.array([h.area for h in hulls]))
             chosen = [f[k] for f, k in zip(fits, kinds, strict=True)]
-            prims = [dataclasses.replace(c.prim, label=_label(h)) for c, h in zip(chosen, hulls, strict=True)]
+            prims = [dataclasses.replace(p, label=_label(h))
+                     for c, h in zip(chosen, hulls, strict=True) for p in c.prims]
             error = _surface_errors(prims, mesh_points, to_mesh, NUM_LEVEL_SAMPLES, np.random.default_rng(seed)).mean()
             if best is None or error < best[0]:
-                best = (error, prims, [c.error for c in chosen])
+                best = (error, prims, [c.error for c in chosen for _ in c.prims])
         if len(hulls) == 1:
             return best[1], best[2]
         hulls = _merge_cheapest(hulls)

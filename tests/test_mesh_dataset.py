@@ -25,7 +25,7 @@ from assets.tasks import tasks_from_dataset
 MM = 1e-3
 MUG_RADIUS, MUG_HEIGHT, HANDLE_RING, HANDLE_THICKNESS = 40.0, 100.0, 25.0, 7.0  # mm
 CAN_RADIUS, CAN_HEIGHT = 33.0, 115.0  # mm, a drinks can
-CAN_P95_MM = 13.0  # measured 11.8: a capsule's round ends overshoot the flat ones (no cylinder slots)
+CAN_P95_MM = 4.0  # measured 3.4: a star of two boxes and a capsule (mesh_import.KINDS; one capsule: 11.8)
 SETTINGS = dict(units="mm", seed=0, goals_per_intent=1, max_attempts=60, fast=True, progress=False)
 
 

@@ -1,6 +1,6 @@
 """Mesh import (assets/mesh_import.py) on meshes written here with trimesh: a box, a pen (a long thin
-cylinder), a mug (a cylinder body and a torus handle, overlapping as in many real files), one box in
-millimetres and a few broken files.
+cylinder), a mug (a cylinder body and a torus handle, overlapping as in many real files), a drinks can (a
+flat-ended cylinder), one box in millimetres and a few broken files.
 
 The single-hull path (what runs without coacd) is tested always; CoACD's only where it is installed.
 """
@@ -26,6 +26,10 @@ MM = 1e-3  # m
 # of the radius (measured: max 2.5 mm at r = 5 mm, where the capsule overshoots the end a little)
 BOX_MAX_MM = 1.0
 PEN_P95_MM, PEN_MAX_MM = 1.0, 3.0
+# A can fitted by a star of two boxes and a capsule (mesh_import.KINDS): measured 3.4 mm at the 95th percentile
+# and 4.4 mm at most (one capsule: 11.8 and 16.5 mm); the issue asks for 5 mm at the 95th percentile.
+CAN_RADIUS, CAN_HEIGHT = 0.033, 0.115
+CAN_P95_MM, CAN_MAX_MM = 4.0, 5.0
 
 
 def _mug() -> trimesh.Trimesh:
@@ -145,6 +149,43 @@ def test_budget_takes_the_cheapest_kinds():
     kinds = mi.assign_kinds([fit] * (scene.NUM_BOX_SLOTS + 1), weights=np.arange(scene.NUM_BOX_SLOTS + 1) + 1.0)
     assert kinds == ("capsule",) + ("box",) * scene.NUM_BOX_SLOTS
     assert mi.assign_kinds([fit] * (mi.MAX_PARTS + 1), weights=np.ones(mi.MAX_PARTS + 1)) is None
+
+
+def test_a_can_is_a_star_of_two_boxes_and_a_capsule(tmp_path):
+    """A flat-ended can: two full-height square boxes 45 degrees apart about its axis and a capsule flush with its
+    ends, within the issue's 5 mm at the 95th percentile."""
+    trimesh.creation.cylinder(radius=CAN_RADIUS, height=CAN_HEIGHT).export(tmp_path / "can.stl")
+    with pytest.MonkeyPatch.context() as patch, pytest.warns(UserWarning, match="coacd is not installed"):
+        patch.setattr(mi, "coacd", None)
+        obj, report = mi.import_mesh(tmp_path / "can.stl", "can")
+    assert sorted(p["kind"] for p in report.parts) == ["box", "box", "capsule"] and _within_slots(obj)
+    assert report.p95_mm < CAN_P95_MM and report.max_mm < CAN_MAX_MM
+    boxes = [p for p in obj.parts if p.kind == "box"]
+    [(radius, half)] = [p.size for p in obj.parts if p.kind == "capsule"]
+    for box in boxes:  # square in section, the can's full height
+        assert box.size[0] == pytest.approx(box.size[1]) and box.size[2] == pytest.approx(CAN_HEIGHT / 2, rel=0.01)
+        assert CAN_RADIUS / np.sqrt(2) < box.size[0] < CAN_RADIUS
+    assert abs(np.dot(boxes[0].quat, boxes[1].quat)) == pytest.approx(np.cos(np.pi / 8))  # 45 degrees apart
+    assert radius + half == pytest.approx(CAN_HEIGHT / 2, rel=0.01)  # the capsule's ends meet the can's
+
+
+def test_a_star_takes_slots_only_where_the_other_parts_spare_them():
+    """A round part gets a star only within the budget: beside parts that need the two boxes, a capsule."""
+    can = {"box": mi._Fit(3.0, None), "capsule": mi._Fit(2.0, None), "sphere": mi._Fit(10.0, None),
+           "star": mi._Fit(1.5, None), "star_capsule": mi._Fit(1.0, None)}
+    block = {"box": mi._Fit(0.0, None), "capsule": mi._Fit(4.0, None), "sphere": mi._Fit(6.0, None)}
+    pen = {"box": mi._Fit(4.0, None), "capsule": mi._Fit(0.0, None), "sphere": mi._Fit(6.0, None)}
+    assert mi.assign_kinds([can], np.ones(1)) == ("star_capsule",)
+    assert mi.assign_kinds([can, block], np.ones(2)) == ("capsule", "box")  # 3 boxes do not fit
+    assert mi.assign_kinds([can] + [pen] * 3, np.ones(4)) == ("star",) + ("capsule",) * 3  # 4 round ones do not
+    assert mi.assign_kinds([can, block, block, pen, pen], np.ones(5)) == ("capsule", "box", "box", "capsule", "capsule")
+
+    # the same from meshes: a can between two blocks keeps the single capsule it got before stars
+    cylinder = trimesh.creation.cylinder(radius=CAN_RADIUS, height=CAN_HEIGHT)
+    blocks = [trimesh.creation.box(extents=[0.06, 0.04, 0.03]).apply_translation([x, 0, 0]) for x in (-0.08, 0.08)]
+    prims, _ = mi.fit_compound(trimesh.util.concatenate([cylinder] + blocks),
+                               [m.convex_hull for m in [cylinder] + blocks])
+    assert [(p.kind, round(float(p.pos[0]), 3)) for p in prims] == [("capsule", 0.0), ("box", -0.08), ("box", 0.08)]
 
 
 def test_more_hulls_than_slots_are_merged():
