@@ -1072,6 +1072,12 @@ def recorded_args(before: dict) -> dict:
     return {**FORMER_DEFAULTS, **before} if before else before
 
 
+def as_flag(name: str, value) -> str:
+    """An argument as the command line gives it: --reward 'sum', --no-normalize-value."""
+    flag = name.replace("_", "-")
+    return (f"--{flag}" if value else f"--no-{flag}") if isinstance(value, bool) else f"--{flag} {value!r}"
+
+
 def changed_run_args(before: dict, args: Args) -> list[str]:
     """The RUN_DEFINING arguments whose recorded JSON values (`before`: a config's or a checkpoint's) differ from
     `args`'; a fine-tuned run continues without its --init-from (its own checkpoint or record holds what it
@@ -1089,7 +1095,7 @@ def check_checkpoint_run(meta: dict, where, args: Args) -> None:
     changed = changed_run_args(before, args)
     if changed:
         k = changed[0]
-        raise UsageError(f"{where} was trained with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; pass the "
+        raise UsageError(f"{where} was trained with {as_flag(k, before[k])}, not {as_flag(k, now[k])}; pass the "
                          "same arguments to resume it, or another --out-dir")
 
 
@@ -1118,7 +1124,7 @@ def check_same_run(config_path: pathlib.Path, args: Args) -> None:
     changed = changed_run_args(before, args)
     if changed:
         k = changed[0]
-        raise UsageError(f"{config_path.parent} is a run with --{k.replace('_', '-')} {before[k]!r}, not {now[k]!r}; "
+        raise UsageError(f"{config_path.parent} is a run with {as_flag(k, before[k])}, not {as_flag(k, now[k])}; "
                          "pass the same arguments to resume it, or another --out-dir")
 
 

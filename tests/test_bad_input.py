@@ -104,7 +104,7 @@ def test_a_checkpoint_records_its_run_defining_arguments():
     args = PE.Args(cluster="3", reward="mutual")
     meta = {"run": PE.run_defining(args)}
     PE.check_checkpoint_run(meta, "ckpt", args)
-    with pytest.raises(PE.UsageError, match="ckpt was trained with --reward 'mutual', not 'sum'"):
+    with pytest.raises(PE.UsageError, match="ckpt was trained with --reward 'mutual', not --reward 'sum'"):
         PE.check_checkpoint_run(meta, "ckpt", dataclasses.replace(args, reward="sum"))
     PE.check_checkpoint_run({}, "ckpt", dataclasses.replace(args, reward="sum"))  # older checkpoints: config.json
 

@@ -330,7 +330,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     assert (out / "checkpoints" / "3").is_dir()
 
     # a rerun into the same directory with arguments that make it another run is refused, before any compile
-    with pytest.raises(PE.UsageError, match="is a run with --reward 'mutual', not 'sum'"):
+    with pytest.raises(PE.UsageError, match="is a run with --reward 'mutual', not --reward 'sum'"):
         PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=0, reward="sum"))
 
     # a run kept from before --normalize-value became the default (its config lacks the key) ran without it
@@ -338,7 +338,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     kept = dict(config["args"])
     del config["args"]["normalize_value"]
     dataset.write_json(out / "config.json", config)
-    with pytest.raises(PE.UsageError, match="is a run with --normalize-value False, not True"):
+    with pytest.raises(PE.UsageError, match="is a run with --no-normalize-value, not --normalize-value"):
         PE.main(_tiny_args(clustered_data, out, total_timesteps=128, eval_episodes=0))
     dataset.write_json(out / "config.json", {**config, "args": kept})
 
@@ -688,7 +688,7 @@ def test_bounded_mean_stays_in_the_action_box_and_a_record_keeps_it(tmp_path):
     # float16 weights: the record's mean is the bounded one of its own rounded parameters
     again, _ = PE.Actor(action_dim, hidden, 0.8, True).apply(expert.actor_params, PE.normalize(expert.obs_norm, obs))
     np.testing.assert_array_equal(act, np.asarray(again))
-    with pytest.raises(PE.UsageError, match="was trained with --bounded-mean True, not False"):
+    with pytest.raises(PE.UsageError, match="was trained with --bounded-mean, not --no-bounded-mean"):
         PE.check_checkpoint_run(meta, "record", dataclasses.replace(args, bounded_mean=False))
     old = dataclasses.asdict(args)
     del old["bounded_mean"]  # a run from before the flag
