@@ -1,12 +1,14 @@
 """What every script of this project shares to run, and nothing of any one algorithm: the one-sentence error,
-flag checks, the data set a --data names and its goal clusters, orbax checkpoints (latest, save, restore with a
-fallback to an older readable one), the evaluation report of eval.json, programs shared within a process, and
-JAX's persistent compilation cache. The algorithm files (ppo_expert.py, cluster_ae.py, diffusion_student.py,
-baselines/) import this module, env.py, mutual_reward.py, assets/ and demos.py (the demonstration format), so
-that each reads as one algorithm.
+flag checks, the data set a --data names, its goal clusters and the goals a --cluster selects, orbax checkpoints
+(latest, save, restore with a fallback to an older readable one), the evaluation report of eval.json, programs
+shared within a process, and JAX's persistent compilation cache. The algorithm files (ppo_expert.py,
+cluster_ae.py, diffusion_student.py, baselines/) import this module, env.py, mutual_reward.py, assets/,
+experts.py (a trained expert: its networks, run directory and records) and demos.py (the demonstration format),
+never each other, so that each reads as one algorithm.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import pathlib
@@ -44,6 +46,12 @@ def check_numbers(args, counts=(), nonnegative=(), positive=(), finite=(), fract
                 raise UsageError(f"--{name.replace('_', '-')} {shown}: pass {what}")
 
 
+def as_flag(name: str, value) -> str:
+    """An argument as the command line gives it: --reward 'sum', --no-normalize-value."""
+    flag = name.replace("_", "-")
+    return (f"--{flag}" if value else f"--no-{flag}") if isinstance(value, bool) else f"--{flag} {value!r}"
+
+
 def check_impl(impl: str) -> None:
     """--impl warp without warp-lang, as one sentence (assets.backend.check_impl's; every script's)."""
     try:
@@ -73,6 +81,63 @@ def read_clusters(data: dataset.Dataset) -> np.ndarray | None:
         raise UsageError(f"{data.root / CLUSTERS_FILE} does not hold one cluster id >= 0 per goal "
                          f"({data.num_goals}); rerun python cluster_ae.py")
     return labels
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalSelection:
+    train: np.ndarray  # goal ids the expert trains on
+    test: np.ndarray  # the same clusters' test goals (whatever --objects), for evaluation
+    objects: np.ndarray  # ids of the objects trained on
+
+
+def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, objects_seed: int = 0,
+                 goals: str = "") -> GoalSelection:
+    """The training and test goals of --cluster, restricted to --objects random training objects; or the
+    goals listed in --goals."""
+    split = data.goal_split()
+    if goals:
+        if cluster != "all" or num_objects:
+            raise UsageError("--goals names the goals itself: leave out --cluster and --objects")
+        try:
+            ids = np.unique([int(g) for g in goals.split(",")])
+        except ValueError:
+            raise UsageError(f"--goals {goals!r} is not a comma-separated list of goal ids") from None
+        if ids.min() < 0 or ids.max() >= data.num_goals:
+            raise UsageError(f"--goals {goals}: the data set has goals 0 to {data.num_goals - 1}")
+        return GoalSelection(train=ids, test=np.zeros(0, np.int64), objects=np.unique(data.goals["object_id"][ids]))
+    if cluster == "all":
+        in_clusters = np.ones(data.num_goals, bool)
+    else:
+        try:
+            ids = [int(c) for c in cluster.split(",")]
+        except ValueError:
+            raise UsageError(f"--cluster {cluster!r} is not a cluster id, a comma-separated list of ids "
+                             "or 'all'") from None
+        labels = read_clusters(data)
+        if labels is None:
+            raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first "
+                             "(or use --cluster all)")
+        num_clusters = int(labels.max()) + 1
+        for c in ids:
+            if not 0 <= c < num_clusters:
+                raise UsageError(f"cluster {c} does not exist: {data.root / CLUSTERS_FILE} has clusters "
+                                 f"0 to {num_clusters - 1}")
+            if not np.any((labels == c) & (split == "train")):
+                raise UsageError(f"cluster {c} has no training goals ({np.sum(labels == c)} test goals); "
+                                 "choose another cluster")
+        in_clusters = np.isin(labels, ids)
+    train = in_clusters & (split == "train")
+    if not train.any():
+        raise UsageError(f"{data.root} has no training goals; rebuild the data set")
+    candidates = np.unique(data.goals["object_id"][train])
+    if num_objects:
+        if not 0 < num_objects <= len(candidates):
+            raise UsageError(f"--objects {num_objects}: the cluster(s) have {len(candidates)} training objects; "
+                             f"choose 1 to {len(candidates)} (or 0 for all)")
+        candidates = np.sort(np.random.default_rng(objects_seed).choice(candidates, num_objects, replace=False))
+        train &= np.isin(data.goals["object_id"], candidates)
+    return GoalSelection(train=np.flatnonzero(train), test=np.flatnonzero(in_clusters & (split == "test")),
+                         objects=candidates)
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -68,10 +68,10 @@ from tqdm import tqdm
 
 import common
 import env as E
-import ppo_expert as PE
 from assets import dataset
 from assets.tasks import TaskSet, tasks_from_dataset
 from common import UsageError
+from experts import EXPERTS_DIR, Expert, expert_action, has_weights, load_expert, run_name
 
 
 @dataclasses.dataclass
@@ -81,7 +81,7 @@ class Args:
     experts: Literal["moe", "single"] = "moe"
     """moe: each goal cluster's expert on its cluster's training goals (the paper's teacher); single: the
     `--cluster all` expert (SE) on every training goal."""
-    experts_dir: str = "runs/experts"
+    experts_dir: str = str(EXPERTS_DIR)
     """Where the experts' run directories are (ppo_expert.py's default --out-dir's parent)."""
     expert_seed: int = 0
     """The experts' --seed, part of their directory names."""
@@ -234,13 +234,13 @@ def expert_dynamics(record: dict) -> dict:
             "robot_table": str(record.get("robot_table", E.EnvConfig.robot_table))}
 
 
-def expert_policy(template: PE.Expert) -> Callable:
+def expert_policy(template: Expert) -> Callable:
     """policy(params, obs, key) -> action of an expert whose params are (actor_params, obs_norm): experts of the
     same architecture share one compiled rollout, their weights passed as arguments."""
 
     def policy(params, obs, key):
         del key  # deterministic: the Gaussian's mean
-        return PE.expert_action(template._replace(actor_params=params[0], obs_norm=params[1]), obs)
+        return expert_action(template._replace(actor_params=params[0], obs_norm=params[1]), obs)
 
     return policy
 
@@ -746,8 +746,8 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
         groups = [(str(k), train[labels[train] == k]) for k in np.unique(labels[train])]
     jobs = []
     for cluster, goals in groups:
-        run = pathlib.Path(experts_dir) / PE.default_out_dir(PE.Args(cluster=cluster, seed=expert_seed), data_name).name
-        if not PE.has_weights(run):
+        run = pathlib.Path(experts_dir) / run_name(data_name, cluster, expert_seed)
+        if not has_weights(run):
             what = "no single expert (SE)" if cluster == "all" else f"no expert for cluster {cluster}"
             raise UsageError(f"{what} ({run} holds no checkpoint nor record); train it with `python ppo_expert.py "
                              f"--data {data_name} --cluster {cluster} --seed {expert_seed}`"
@@ -766,7 +766,7 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
 def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
                  ) -> tuple[list[tuple[str, np.ndarray, pathlib.Path]], list, float]:
     """The teacher of `args` (demos.py's or DAgger's: --expert-run, else --experts by ppo_expert.py's out-dir
-    naming), loaded: ([(label, training goal ids, run directory)], [PE.Expert], the share of upright resets to run
+    naming), loaded: ([(label, training goal ids, run directory)], [Expert], the share of upright resets to run
     them with). `user` names the caller in the message when the experts differ in architecture."""
     nominal = E.EnvConfig.nominal_orientation_prob
     if args.expert_run:
@@ -774,15 +774,17 @@ def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
         found = [job]
     else:
         found = expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
-    experts = [PE.load_expert(run) for _, _, run in found]
+    experts = [load_expert(run) for _, _, run in found]
     template = experts[0]
     for (_, _, run), ex in zip(found, experts, strict=True):
         if ex.obs != template.obs or list(ex.args["hidden_sizes"]) != list(template.args["hidden_sizes"]):
             raise UsageError(f"the experts differ: {run} reads {ex.obs} with hidden sizes {ex.args['hidden_sizes']}, "
                              f"{found[0][2]} {template.obs} with {template.args['hidden_sizes']}; {user} runs "
                              "experts of one architecture")
-        for k in ("bounded_mean", "finger_action_scale", "robot_table"):  # one policy and one env serve all experts
-            mine, first = ex.args.get(k, getattr(PE.Args, k)), template.args.get(k, getattr(PE.Args, k))
+        # one policy and one env serve all experts
+        for k, default in (("bounded_mean", False), ("finger_action_scale", E.EnvConfig.finger_action_scale),
+                           ("robot_table", E.EnvConfig.robot_table)):
+            mine, first = ex.args.get(k, default), template.args.get(k, default)
             if mine != first:
                 raise UsageError(f"the experts differ: {run} was trained with --{k.replace('_', '-')} {mine}, "
                                  f"{found[0][2]} with {first}; {user} runs experts trained with the same")

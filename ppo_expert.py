@@ -14,9 +14,8 @@ Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the 
 save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
 
 Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, e.g.
-`runs/experts/default-c3-mutual-teacher-s0`; a cluster list is written `c1-4-7`, `--goals 3,5` gives `g3-5` in
-place of the cluster, `--objects N` appends `-o{N}` and `--init-from` appends `-ft`; later stages find experts
-by this name):
+`runs/experts/default-c3-mutual-teacher-s0`, as experts.run_name writes it; later stages find experts by this
+name and read them through experts.py, which also holds the networks and TrainState):
 
     config.json     every argument, the goals and objects trained on, the devices
     checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
@@ -24,6 +23,7 @@ by this name):
     metrics.jsonl   one JSON line per PPO update (with goal/<id>/success_rate, goal/<id>/episodes and the
                     mean distances at the episodes' ends, goal/<id>/final/{pos,ori,joint}, for each training
                     goal when there are at most GOAL_SLOTS); TensorBoard events beside it
+    record.npz      the compact record (float16 networks, normalisers, counts) a run continues from elsewhere
     eval.json       success of the deterministic policy per goal and per category, train and test goals
 
 Running again with the same --out-dir resumes from its last checkpoint (envs are reset afresh).
@@ -60,7 +60,6 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Literal, NamedTuple
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -80,7 +79,9 @@ from assets import dataset
 from assets.tasks import GoalPool, TaskSet, tasks_from_dataset
 from common import (  # noqa: F401
     CLUSTERS_FILE,
+    GoalSelection,
     UsageError,
+    as_flag,
     check_impl,
     check_nominal_prob,
     check_numbers,
@@ -90,7 +91,24 @@ from common import (  # noqa: F401
     read_clusters,
     restore_checkpoint,
     save_checkpoint,
+    select_goals,
     shared,
+)
+from experts import (
+    EXPERTS_DIR,
+    RECORD_FILE,
+    Actor,
+    Critic,
+    RunningMeanStd,
+    TrainState,
+    destandardize,
+    expert_state_like,
+    load_record,
+    normalize,
+    read_record,
+    run_name,
+    save_record,
+    standardize,
 )
 
 try:  # jax.shard_map (jax 0.6.2, the CPU pin, and later)
@@ -249,84 +267,13 @@ class Args:
 # The adaptive-KL learning-rate schedule of rl_games and legged_gym (rsl_rl), as the authors' code uses it.
 LR_FACTOR = 1.5
 LR_MIN, LR_MAX = 1e-5, 1e-2
-NORM_CLIP = 5.0  # normalised observations are clipped to +-5 (rl_games)
 AXIS = "data"  # the mesh axis the envs are split along
 GOAL_SLOTS = 16  # metrics.jsonl splits episodes and successes by goal for goal pools of at most this many goals
 
 
 # ----------------------------------------------------------------------------------------------------------
-# NETWORKS
-
-
-class MLP(nn.Module):
-    hidden_sizes: Sequence[int]
-    out_dim: int
-    out_scale: float
-
-    @nn.compact
-    def __call__(self, x):
-        for h in self.hidden_sizes:
-            x = nn.elu(nn.Dense(h, kernel_init=nn.initializers.orthogonal(math.sqrt(2)))(x))
-        return nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
-
-
-class Actor(nn.Module):
-    """Gaussian policy: an MLP for the mean, a learnt state-independent log-std."""
-
-    action_dim: int
-    hidden_sizes: Sequence[int]
-    init_std: float
-    bounded_mean: bool = False  # ours (Args.bounded_mean): tanh on the mean; no parameter changes
-
-    @nn.compact
-    def __call__(self, obs):
-        # a small last layer: the first actions are exploration noise around zero, not a random direction
-        mean = MLP(self.hidden_sizes, self.action_dim, out_scale=0.01)(obs)
-        if self.bounded_mean:
-            mean = jnp.tanh(mean)
-        log_std = self.param("log_std", nn.initializers.constant(math.log(self.init_std)), (self.action_dim,))
-        return mean, log_std
-
-
-class Critic(nn.Module):
-    hidden_sizes: Sequence[int]
-
-    @nn.compact
-    def __call__(self, obs):
-        return MLP(self.hidden_sizes, 1, out_scale=1.0)(obs)[..., 0]
-
-
-# ----------------------------------------------------------------------------------------------------------
-# STATE CONTAINERS
-
-
-@struct.dataclass
-class RunningMeanStd:
-    """Running mean and variance of the observations (Welford / Chan et al.'s parallel update)."""
-
-    mean: jax.Array  # (D,)
-    var: jax.Array  # (D,)
-    count: jax.Array  # ()
-
-    @classmethod
-    def create(cls, dim: int) -> RunningMeanStd:
-        # a tiny prior count, as rl_games: the first batch replaces the prior almost entirely. Explicitly
-        # float32, not weakly typed: a chunk's outputs must have its inputs' types, or a later call with them
-        # (or with a restored state) would need another compiled program
-        return cls(jnp.zeros(dim), jnp.ones(dim), jnp.asarray(1e-4, jnp.float32))
-
-
-@struct.dataclass
-class TrainState:
-    """Everything a checkpoint holds (env steps go in its JSON part, as a Python int: int32 would overflow)."""
-
-    params: dict  # {"actor": ..., "critic": ...}
-    opt_state: optax.OptState
-    obs_norm: RunningMeanStd
-    value_norm: RunningMeanStd  # () statistics of the value targets (--normalize-value; else mean 0, var 1)
-    lr: jax.Array  # () the adaptive learning rate
-    update: jax.Array  # () int32 PPO updates done
-    key: jax.Array  # PRNG key, the same on every device
+# STATE CONTAINERS (the networks, the observation normaliser and TrainState, what a checkpoint holds, are
+# experts.py's: MLP, Actor, Critic, RunningMeanStd, TrainState)
 
 
 @struct.dataclass
@@ -487,18 +434,6 @@ def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> 
     return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
 
 
-def standardize(norm: RunningMeanStd, x):
-    """x in units of norm's std around its mean, unclipped (the value targets of --normalize-value)."""
-    return (x - norm.mean) / jnp.sqrt(norm.var + 1e-8)
-
-
-def normalize(norm: RunningMeanStd, x):
-    """An observation as the networks read it: standardised, clipped to +-NORM_CLIP."""
-    return jnp.clip(standardize(norm, x), -NORM_CLIP, NORM_CLIP)
-
-
-def destandardize(norm: RunningMeanStd, x):
-    return x * jnp.sqrt(norm.var + 1e-8) + norm.mean
 
 
 def shard_map(f, mesh: Mesh, in_specs, out_specs):
@@ -970,72 +905,12 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
 # GOALS, CHECKPOINTS, LOGS
 
 
-@dataclasses.dataclass(frozen=True)
-class GoalSelection:
-    train: np.ndarray  # goal ids the expert trains on
-    test: np.ndarray  # the same clusters' test goals (whatever --objects), for evaluation
-    objects: np.ndarray  # ids of the objects trained on
-
-
-def select_goals(data: dataset.Dataset, cluster: str, num_objects: int = 0, objects_seed: int = 0,
-                 goals: str = "") -> GoalSelection:
-    """The training and test goals of --cluster, restricted to --objects random training objects; or the
-    goals listed in --goals."""
-    split = data.goal_split()
-    if goals:
-        if cluster != "all" or num_objects:
-            raise UsageError("--goals names the goals itself: leave out --cluster and --objects")
-        try:
-            ids = np.unique([int(g) for g in goals.split(",")])
-        except ValueError:
-            raise UsageError(f"--goals {goals!r} is not a comma-separated list of goal ids") from None
-        if ids.min() < 0 or ids.max() >= data.num_goals:
-            raise UsageError(f"--goals {goals}: the data set has goals 0 to {data.num_goals - 1}")
-        return GoalSelection(train=ids, test=np.zeros(0, np.int64), objects=np.unique(data.goals["object_id"][ids]))
-    if cluster == "all":
-        in_clusters = np.ones(data.num_goals, bool)
-    else:
-        try:
-            ids = [int(c) for c in cluster.split(",")]
-        except ValueError:
-            raise UsageError(f"--cluster {cluster!r} is not a cluster id, a comma-separated list of ids "
-                             "or 'all'") from None
-        labels = read_clusters(data)
-        if labels is None:
-            raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first "
-                             "(or use --cluster all)")
-        num_clusters = int(labels.max()) + 1
-        for c in ids:
-            if not 0 <= c < num_clusters:
-                raise UsageError(f"cluster {c} does not exist: {data.root / CLUSTERS_FILE} has clusters "
-                                 f"0 to {num_clusters - 1}")
-            if not np.any((labels == c) & (split == "train")):
-                raise UsageError(f"cluster {c} has no training goals ({np.sum(labels == c)} test goals); "
-                                 "choose another cluster")
-        in_clusters = np.isin(labels, ids)
-    train = in_clusters & (split == "train")
-    if not train.any():
-        raise UsageError(f"{data.root} has no training goals; rebuild the data set")
-    candidates = np.unique(data.goals["object_id"][train])
-    if num_objects:
-        if not 0 < num_objects <= len(candidates):
-            raise UsageError(f"--objects {num_objects}: the cluster(s) have {len(candidates)} training objects; "
-                             f"choose 1 to {len(candidates)} (or 0 for all)")
-        candidates = np.sort(np.random.default_rng(objects_seed).choice(candidates, num_objects, replace=False))
-        train &= np.isin(data.goals["object_id"], candidates)
-    return GoalSelection(train=np.flatnonzero(train), test=np.flatnonzero(in_clusters & (split == "test")),
-                         objects=candidates)
-
-
 def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
-    which = f"g{args.goals.replace(',', '-')}" if args.goals else f"c{args.cluster.replace(',', '-')}"
-    name = f"{data_name}-{which}-{args.reward}-{args.obs}-s{args.seed}"
-    name += f"-o{args.objects}" if args.objects else ""
-    name += "-ft" if args.init_from else ""
-    name += f"-nom{args.nominal_orientation_prob:g}" if args.nominal_orientation_prob != Args.nominal_orientation_prob \
-        else ""
-    name += f"-rest{args.rest_start_prob:g}" if args.rest_start_prob else ""
-    return pathlib.Path("runs") / "experts" / name
+    """runs/experts/{experts.run_name}: the directory the later stages find this run's expert in."""
+    return EXPERTS_DIR / run_name(data_name, args.cluster, args.seed, goals=args.goals, reward=args.reward,
+                                  obs=args.obs, objects=args.objects, fine_tuned=bool(args.init_from),
+                                  nominal_orientation_prob=args.nominal_orientation_prob,
+                                  rest_start_prob=args.rest_start_prob)
 
 
 def check_finite_loss(metrics: dict, update: int, managers: Sequence[ocp.CheckpointManager]) -> None:
@@ -1070,12 +945,6 @@ def recorded_args(before: dict) -> dict:
     """A config's or a checkpoint's recorded arguments, with FORMER_DEFAULTS for the keys it predates (an
     empty record, from before arguments were recorded, stays empty)."""
     return {**FORMER_DEFAULTS, **before} if before else before
-
-
-def as_flag(name: str, value) -> str:
-    """An argument as the command line gives it: --reward 'sum', --no-normalize-value."""
-    flag = name.replace("_", "-")
-    return (f"--{flag}" if value else f"--no-{flag}") if isinstance(value, bool) else f"--{flag} {value!r}"
 
 
 def changed_run_args(before: dict, args: Args) -> list[str]:
@@ -1149,147 +1018,6 @@ def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
                     v = float(metrics[name][i][k])
                     out[f"goal/{int(goal)}/{name[5:]}"] = v if n and math.isfinite(v) else None
     return out
-
-
-# ----------------------------------------------------------------------------------------------------------
-# COMPACT RECORDS: what continuing a run on another machine needs, small enough to keep in the repository
-
-
-RECORD_FILE = "record.npz"
-
-
-def save_record(out_dir: pathlib.Path, train: TrainState, meta: dict, data_digest: str) -> None:
-    """`record.npz` beside the checkpoints: the actor's and critic's parameters (float16: about 1.3 MB for the
-    default network), the observation normaliser, the learning rate and the counts, and the data set's digest.
-    A run directory holding it (and config.json) but no checkpoints continues from it; Adam's moments start
-    afresh. Written atomically, replaced at every checkpoint."""
-    leaves = jax.tree_util.tree_leaves_with_path(train.params)
-    arrays = {f"params{jax.tree_util.keystr(p)}": np.asarray(x, np.float16) for p, x in leaves}
-    arrays.update({"obs_mean": np.asarray(train.obs_norm.mean, np.float32),
-                   "obs_var": np.asarray(train.obs_norm.var, np.float32),
-                   "obs_count": np.asarray(train.obs_norm.count, np.float32), "lr": np.asarray(train.lr, np.float32),
-                   **{f"value_{k}": np.asarray(getattr(train.value_norm, k), np.float32)
-                      for k in ("mean", "var", "count")},
-                   "meta": np.asarray(json.dumps({**meta, "data_digest": data_digest}))})
-    dataset.write_npz(out_dir / RECORD_FILE, arrays)
-
-
-def read_record(path: pathlib.Path) -> tuple[dict, dict]:
-    """A compact record's arrays and its meta (the checkpoint meta and the data digest), refused in one sentence
-    when it cannot be read."""
-    try:
-        with np.load(path) as f:
-            arrays = {k: f[k] for k in f.files}
-        meta = json.loads(str(arrays["meta"]))
-        if missing := {"update", "obs", "obs_dim", "action_dim", "hidden_sizes"} - meta.keys():
-            raise KeyError(", ".join(sorted(missing)))
-    except (OSError, ValueError, KeyError) as e:
-        raise UsageError(f"{path} is not a readable compact record ({e}); delete it, or copy it again") from None
-    return arrays, meta
-
-
-def load_record(path: pathlib.Path, like: TrainState, data_digest: str | None,
-                record: tuple[dict, dict] | None = None) -> tuple[TrainState, dict]:
-    """The train state of a compact record (save_record), in `like`'s structure, with `like`'s optimizer
-    state (a fresh one), and the record's meta; refused if it was made on another data set (data_digest None:
-    the caller checks the data set). `record`: the file as read_record already read it."""
-    arrays, meta = read_record(path) if record is None else record
-    if data_digest is not None and meta.get("data_digest") != data_digest:
-        raise UsageError(f"{path} was trained on another data set (digest {str(meta.get('data_digest'))[:12]}, this "
-                         f"one {data_digest[:12]}); pass the --data it was made with, or another --out-dir")
-    leaves = jax.tree_util.tree_leaves_with_path(like.params)
-    names = [f"params{jax.tree_util.keystr(p)}" for p, _ in leaves]
-    if any(k not in arrays or arrays[k].shape != x.shape for k, (_, x) in zip(names, leaves, strict=True)):
-        raise UsageError(f"{path} holds another network than this run's (--hidden-sizes, --obs); pass the "
-                         "arguments it was trained with")
-    values = [jnp.asarray(arrays[k], x.dtype) for k, (_, x) in zip(names, leaves, strict=True)]
-    params = jax.tree_util.tree_unflatten(jax.tree.structure(like.params), values)
-    obs_norm = RunningMeanStd(jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_var"]),
-                              jnp.asarray(arrays["obs_count"]))
-    value_norm = like.value_norm  # records from before --normalize-value: the identity it leaves unused
-    if "value_mean" in arrays:
-        value_norm = RunningMeanStd(*(jnp.asarray(arrays[f"value_{k}"]) for k in ("mean", "var", "count")))
-    state = like.replace(params=params, obs_norm=obs_norm, value_norm=value_norm, lr=jnp.asarray(arrays["lr"]),
-                         update=jnp.asarray(meta["update"], jnp.int32))
-    return jax.device_put(state, jax.tree.map(lambda x: x.sharding, like)), meta
-
-
-# ----------------------------------------------------------------------------------------------------------
-# A TRAINED EXPERT AS A POLICY (demos.py, DAgger, videos): the actor and its normaliser, no env, no Trainer
-
-
-class Expert(NamedTuple):
-    """What acting with a trained expert needs."""
-
-    actor_params: dict  # the Actor's variables
-    obs_norm: RunningMeanStd  # the observation statistics it was trained with
-    args: dict  # the run's config.json "args" (hidden_sizes, init_std, cluster, obs, ...)
-    obs: str  # the observation key the policy reads: "teacher" or "student"
-    step: int  # the checkpoint's update count
-
-
-def expert_state_like(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int], init_std: float = 0.8,
-                      key: jax.Array | None = None) -> TrainState:
-    """A TrainState with make_train's structure and shapes, built without an env: the target a checkpoint is
-    restored into (orbax's StandardRestore needs the saved tree's structure), or an untrained expert."""
-    key = jax.random.PRNGKey(0) if key is None else key
-    k_actor, k_critic, k_train = jax.random.split(key, 3)
-    dummy = jnp.zeros(obs_dim)
-    params = {"actor": Actor(action_dim, tuple(hidden_sizes), init_std).init(k_actor, dummy),
-              "critic": Critic(tuple(hidden_sizes)).init(k_critic, dummy)}
-    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam())  # make_train's optimizer structure
-    return TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
-                      value_norm=RunningMeanStd.create(()), lr=jnp.asarray(3e-4, jnp.float32),
-                      update=jnp.zeros((), jnp.int32), key=k_train)
-
-
-def has_weights(run_dir) -> bool:
-    """Whether an expert run directory holds a checkpoint or a compact record (what load_expert reads)."""
-    run_dir = pathlib.Path(run_dir)
-    return latest_checkpoint(run_dir / "checkpoints") is not None or (run_dir / RECORD_FILE).exists()
-
-
-def load_expert(run_dir) -> Expert:
-    """The policy of an expert run directory (ppo_expert.py's --out-dir), from its latest checkpoint, or from
-    its compact record where it has no checkpoint (a run brought from another machine)."""
-    run_dir = pathlib.Path(run_dir)
-    config_path, ckpt_dir = run_dir / "config.json", run_dir / "checkpoints"
-    if not config_path.exists():
-        raise UsageError(f"{run_dir} is not an expert run (no config.json); train one with python ppo_expert.py")
-    args = json.loads(config_path.read_text())["args"]
-    found = latest_checkpoint(ckpt_dir)
-    if found is None and (run_dir / RECORD_FILE).exists():
-        record = read_record(run_dir / RECORD_FILE)
-        meta = record[1]
-        like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
-        # the caller checks the data set (config.json)
-        state, _ = load_record(run_dir / RECORD_FILE, like, None, record)
-        step = meta["update"]
-    elif found is None:
-        raise UsageError(f"{run_dir} holds no checkpoint yet; train it with python ppo_expert.py --out-dir {run_dir}")
-    else:
-        step, meta = found
-        like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
-        state = restore_checkpoint(ckpt_dir, step, like)
-    return Expert(actor_params=state.params["actor"], obs_norm=state.obs_norm, args=args, obs=meta["obs"],
-                  step=int(step))
-
-
-def expert_action(expert: Expert, obs) -> jax.Array:
-    """The expert's deterministic action (the Gaussian's mean, as `evaluate` runs it; the env clips it).
-
-    Args:
-      expert: from load_expert (its arrays may be tracers: replace them inside a jitted function).
-      obs: the env's observation dict, or the array the expert reads; (..., D).
-    Returns:
-      (..., A) actions.
-    """
-    x = obs[expert.obs] if isinstance(obs, dict) else obs
-    action_dim = expert.actor_params["params"]["log_std"].shape[-1]
-    actor = Actor(action_dim, tuple(expert.args["hidden_sizes"]), expert.args["init_std"],
-                  expert.args.get("bounded_mean", False))  # runs from before --bounded-mean: unbounded
-    mean, _ = actor.apply(expert.actor_params, normalize(expert.obs_norm, x))
-    return mean
 
 
 # ----------------------------------------------------------------------------------------------------------

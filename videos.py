@@ -40,10 +40,10 @@ import tyro  # noqa: E402
 import common  # noqa: E402
 import demos as D  # noqa: E402
 import env as E  # noqa: E402
-import ppo_expert as PE  # noqa: E402
 from assets import dataset, scene  # noqa: E402
 from assets.tasks import tasks_from_dataset  # noqa: E402
 from common import UsageError  # noqa: E402
+from experts import load_expert  # noqa: E402
 
 GHOST_RGBA = (0.2, 0.85, 0.3, 0.35)
 
@@ -101,7 +101,7 @@ def load_policy(run) -> Policy:
     config = json.loads(config_path.read_text())
     args = config.get("args", {})
     if "clip_eps" in args:  # ppo_expert.py
-        expert = PE.load_expert(run)
+        expert = load_expert(run)
         return Policy(act=D.stateless(D.expert_policy(expert)), params=(expert.actor_params, expert.obs_norm),
                       carry=lambda env, batch: (), record=config,
                       goals={"train": config["train_goals"], "test": config["test_goals"]}, point_cloud=False,

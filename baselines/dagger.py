@@ -357,7 +357,7 @@ def run(args: Args, env, jobs: Sequence[D.Job], expert: Callable, out_dir, num_g
       num_goals: goal ids run from 0 to num_goals - 1.
       settings: what the teacher is (data_root, obs_keys to record, expert_obs: the key the expert reads, ...):
         config.json and the data set's meta.json.
-      report: report(goal_ids, success) -> dict for each iteration's eval.json (ppo_expert.eval_report).
+      report: report(goal_ids, success) -> dict for each iteration's eval.json (common.eval_report).
       on_shard: called with each new shard's path (tests use it to interrupt a run).
     """
     out_dir = pathlib.Path(out_dir)

@@ -345,7 +345,7 @@ def estimate_seconds(run: Run, first: bool = False) -> float | None:
     jobs = lambda: (np.bincount(common.read_clusters(data)[split == "train"]).tolist()
                     if a.experts == "moe" and not a.expert_run else [int((split == "train").sum())])
     if run.kind == "ppo":
-        goals = PE.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
+        goals = common.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
         env_steps = max(0, PE.count_updates(a) - done) * a.num_envs * a.num_steps
         batch = a.eval_envs or min(a.num_envs, E.EnvConfig.warp_envs)  # ppo_expert.evaluation_env's
         return (env_steps / _speed("ppo", a.num_envs) + first * THROUGHPUT["ppo_compile_s"]

@@ -21,6 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering (videos.py); re
 
 import common  # noqa: E402
 import env as E  # noqa: E402
+import experts  # noqa: E402
 from assets import build, dataset, objects  # noqa: E402
 from assets.tasks import make_task_set  # noqa: E402
 
@@ -80,7 +81,7 @@ def _fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> path
     run = experts_dir / PE.default_out_dir(args, "tiny").name
     run.mkdir(parents=True)
     dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args)})
-    state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))
+    state = experts.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))
     with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
         common.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher", "obs_dim": E.TEACHER_OBS_DIM,
                                             "action_dim": E.ACTION_DIM, "hidden_sizes": [32, 32], "cluster": cluster})

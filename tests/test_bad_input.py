@@ -24,6 +24,7 @@ import pytest
 import cluster_ae as AE
 import common
 import diffusion_student as S
+import experts
 import ppo_expert as PE
 from assets import backend, build, dataset, mesh_import
 from baselines import bc as BC
@@ -78,7 +79,7 @@ def test_a_diverged_run_stops_in_one_sentence():
 
 
 def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path, capsys):
-    like = PE.expert_state_like(6, 2, (8,))
+    like = experts.expert_state_like(6, 2, (8,))
     ckpt = tmp_path / "checkpoints"
     mgr = ocp.CheckpointManager(ckpt.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=3))
     for step in (1, 2):

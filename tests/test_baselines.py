@@ -26,6 +26,7 @@ from toy_env import ToyEnv
 import demos as D
 import diffusion_student as S
 import env as E
+import experts
 import ppo_expert as PE
 from assets import dataset
 from assets.tasks import tasks_from_dataset
@@ -346,8 +347,8 @@ def test_dagger_scan_rollout_traces_on_the_real_env(tiny_data):
     """The accelerators' rollout, one lax.scan over the episode (too slow to compile on a CPU), traces on the real
     env with the mixture of an expert and a BC student: the records and the labels have their (T, B, ...) shapes."""
     env = D.make_env(tasks_from_dataset(tiny_data), 300)
-    expert = PE.Expert(PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32)).params["actor"],
-                       PE.RunningMeanStd.create(E.TEACHER_OBS_DIM), {"hidden_sizes": [32, 32], "init_std": 0.8},
+    expert = experts.Expert(experts.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32)).params["actor"],
+                       experts.RunningMeanStd.create(E.TEACHER_OBS_DIM), {"hidden_sizes": [32, 32], "init_std": 0.8},
                        "teacher", 0)
     args = DG.Args(num_envs=8, rollout="scan", geometry="pose+bbox", hidden_sizes=(32,), mixing="episode")
     col = DG.make_collector(args, env, D.expert_policy(expert), ["student", "bbox"], "teacher")

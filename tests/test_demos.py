@@ -23,6 +23,7 @@ from toy_env import ToyEnv
 import common
 import demos as D
 import env as E
+import experts
 import ppo_expert as PE
 from assets import dataset
 from assets.rotations import quat_canonical
@@ -67,7 +68,7 @@ def test_load_expert_restores_a_toy_run(tmp_path):
         common.save_checkpoint(mgr, runner.train, {"update": 3, "env_steps": 384, "obs": "teacher", "obs_dim": 6,
                                                    "action_dim": 2, "hidden_sizes": [16, 16], "cluster": "all"})
         mgr.wait_until_finished()
-    expert = PE.load_expert(tmp_path)
+    expert = experts.load_expert(tmp_path)
     assert expert.obs == "teacher" and expert.step == 3 and expert.args["hidden_sizes"] == [16, 16]
     for a, b in zip(jax.tree.leaves(expert.actor_params), jax.tree.leaves(runner.train.params["actor"]), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -75,10 +76,11 @@ def test_load_expert_restores_a_toy_run(tmp_path):
     assert float(expert.obs_norm.count) > 1  # trained statistics, not the prior
 
     obs = ToyEnv().reset(jax.random.PRNGKey(5)).obs
-    actor = PE.Actor(2, (16, 16), args.init_std)
-    expected, _ = actor.apply(runner.train.params["actor"], PE.normalize(runner.train.obs_norm, obs["teacher"]))
-    np.testing.assert_allclose(np.asarray(PE.expert_action(expert, obs)), np.asarray(expected), rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(PE.expert_action(expert, obs["teacher"])), np.asarray(expected), rtol=1e-6)
+    actor = experts.Actor(2, (16, 16), args.init_std)
+    expected, _ = actor.apply(runner.train.params["actor"], experts.normalize(runner.train.obs_norm, obs["teacher"]))
+    np.testing.assert_allclose(np.asarray(experts.expert_action(expert, obs)), np.asarray(expected), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(experts.expert_action(expert, obs["teacher"])), np.asarray(expected),
+                               rtol=1e-6)
     # demos.expert_policy: the same action with the weights passed as (traced) arguments
     act = jax.jit(D.expert_policy(expert))
     np.testing.assert_allclose(np.asarray(act((expert.actor_params, expert.obs_norm), obs, None)),
@@ -86,9 +88,9 @@ def test_load_expert_restores_a_toy_run(tmp_path):
 
     with pytest.raises(PE.UsageError, match="holds no checkpoint yet"):
         shutil.rmtree(tmp_path / "checkpoints")
-        PE.load_expert(tmp_path)
+        experts.load_expert(tmp_path)
     with pytest.raises(PE.UsageError, match="is not an expert run"):
-        PE.load_expert(tmp_path / "nothing")
+        experts.load_expert(tmp_path / "nothing")
 
 
 # ----------------------------------------------------------------------------------------------------------

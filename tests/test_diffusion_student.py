@@ -23,6 +23,7 @@ from toy_env import ToyEnv
 import demos as D
 import diffusion_student as S
 import env as E
+import experts
 import ppo_expert as PE
 from assets.tasks import tasks_from_dataset
 
@@ -363,8 +364,8 @@ def test_scan_rollouts_trace_on_the_real_env(tiny_data):
     traces on the real env for an expert and for a point-cloud student: carries keep their types, buffers their
     (T, B, ...) shapes."""
     env = D.make_env(tasks_from_dataset(tiny_data), 300, point_cloud=True)
-    expert = PE.Expert(PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32)).params["actor"],
-                       PE.RunningMeanStd.create(E.TEACHER_OBS_DIM), {"hidden_sizes": [32, 32], "init_std": 0.8},
+    expert = experts.Expert(experts.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32)).params["actor"],
+                       experts.RunningMeanStd.create(E.TEACHER_OBS_DIM), {"hidden_sizes": [32, 32], "init_std": 0.8},
                        "teacher", 0)
     goals, key = jnp.arange(8, dtype=jnp.int32), jax.random.PRNGKey(0)
     rollout = D.make_rollout(env, D.stateless(D.expert_policy(expert)), 300, ("student", "bbox", "points"), "scan")

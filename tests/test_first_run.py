@@ -10,6 +10,7 @@ import shlex
 import numpy as np
 import tyro
 
+import experts
 import ppo_expert as PE
 from assets import dataset
 
@@ -33,10 +34,10 @@ def test_shipped_expert_belongs_to_the_shipped_data(tmp_path):
     digest = dataset.content_digest(data)
     config = json.loads((FIRST / "expert" / "config.json").read_text())
     assert config["data_digest"] == digest and dataset.made_from(data, config)
-    with np.load(FIRST / "expert" / PE.RECORD_FILE) as f:
+    with np.load(FIRST / "expert" / experts.RECORD_FILE) as f:
         meta = json.loads(str(f["meta"]))
     assert meta["data_digest"] == digest
-    expert = PE.load_expert(FIRST / "expert")
+    expert = experts.load_expert(FIRST / "expert")
     assert expert.obs == "teacher" and expert.step == meta["update"]
     # the script's command is this run (same run-defining arguments) and its budget is already spent
     args = tyro.cli(PE.Args, args=_script_command("ppo_expert.py"))

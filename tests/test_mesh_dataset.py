@@ -17,6 +17,7 @@ import pytest
 import trimesh
 from conftest import BATCH, ROOT
 
+import common
 import env as E
 import ppo_expert as PE
 from assets import build, dataset, grasps, mesh_import, scene
@@ -166,7 +167,7 @@ def test_the_env_and_the_scripts_take_it(built):
     args = PE.Args(data=str(built), num_envs=BATCH)
     data, name = PE.load_data(args.data)
     assert name == "mine"
-    goals = PE.select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
+    goals = common.select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
     assert len(goals.train) == data.meta["num_train_goals"] > 0
     tasks, config = PE.training_tasks(args, data)
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)

@@ -21,6 +21,7 @@ from toy_env import ToyEnv
 
 import common
 import env as E
+import experts
 import ppo_expert as PE
 from assets import dataset
 from assets.rotations import quat_to_mat
@@ -114,13 +115,13 @@ def test_adaptive_learning_rate():
 def test_normalizer_matches_numpy_over_batches():
     rng = np.random.default_rng(2)
     chunks = [rng.normal(3.0, 2.0, size=(n, 5)) * np.arange(1, 6) for n in (7, 64, 33)]
-    norm = PE.RunningMeanStd.create(5)
+    norm = experts.RunningMeanStd.create(5)
     for c in chunks:
         norm = PE.update_normalizer(norm, jnp.asarray(c, jnp.float32))
     every = np.concatenate(chunks)
     np.testing.assert_allclose(np.asarray(norm.mean), every.mean(0), rtol=1e-4)
     np.testing.assert_allclose(np.asarray(norm.var), every.var(0), rtol=1e-3)
-    z = np.asarray(PE.normalize(norm, jnp.asarray(every, jnp.float32)))
+    z = np.asarray(experts.normalize(norm, jnp.asarray(every, jnp.float32)))
     np.testing.assert_allclose(z.mean(0), 0.0, atol=1e-3)
     np.testing.assert_allclose(z.std(0), 1.0, atol=1e-3)
 
@@ -356,7 +357,7 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     # (how the first run's shipped expert travels: README)
     moved = tmp_path / "ft-moved"
     moved.mkdir()
-    for name in ("config.json", PE.RECORD_FILE):
+    for name in ("config.json", experts.RECORD_FILE):
         shutil.copy(ft / name, moved / name)
     out.rename(tmp_path / "run-gone")
     capsys.readouterr()
@@ -371,10 +372,10 @@ def test_main_end_to_end_and_resume(clustered_data, tmp_path, capsys):
     # demos, DAgger and videos read an expert from its record where it has no checkpoint (float16 weights)
     only = tmp_path / "record-only"
     only.mkdir()
-    for name in ("config.json", PE.RECORD_FILE):
+    for name in ("config.json", experts.RECORD_FILE):
         shutil.copy(ft / name, only / name)
-    assert PE.has_weights(only) and not PE.has_weights(tmp_path / "st")
-    expert = PE.load_expert(only)
+    assert experts.has_weights(only) and not experts.has_weights(tmp_path / "st")
+    expert = experts.load_expert(only)
     assert expert.step == 1 and expert.obs == "teacher"
     np.testing.assert_allclose(np.asarray(expert.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"]),
                                kernel(tuned), rtol=1e-2, atol=1e-3)
@@ -453,18 +454,18 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
 def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
     data = dataset.load(clustered_data)
     with pytest.raises(PE.UsageError, match="cluster 7 does not exist: .* has clusters 0 to 2"):
-        PE.select_goals(data, "0,7")
+        common.select_goals(data, "0,7")
     with pytest.raises(PE.UsageError, match="cluster 1 has no training goals"):
-        PE.select_goals(data, "1")
+        common.select_goals(data, "1")
     with pytest.raises(PE.UsageError, match="not a cluster id"):
-        PE.select_goals(data, "three")
+        common.select_goals(data, "three")
     with pytest.raises(PE.UsageError, match="run `python cluster_ae.py` first"):
-        PE.select_goals(tiny_data, "3")  # the original tiny set has no clusters.npz
+        common.select_goals(tiny_data, "3")  # the original tiny set has no clusters.npz
     with pytest.raises(PE.UsageError, match="--objects 9: the cluster"):
-        PE.select_goals(data, "all", num_objects=9)
+        common.select_goals(data, "all", num_objects=9)
     # the selections themselves
-    assert PE.select_goals(data, "0,2").train.tolist() == PE.select_goals(data, "all").train.tolist()
-    one = PE.select_goals(data, "all", num_objects=1, objects_seed=3)
+    assert common.select_goals(data, "0,2").train.tolist() == common.select_goals(data, "all").train.tolist()
+    one = common.select_goals(data, "all", num_objects=1, objects_seed=3)
     assert len(one.objects) == 1
     assert one.train.tolist() == np.flatnonzero(data.goals["object_id"] == one.objects[0]).tolist()
     assert PE.default_out_dir(PE.Args(cluster="1,4,7"), "default") == \
@@ -472,16 +473,16 @@ def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
     assert PE.default_out_dir(PE.Args(cluster="3"), "default") == \
         pathlib.Path("runs/experts/default-c3-mutual-teacher-s0")
     # explicit goals
-    assert PE.select_goals(data, "all", goals="2,1,2").train.tolist() == [1, 2]
-    assert PE.select_goals(data, "all", goals="1").objects.tolist() == [data.goals["object_id"][1]]
+    assert common.select_goals(data, "all", goals="2,1,2").train.tolist() == [1, 2]
+    assert common.select_goals(data, "all", goals="1").objects.tolist() == [data.goals["object_id"][1]]
     assert PE.default_out_dir(PE.Args(goals="1,2"), "default") == \
         pathlib.Path("runs/experts/default-g1-2-mutual-teacher-s0")
     assert PE.default_out_dir(PE.Args(goals="640", nominal_orientation_prob=1.0), "default") == \
         pathlib.Path("runs/experts/default-g640-mutual-teacher-s0-nom1")
     with pytest.raises(PE.UsageError, match="leave out --cluster"):
-        PE.select_goals(data, "0", goals="1")
+        common.select_goals(data, "0", goals="1")
     with pytest.raises(PE.UsageError, match="has goals 0 to"):
-        PE.select_goals(data, "all", goals="99999")
+        common.select_goals(data, "all", goals="99999")
     with pytest.raises(PE.UsageError, match=r"--nominal-orientation-prob 1.5 is a probability; pass one in \[0, 1\]"):
         PE.main(PE.Args(data=str(clustered_data), nominal_orientation_prob=1.5, out_dir=str(tmp_path / "p")))
 
@@ -553,16 +554,16 @@ def test_normalize_value_standardises_the_critic_targets(tmp_path):
     assert not np.allclose(std[-1], 1.0) and not np.allclose(std[-1, 0], std[-1, 1])  # moved, each its own
     assert np.all(np.asarray(metrics["success_rate"])[-5:] > 0.8)
     first = jax.tree.map(lambda x: x[0], runner.train.value_norm)
-    z = PE.standardize(first, jnp.asarray([mean[-1, 0], 2.0 * mean[-1, 0]]))
+    z = experts.standardize(first, jnp.asarray([mean[-1, 0], 2.0 * mean[-1, 0]]))
     np.testing.assert_allclose(float(z[0]), 0.0, atol=1e-4)  # the mean the statistics logged
-    np.testing.assert_allclose(np.asarray(PE.destandardize(first, z)), [mean[-1, 0], 2.0 * mean[-1, 0]], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(experts.destandardize(first, z)), [mean[-1, 0], 2.0 * mean[-1, 0]], rtol=1e-5)
     _, off = PE.make_train(dataclasses.replace(TOY, normalize_value=False), env, num_experts=2).train(keys, pool)
     np.testing.assert_array_equal(np.asarray(off["value_norm/std"]), 1.0)
     one = jax.tree.map(lambda x: x[1], runner.train)
-    PE.save_record(tmp_path, one, {"update": 40, "obs": "teacher", "obs_dim": 4, "action_dim": 2,
+    experts.save_record(tmp_path, one, {"update": 40, "obs": "teacher", "obs_dim": 4, "action_dim": 2,
                                    "hidden_sizes": [64, 64]}, "d" * 40)
     like = PE.make_train(TOY, env).init(jax.random.PRNGKey(3)).train
-    back, _ = PE.load_record(tmp_path / PE.RECORD_FILE, like, "d" * 40)
+    back, _ = experts.load_record(tmp_path / experts.RECORD_FILE, like, "d" * 40)
     np.testing.assert_allclose(float(back.value_norm.mean), float(one.value_norm.mean), rtol=1e-6)
     np.testing.assert_allclose(float(back.value_norm.var), float(one.value_norm.var), rtol=1e-6)
 
@@ -604,13 +605,13 @@ def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys
     for run, report, cluster in zip(runs, reports, ("0", "2"), strict=True):
         config = json.loads((out / run / "config.json").read_text())
         assert config["args"]["cluster"] == cluster
-        assert config["train_goals"] == PE.select_goals(data, cluster).train.tolist()
+        assert config["train_goals"] == common.select_goals(data, cluster).train.tolist()
         rows = [json.loads(ln) for ln in (out / run / "metrics.jsonl").read_text().splitlines()]
         assert [(r["update"], r["global_step"], r["rest_start_prob"]) for r in rows] == [(1, 32, 0.0), (2, 64, 0.0)]
         assert all(sum(r[f"goal/{g}/episodes"] for g in config["train_goals"]) == r["episodes"] for r in rows)
         assert json.loads((out / run / "eval.json").read_text()) == json.loads(json.dumps(report))
         assert [g["goal"] for g in report["train"]["per_goal"]] == config["train_goals"]
-        assert (out / run / PE.RECORD_FILE).stat().st_size < 3e6
+        assert (out / run / experts.RECORD_FILE).stat().st_size < 3e6
 
     # a single-expert run of cluster 2 resumes from the stacked run's checkpoint
     capsys.readouterr()
@@ -621,19 +622,19 @@ def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys
     # continuing from the compact record alone (another machine): counts and parameters carried on
     moved = tmp_path / "moved"
     moved.mkdir()
-    for name in ("config.json", PE.RECORD_FILE):
+    for name in ("config.json", experts.RECORD_FILE):
         shutil.copy(out / runs[0] / name, moved / name)
     PE.main(dataclasses.replace(one, cluster="0", out_dir=str(moved)))
     assert "continuing from the compact record" in capsys.readouterr().out
     rows = [json.loads(ln) for ln in (moved / "metrics.jsonl").read_text().splitlines()]
     assert [r["update"] for r in rows] == [3]
-    with np.load(out / runs[0] / PE.RECORD_FILE) as before, np.load(moved / PE.RECORD_FILE) as after:
+    with np.load(out / runs[0] / experts.RECORD_FILE) as before, np.load(moved / experts.RECORD_FILE) as after:
         name = next(k for k in before.files if k.startswith("params") and "kernel" in k)
         assert before[name].dtype == np.float16 and before[name].shape == after[name].shape
         assert 0 < np.linalg.norm(after[name] - before[name]) < 0.5 * np.linalg.norm(before[name])
-    like = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32))
+    like = experts.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32))
     with pytest.raises(PE.UsageError, match="was trained on another data set"):
-        PE.load_record(moved / PE.RECORD_FILE, like, "0" * 40)
+        experts.load_record(moved / experts.RECORD_FILE, like, "0" * 40)
     with pytest.raises(PE.UsageError, match="cluster 7 does not exist"):
         PE.main(dataclasses.replace(args, cluster="each:0,7"))
     with pytest.raises(PE.UsageError, match="write each, or each: and comma-separated cluster ids"):
@@ -651,9 +652,9 @@ def test_each_cluster_in_one_program_end_to_end(clustered_data, tmp_path, capsys
     ft = tmp_path / "each-ft"
     PE.main(dataclasses.replace(args, out_dir=str(ft), total_timesteps=32, eval_episodes=0, init_from=str(moved)))
     assert "every one of the 2 experts" in capsys.readouterr().out
-    with np.load(moved / PE.RECORD_FILE) as source:
+    with np.load(moved / experts.RECORD_FILE) as source:
         for run in ("tiny-c0-mutual-teacher-s0-ft", "tiny-c2-mutual-teacher-s0-ft"):
-            with np.load(ft / run / PE.RECORD_FILE) as tuned:
+            with np.load(ft / run / experts.RECORD_FILE) as tuned:
                 assert float(tuned["obs_count"]) == pytest.approx(float(source["obs_count"]) + 32)
                 # one update away from the generalist's weights, not a fresh initialisation's sqrt(2) of their norm
                 assert np.linalg.norm(tuned[name] - source[name]) < 0.5 * np.linalg.norm(source[name])
@@ -665,13 +666,13 @@ def test_bounded_mean_stays_in_the_action_box_and_a_record_keeps_it(tmp_path):
     (load_expert, expert_action: demonstrations, DAgger, videos), its meta refuses a resume without the flag, and an
     expert from before the flag acts unbounded."""
     obs_dim, action_dim, hidden = 6, 4, (16, 16)
-    like = PE.expert_state_like(obs_dim, action_dim, hidden, key=jax.random.PRNGKey(3))
+    like = experts.expert_state_like(obs_dim, action_dim, hidden, key=jax.random.PRNGKey(3))
     params = jax.tree_util.tree_map_with_path(  # a last layer large enough to push the unbounded mean past the clip
         lambda p, x: x * 300.0 if "Dense_2" in jax.tree_util.keystr(p) else x, like.params)
     state = like.replace(params=params)
     obs = 10.0 * jax.random.normal(jax.random.PRNGKey(4), (64, obs_dim))
-    free, _ = PE.Actor(action_dim, hidden, 0.8).apply(params["actor"], obs)
-    bounded, _ = PE.Actor(action_dim, hidden, 0.8, bounded_mean=True).apply(params["actor"], obs)
+    free, _ = experts.Actor(action_dim, hidden, 0.8).apply(params["actor"], obs)
+    bounded, _ = experts.Actor(action_dim, hidden, 0.8, bounded_mean=True).apply(params["actor"], obs)
     assert float(jnp.max(jnp.abs(free))) > 2.0
     assert float(jnp.max(jnp.abs(bounded))) <= 1.0
     np.testing.assert_allclose(np.asarray(bounded), np.tanh(np.asarray(free)), rtol=1e-5, atol=1e-6)
@@ -680,17 +681,18 @@ def test_bounded_mean_stays_in_the_action_box_and_a_record_keeps_it(tmp_path):
     trainer = PE.Trainer(None, None, None, num_updates=1, steps_per_update=1, obs_dim=obs_dim, action_dim=action_dim)
     meta = PE.checkpoint_meta(args, trainer, 3, 96)
     dataset.write_json(tmp_path / "config.json", {"args": dataclasses.asdict(args)})
-    PE.save_record(tmp_path, state, meta, "digest")
-    assert PE.read_record(tmp_path / PE.RECORD_FILE)[1]["run"]["bounded_mean"] is True
-    expert = PE.load_expert(tmp_path)  # from the record: no checkpoints
-    act = np.asarray(PE.expert_action(expert, obs))
+    experts.save_record(tmp_path, state, meta, "digest")
+    assert experts.read_record(tmp_path / experts.RECORD_FILE)[1]["run"]["bounded_mean"] is True
+    expert = experts.load_expert(tmp_path)  # from the record: no checkpoints
+    act = np.asarray(experts.expert_action(expert, obs))
     assert expert.step == 3 and np.abs(act).max() <= 1.0 and np.abs(act).max() > 0.9
     # float16 weights: the record's mean is the bounded one of its own rounded parameters
-    again, _ = PE.Actor(action_dim, hidden, 0.8, True).apply(expert.actor_params, PE.normalize(expert.obs_norm, obs))
+    actor = experts.Actor(action_dim, hidden, 0.8, True)
+    again, _ = actor.apply(expert.actor_params, experts.normalize(expert.obs_norm, obs))
     np.testing.assert_array_equal(act, np.asarray(again))
     with pytest.raises(PE.UsageError, match="was trained with --bounded-mean, not --no-bounded-mean"):
         PE.check_checkpoint_run(meta, "record", dataclasses.replace(args, bounded_mean=False))
     old = dataclasses.asdict(args)
     del old["bounded_mean"]  # a run from before the flag
     dataset.write_json(tmp_path / "config.json", {"args": old})
-    assert np.abs(np.asarray(PE.expert_action(PE.load_expert(tmp_path), obs))).max() > 2.0
+    assert np.abs(np.asarray(experts.expert_action(experts.load_expert(tmp_path), obs))).max() > 2.0

@@ -65,7 +65,7 @@ def write_run(run: T.Run, data: dataset.Dataset, labels, success=fake_success) -
     dataset.write_json(run.out_dir / "config.json", {"args": dataclasses.asdict(a)})
     split = data.goal_split()
     if run.kind == "ppo":
-        sel = PE.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
+        sel = common.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
         goals = {"train": sel.train, "test": sel.test}
     else:
         goals = {s: np.flatnonzero(split == s) for s in a.eval_splits}

@@ -15,6 +15,7 @@ import pytest
 
 import common
 import env as E
+import experts
 import ppo_expert as PE
 import videos as V
 from assets import dataset
@@ -27,7 +28,7 @@ def _expert(run, data_root, train_goals):
     run.mkdir(parents=True)
     dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args), "data_root": str(data_root),
                                              "train_goals": train_goals, "test_goals": []})
-    state = PE.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(0))
+    state = experts.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(0))
     with ocp.CheckpointManager((run / "checkpoints").resolve()) as mgr:
         common.save_checkpoint(mgr, state, {"update": 1, "env_steps": 0, "obs": "teacher",
                                             "obs_dim": E.TEACHER_OBS_DIM, "action_dim": E.ACTION_DIM,
