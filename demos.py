@@ -286,16 +286,14 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
         policy's own (DART, Laskey et al., CoRL 2017): the demonstrations then show the policy's corrections
         from states a little off its own path, which a student that drifts there needs.
 
-    The env's `settings` (success thresholds, observation noise: env.Settings), if it has them, enter the compiled
-    reset as an argument: rollouts that differ only in them (Table V's cells) share one compilation.
+    The env's `params` (env.EnvParams: its goal pool and settings, e.g. success thresholds and observation noise)
+    enter the compiled reset as an argument: rollouts that differ only in them (Table V's cells) share one
+    compilation.
     """
     mode = resolve_mode(mode)
-    settings = getattr(env, "settings", None)
+    env_params = env.params
     step = jax.vmap(env.step)
-    if settings is None:
-        reset = jax.vmap(lambda key, goal, _: env.reset(key, goal))
-    else:
-        reset = jax.vmap(lambda key, goal, s: env.reset(key, goal, settings=s), in_axes=(0, 0, None))
+    reset = jax.vmap(lambda key, goal, p: env.reset(key, p, goal=goal), in_axes=(0, 0, None))
     # every input committed to one device: a jitted function called with uncommitted arrays (fresh jnp values,
     # whatever they derive from) and later with committed ones (outputs of restored checkpoints) compiles twice
     device = jax.devices()[0]
@@ -311,9 +309,9 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
     if mode == "scan":
 
         @jax.jit
-        def scanned(params, carry, goals, key, settings):
+        def scanned(params, carry, goals, key, env_params):
             k_reset, k_act = jax.random.split(key)
-            state = reset(jax.random.split(k_reset, goals.shape[0]), goals, settings)
+            state = reset(jax.random.split(k_reset, goals.shape[0]), goals, env_params)
 
             def body(c, k):
                 state, carry, first = c
@@ -328,7 +326,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
             _, recs = jax.lax.scan(body, (state, carry, first), jax.random.split(k_act, num_steps))
             return recs
 
-        return lambda params, carry, goals, key: scanned(*jax.device_put((params, carry, goals, key, settings),
+        return lambda params, carry, goals, key: scanned(*jax.device_put((params, carry, goals, key, env_params),
                                                                          device))
 
     if mode != "loop":
@@ -345,7 +343,7 @@ def make_rollout(env, act: Callable, num_steps: int, record: Sequence[str] = (),
     policy_j = jax.jit(policy_step)
 
     def rollout(params, carry, goals, key):
-        params, carry, goals, key, s = jax.device_put((params, carry, goals, key, settings), device)
+        params, carry, goals, key, s = jax.device_put((params, carry, goals, key, env_params), device)
         k_reset, k_act = jax.random.split(key)
         state = reset_j(jax.random.split(k_reset, goals.shape[0]), goals, s)
         first = jax.device_put(jnp.ones(goals.shape, bool), device)

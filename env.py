@@ -8,24 +8,23 @@ Sec. III and V-A; the action scales and the observation layout are the authors' 
     state = jax.vmap(env.reset)(keys)               # (B,) batch of envs, each its own object and goal
     state = jax.vmap(env.step)(state, actions)      # actions: (B, 26) in [-1, 1]; done envs auto-reset
 
-Resets draw goals from `env.goal_pool` (assets/tasks.py's GoalPool), which `reset` and `step` also take as data
-(`vmap(env.step, in_axes=(0, 0, None))(state, actions, pool)`), so one compilation serves every cluster's expert.
-The success thresholds, observation noise, reward kind, curriculum and action-rate weight (`env.settings`) are data
-too, in info["settings"] (`reset(key, settings=...)`). metrics["reward/<term>"]: mutual_reward.reward_terms.
+`reset(key, params)` takes an EnvParams (gymnax's pattern; default `env.params`): the GoalPool resets draw goals
+from and the Settings (success thresholds, observation noise, reward kind, start curriculum, action-rate weight),
+data carried in info["params"] through steps and auto-resets, so one compiled program serves every cluster's
+expert and every Table V cell; `reset(key, goal=g)` starts on goal g. metrics["reward/<term>"]: the reward's terms.
 
-One compiled program serves envs holding different objects: the object body is a fixed template of geom
-slots (assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses,
-mass and inertia gathered from the task set by index. Inside `vmap` those fields become batched, which
-MJX honours for boxes, capsules and spheres (measured with mujoco-mjx 3.17; cylinders and ellipsoids against
-boxes or capsules are not).
+One compiled program serves envs holding different objects: the object body is a fixed template of geom slots
+(assets/scene.py), and each env's `mjx.Model` is the shared model with that env's slot sizes, poses, mass and
+inertia gathered from the task set by index. Inside `vmap` those fields become batched, which MJX honours for
+boxes, capsules and spheres (mujoco-mjx 3.17; cylinders and ellipsoids against boxes or capsules are not).
 
 Timing: observations, distances and success read the kinematics of the last physics substep (positions at its
 start, 1/60 s old), so palm and object poses agree in time; the joint positions are current. Resets compute no
 physics: the robot always starts at the same pose, whose kinematics are computed once on the CPU.
 
-Conventions: quaternions are MuJoCo's (w, x, y, z); positions in metres; the palm frame is the ShadowHand
-palm body's frame (z along the fingers, -y the palm normal); the "hand base" is the forearm's mount on the
-arm flange, the frame the 6-D base action moves.
+Conventions: quaternions are MuJoCo's (w, x, y, z); positions in metres; the palm frame is the ShadowHand palm
+body's frame (z along the fingers, -y the palm normal); the "hand base" is the forearm's mount on the arm flange,
+the frame the 6-D base action moves.
 """
 
 from __future__ import annotations
@@ -77,9 +76,8 @@ IK_DAMPING = 0.05
 ARM_MAX_LAG = 0.1  # rad: arm targets stay this close to the joints, so a blocked arm winds up no further
 VELOCITY_SCALE = 0.2  # joint velocities in observations (authors' code)
 OBS_CLIP = 5.0
-# m/s or rad/s: a speed above this is a diverged simulation, reset as a non-finite one. The arm, hand and a
-# flung object move at a few per second; MJX blow-ups pass through finite nonsense (the object 10^6-10^10 m away,
-# joints at 10^6 rad) for a step or two before they turn NaN (results/RESULTS.md, section 1)
+# m/s or rad/s: a speed above this is a diverged simulation, reset as a non-finite one (the robot and a flung object
+# move at a few per second; MJX blow-ups pass through finite nonsense before they turn NaN: RESULTS.md section 1)
 MAX_SPEED = 1e3
 
 
@@ -125,9 +123,8 @@ class EnvConfig:
     the envs of a call in one buffer, sized from this and the scene's contact cap (warp_buffer_sizes)."""
     rest_start_prob: float = 0.0
     """Ours (a start curriculum; 0: the paper's resets): the share of resets that drop the object, at a random yaw,
-    in one of its resting poses from which the goal is reachable on the table (assets/reachability.py; a task set
-    with rest_poses=True), not the nominal / uniform orientation; goals without such a pose keep the paper's draw.
-    Data (env.Settings), so a trainer can anneal it without recompiling."""
+    in a resting pose from which the goal is reachable on the table (assets/reachability.py; a task set with
+    rest_poses=True); goals without one keep the paper's draw. Data (env.Settings): a trainer anneals it."""
     action_rate_coef: float = 0.0
     """Ours (0: the paper's reward): the reward adds -C ||a_t - a_{t-1}||^2 over the 26 dimensions of the executed
     (clipped) actions, a_{-1} = 0 at an episode's start, for a smoother teacher. Data (env.Settings)."""
@@ -141,8 +138,7 @@ class EnvConfig:
 
 class Settings(NamedTuple):
     """An episode's success thresholds, observation noise, reward kind, start curriculum and action-rate weight
-    (EnvConfig's), kept in info["settings"] as data, so that runs differing only in them (Table V's noise and
-    threshold cells, PPO-Sum beside the mutual reward's experts, smoothed teachers) share compiled programs."""
+    (EnvConfig's), as data: Table V's cells, PPO-Sum and smoothed teachers share compiled programs."""
 
     thresholds: jax.Array  # (3,) position (m), orientation (rad), finger joints (rad)
     obs_noise: jax.Array  # (2,) std of the observed object position (m) and orientation (rad)
@@ -153,6 +149,13 @@ class Settings(NamedTuple):
 
 SETTINGS_FIELDS = ("pos_threshold", "ori_threshold", "joint_threshold", "obs_noise_pos_cm", "obs_noise_rot_deg",
                    "reward", "rest_start_prob", "action_rate_coef")  # the EnvConfig fields that become data
+
+
+class EnvParams(NamedTuple):
+    """What an episode runs with, as data (gymnax's EnvParams): carried by the state, kept through auto-resets."""
+
+    pool: GoalPool  # the goals resets draw from
+    settings: Settings
 
 
 def make_settings(config: EnvConfig) -> Settings:
@@ -176,9 +179,8 @@ class State:
     info: dict[str, Any]
 
 
-# The Data fields a reset sets: the state, and the kinematics that observations and IK read before the next
-# mjx.step recomputes everything. Selecting only these (not the constraint and contact arrays) between a
-# stepped and a reset env keeps large constants out of the compiled step.
+# The Data fields a reset sets: the state, and the kinematics observations and IK read before the next mjx.step
+# recomputes everything. Selecting only these between a stepped and a reset env keeps constants out of the step.
 _RESET_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "time", "xpos", "xquat", "xmat", "site_xpos",
                  "site_xmat", "subtree_com", "cdof", "cvel", "qacc")
 
@@ -192,7 +194,7 @@ class PregraspEnv:
         Args:
           tasks: the objects and goals (assets/tasks.py: make_task_set, or tasks_from_dataset of a data set).
           config: episode, success and noise settings.
-          goal_ids: the goals this env draws from at reset (default: all of `tasks`).
+          goal_ids: the goals of the env's default params.pool (default: all of `tasks`).
           mj_model: a scene from assets.scene.build_model with the task set's slot counts (default: built).
         """
         if config.impl not in ("jax", "warp"):
@@ -210,6 +212,7 @@ class PregraspEnv:
         self.tasks = tasks
         self.goal_pool = make_goal_pool(np.arange(tasks.num_goals) if goal_ids is None else goal_ids, tasks.num_goals)
         self.settings = make_settings(config)
+        self.params = EnvParams(self.goal_pool, self.settings)
         self.mj_model = scene.build_model(nb, nc, robot_table=config.robot_table) if mj_model is None else mj_model
         m = self.mj_model
         self.mjx_model = mjx.put_model(m, impl=config.impl)
@@ -335,10 +338,9 @@ class PregraspEnv:
     # reset / step
 
     def program_key(self, pool_as_data: bool = False) -> tuple:
-        """What programs closing over this env depend on: its task set and MuJoCo model (by content), its config
-        less the fields that are data (SETTINGS_FIELDS) and, unless the programs take the pool as an argument
-        (pool_as_data), its goal pool. Programs built on envs with equal keys compute the same thing, so one
-        process may trace them once (common.shared)."""
+        """What programs closing over this env depend on (equal keys: the same programs, traced once per process by
+        common.shared): its task set and MuJoCo model, its config but SETTINGS_FIELDS and, unless the programs
+        take their params as an argument (pool_as_data), its goal pool."""
         if self._program_key is None:
             model = np.zeros(mujoco.mj_sizeModel(self.mj_model), np.uint8)
             mujoco.mj_saveModel(self.mj_model, None, model)
@@ -348,18 +350,17 @@ class PregraspEnv:
             self._program_key = (digest(self.tasks), hashlib.sha1(model).hexdigest(), config)
         return self._program_key + (() if pool_as_data else (digest(self.goal_pool),))
 
-    def reset(self, key: jax.Array, goal: jax.Array | None = None, pool: GoalPool | None = None,
-              settings: Settings | None = None) -> State:
-        """A new episode: a goal from `pool` (default: the env's goal_pool) or `goal`, its object dropped at a
-        random x/y and orientation onto the table, random mass, the arm and hand at the start pose. `settings`
-        (default: the env's, from its config) stay with the env through its auto-resets."""
+    def reset(self, key: jax.Array, params: EnvParams | None = None, *, goal: jax.Array | None = None) -> State:
+        """A new episode on `goal`, or one drawn from params.pool (default params: the env's goal ids and config,
+        kept through auto-resets): the object dropped at a random x/y, orientation and mass, the robot at home."""
+        params = self.params if params is None else params
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(key, 6)
-        if goal is None:
-            goal = draw_goal(k_goal, self.goal_pool if pool is None else pool)
-        return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, self.settings if settings is None else settings)
+        goal = draw_goal(k_goal, params.pool) if goal is None else goal
+        return self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, params)
 
-    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next, settings: Settings,
+    def _reset(self, goal, k_mass, k_xy, k_rot, k_nom, k_next, params: EnvParams,
                data: mjx.Data | None = None) -> State:
+        settings = params.settings
         cfg = self.config
         obj = self.tasks.goal_object[goal]
         mass = jax.random.uniform(k_mass, (), minval=cfg.mass_range[0], maxval=cfg.mass_range[1])
@@ -379,7 +380,7 @@ class PregraspEnv:
         qpos = self._home_qpos.at[self._obj_qpos:self._obj_qpos + 7].set(jnp.concatenate([xy, z[None], quat]))
         info = {"goal": goal, "object": obj, "mass": mass, "step": jnp.zeros((), jnp.int32),
                 "arm_target": self._home_ctrl[:6], "hand_target": self._home_ctrl[6:], "rng": k_next,
-                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32), "settings": settings,
+                "truncation": jnp.zeros(()), "nan_resets": jnp.zeros((), jnp.int32), "params": params,
                 "prev_action": jnp.zeros(ACTION_DIM)}  # the action-rate penalty's a_{t-1}: zero at the start
         data = self._home_data if data is None else data
         home = {f: getattr(self._home_data, f) for f in _RESET_FIELDS}
@@ -393,13 +394,14 @@ class PregraspEnv:
         metrics = self._metrics(dist, jnp.zeros(()), jnp.zeros(6), jnp.zeros((), bool), jnp.zeros((), bool))
         return State(data=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()), metrics=metrics, info=info)
 
-    def step(self, state: State, action: jax.Array, pool: GoalPool | None = None) -> State:
-        """One 1/30 s control step; an env that is done is reset (its last observation in info["final_obs"]),
-        onto a goal drawn from `pool` (default: the env's goal_pool) if config.resample_goal."""
+    def step(self, state: State, action: jax.Array) -> State:
+        """One 1/30 s control step; an env that is done is reset (its last observation in info["final_obs"]), onto
+        a goal drawn from info["params"].pool if config.resample_goal."""
         if action.shape != (ACTION_DIM,):
             raise ValueError(f"an action must have shape ({ACTION_DIM},) per env (6 base + 20 hand), "
                              f"got {action.shape}; vmap step over a batch")
         cfg, info = self.config, dict(state.info)
+        settings = info["params"].settings
         action = jnp.clip(action, -1.0, 1.0)
         model = self.physics_model(info["object"], info["mass"])
         data = state.data
@@ -422,17 +424,17 @@ class PregraspEnv:
         info["rng"] = key
         obs, pose = self._observe(data, info, k_noise)
         dist = distances(*pose, *self._goal(info["goal"]))
-        success = is_success(*dist, info["settings"].thresholds)
+        success = is_success(*dist, settings.thresholds)
         obj_pos = data.qpos[self._obj_qpos:self._obj_qpos + 3]
         outside = jnp.abs(obj_pos[:2] - self._table_xy) - self._table_half_xy
         fell = ((obj_pos[2] < self.table_top - cfg.fall_depth) | (obj_pos[2] > self.table_top + cfg.escape_margin)
                 | jnp.any(outside > cfg.escape_margin))
-        # the kind is data (info["settings"].reward): under vmap the switch computes the three and selects one
-        terms = jax.lax.switch(info["settings"].reward,
+        # the kind is data (settings.reward): under vmap the switch computes the three and selects one
+        terms = jax.lax.switch(settings.reward,
                                [functools.partial(mutual_reward.reward_terms, kind=k) for k in mutual_reward.KINDS],
                                *dist, action[:6], success)
         # ours, weight 0 by default (then this adds -0.0: the paper's reward exactly)
-        rate = mutual_reward.action_rate_penalty(action, info["prev_action"], info["settings"].action_rate_coef)
+        rate = mutual_reward.action_rate_penalty(action, info["prev_action"], settings.action_rate_coef)
         change, info["prev_action"] = mutual_reward.action_change(action, info["prev_action"]), action
         reward = terms.total + rate
         # non-finite or diverged (a NaN speed fails the comparison too)
@@ -450,12 +452,12 @@ class PregraspEnv:
         info["nan_resets"] = info["nan_resets"] + (~finite).astype(jnp.int32)
         info["final_obs"] = obs
         k_goal, k_mass, k_xy, k_rot, k_nom, k_next = jax.random.split(k_reset, 6)
-        goal = (draw_goal(k_goal, self.goal_pool if pool is None else pool) if cfg.resample_goal
-                else info["goal"])
-        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, info["settings"], data=data)
+        goal = draw_goal(k_goal, info["params"].pool) if cfg.resample_goal else info["goal"]
+        fresh = self._reset(goal, k_mass, k_xy, k_rot, k_nom, k_next, info["params"], data=data)
         fresh.info.update(nan_resets=info["nan_resets"], truncation=info["truncation"], final_obs=obs)
         stepped = State(data=data, obs=obs, reward=reward, done=done.astype(jnp.float32), metrics=metrics, info=info)
         out = select(done, fresh, stepped)
+        out.info["params"] = info["params"]  # the same on both sides: passed through, not copied per step
         metrics["nan_reset"] = (~finite).astype(jnp.float32)
         return out.replace(reward=reward, done=done.astype(jnp.float32), metrics=metrics)
 
@@ -476,11 +478,9 @@ class PregraspEnv:
                              metrics=metrics, info=info)
 
     def goal_grasp_in_air(self, state: State, hand_joints: jax.Array, hold_ctrl: jax.Array) -> tuple[State, mjx.Model]:
-        """`state` set to its goal's grasp, held in the air: the hand at `hand_joints` (24), the arm as it is,
-        the object where the goal puts it in the palm frame, the arm servos at their joints and the hand's at
-        `hold_ctrl` (20); and the physics model with the table (box and plane) 10 m down, out of reach (MJX
-        fixes the colliding pairs, and so the data's sizes, when it traces, so the table cannot leave the
-        model). For checks that a goal grasp holds its object under MJX (tests, benchmarks/contact_budget.py)."""
+        """`state` set to its goal's grasp in the air (hand at `hand_joints` (24), object where the goal puts it in the
+        palm frame, arm servos at their joints, the hand's at `hold_ctrl` (20)), and the model with the table 10 m
+        down (MJX fixes the colliding pairs when it traces): does a goal hold under MJX (benchmarks/contact_budget)."""
         model = self.physics_model(state.info["object"], state.info["mass"])
         qpos = state.data.qpos.at[self._hand_qpos].set(hand_joints)
         # forward kinematics alone (a whole mjx.forward more would double the compile time on a CPU): the palm
@@ -533,7 +533,7 @@ class PregraspEnv:
         finger_q = data.qpos[self._finger_qpos]
         # observed object pose: the true one, with Gaussian noise if configured (Table V)
         k_pos, k_rot = jax.random.split(key)
-        noise = info["settings"].obs_noise
+        noise = info["params"].settings.obs_noise
         seen_pos = obj_pos + noise[0] * jax.random.normal(k_pos, (3,))
         seen_quat = quat_mul(quat_from_rotvec(noise[1] * jax.random.normal(k_rot, (3,))), obj_quat)
         seen_pos_palm, seen_quat_palm = self.to_palm(data, seen_pos, seen_quat)

@@ -462,10 +462,10 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 
     Args:
       args: the run's settings (Args).
-      env: an env with `reset(key, goal=None, pool=None) -> State`, `step(state, action, pool=None) -> State`
-        for one env and a default `goal_pool` (an assets.tasks.GoalPool), auto-resetting, with `metrics["success"]`,
-        `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or the tests' ToyEnv); `env.action_dim` if
-        it has one, else env.ACTION_DIM.
+      env: an env with `reset(key, params=None, goal=None) -> State` and `step(state, action) -> State` for one
+        env and its `params` (env.EnvParams: goal pool and settings, carried by the state), auto-resetting, with
+        `metrics["success"]`, `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or the tests'
+        ToyEnv); `env.action_dim` if it has one, else env.ACTION_DIM.
       mesh: a 1-D mesh with axis "data".
       num_experts: None: one expert, its train state and goal pool as they are. X: X experts trained side by
         side in one program (`--cluster each`): every leaf of the train state gets a leading (X,) axis, `init`
@@ -496,7 +496,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
     # clipped in minibatch_step (one global norm, or each network's with --clip-separately); the chain keeps
     # a clip stage so that the optimizer state has the same structure either way
     tx = optax.chain(optax.identity(), optax.scale_by_adam())
-    settings = getattr(env, "settings", None)  # env.Settings: passed in as data, not baked into the programs
+    settings = env.params.settings  # env.Settings (None for the ToyEnv): data, not baked into the programs
     expert_of_env = np.arange(N) // n  # (N,) which expert each env slot of a device belongs to
     pool_axes = GoalPool(ids=None, count=0, start=0)  # the per-env pools env_pools makes share the ids
 
@@ -515,11 +515,11 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 
     def with_rest_start_prob(env_state, p):
         info = env_state.info
-        if not isinstance(info.get("settings"), E.Settings):
+        s = info["params"].settings
+        if not isinstance(s, E.Settings):
             return env_state
-        s = info["settings"]
-        return env_state.replace(info={**info, "settings": s._replace(
-            rest_start_prob=jnp.full_like(s.rest_start_prob, p))})
+        return env_state.replace(info={**info, "params": info["params"]._replace(settings=s._replace(
+            rest_start_prob=jnp.full_like(s.rest_start_prob, p)))})
 
     def init_local(keys, pool: GoalPool, settings) -> Runner:
         """X experts' train states and their envs on this device; keys (X,)."""
@@ -538,7 +538,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             return train, env_keys, start
 
         train, env_keys, start = jax.vmap(init_expert)(keys)
-        env_state = jax.vmap(lambda k, p: _reset(env, k, None, p, settings), in_axes=(0, pool_axes))(
+        env_state = jax.vmap(lambda k, p: env.reset(k, E.EnvParams(p, settings)), in_axes=(0, pool_axes))(
             env_keys.reshape(N, *env_keys.shape[2:]), env_pools(pool))
         if args.stagger_starts:  # first episodes of random lengths: the envs' time-outs spread over the limit
             env_state = env_state.replace(info={**env_state.info, "step": start.reshape(N).astype(jnp.int32)})
@@ -649,7 +649,6 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             return key, jax.random.split(k_rollout, args.num_steps), k_epochs
 
         key, step_keys, k_epochs = jax.vmap(expert_keys)(train.key)  # step_keys (X, T, 2)
-        pools = env_pools(runner.pool)
         pool = runner.pool  # which goals each expert's GOAL_SLOTS metric slots are: its pool's first ones
         slots = min(GOAL_SLOTS, pool.ids.shape[0])
         slot_idx = pool.start[:, None] + jnp.arange(slots)[None]
@@ -678,7 +677,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             noise = jax.vmap(lambda kk: jax.random.normal(kk, (n, action_dim)))(k)
             action = mean + jnp.exp(log_std)[:, None] * noise
             value = critic_x(train.params["critic"], obs)
-            env_state = jax.vmap(env.step, in_axes=(0, 0, pool_axes))(env_state, action.reshape(N, -1), pools)
+            env_state = jax.vmap(env.step)(env_state, action.reshape(N, -1))
             final_obs = normalize_x(train.obs_norm, by_expert(env_state.info["final_obs"][args.obs]))
             bootstrap_value = critic_x(train.params["critic"], final_obs)
             done, reward = by_expert(env_state.done), by_expert(env_state.reward)
@@ -785,11 +784,6 @@ def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool =
     return fields, env.program_key(pool_as_data), tuple(d.id for d in mesh.devices.flat)
 
 
-def _reset(env, key, goal, pool, settings):
-    """env.reset with its settings (thresholds, noise, reward kind) as an argument where the env has them."""
-    return env.reset(key, goal, pool) if settings is None else env.reset(key, goal, pool, settings)
-
-
 # ----------------------------------------------------------------------------------------------------------
 # EVALUATION
 
@@ -839,9 +833,9 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
                                 args.eval_episodes), len(padded))  # each slot's expert
     actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
 
-    def reset_local(keys, goals, settings) -> EvalCarry:
+    def reset_local(keys, goals, params) -> EvalCarry:
         no = jnp.zeros(goals.shape, bool)
-        return EvalCarry(state=jax.vmap(lambda k, g: _reset(env, k, g, None, settings))(keys, goals), finished=no,
+        return EvalCarry(state=jax.vmap(lambda k, g: env.reset(k, params, goal=g))(keys, goals), finished=no,
                          success=no, distance=jnp.full(goals.shape + (3,), jnp.nan, jnp.float32))
 
     def policy_local(actor_params, obs_norm, obs):
@@ -885,7 +879,7 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     bar = tqdm(total=len(padded) // batch * env.config.episode_length, desc="evaluating", unit="step",
                dynamic_ncols=True, disable=not progress)
     for i in range(0, len(padded), batch):
-        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), getattr(env, "settings", None))
+        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), env.params)
         expert = jnp.asarray(which[i:i + batch])
         for t in range(env.config.episode_length):
             carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs], expert))

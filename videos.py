@@ -140,7 +140,8 @@ def load_policy(run) -> Policy:
 def rollout(env: E.PregraspEnv, policy: Policy, goals: np.ndarray, key) -> dict[str, np.ndarray]:
     """Runs every slot until its first episode ends; (T, B, ...) joint positions, done and success (the state
     after the step that ended an episode is the reset one, so its last frame is the one before)."""
-    reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    reset = jax.jit(jax.vmap(lambda k, g: env.reset(k, goal=g)))
+    step = jax.jit(jax.vmap(env.step))
     act = jax.jit(lambda p, state, c, first, k: policy.act(p, env.observations(state), c, first, k))
     # every input committed to one device, as demos.make_rollout does: the same compiled step serves both
     device = jax.devices()[0]

@@ -350,7 +350,7 @@ def run(args: Args, env, jobs: Sequence[D.Job], expert: Callable, out_dir, num_g
     """Runs (or resumes) args.iterations DAgger iterations.
 
     Args:
-      env: reset(key, goal) / step(state, action) for one env, keeping its goal at auto-reset (demos.make_env,
+      env: reset(key, goal=g) / step(state, action) for one env, keeping its goal at auto-reset (demos.make_env,
         tests/toy_env.py's ToyEnv with resample_goal off).
       jobs: one per expert: its label, parameters (expert's first argument) and the training goals it labels.
       expert: expert(params, obs, key) -> actions on the env's observation dict (demos.expert_policy).

@@ -88,7 +88,7 @@ def make_hold(env, physics_steps, track):
     @jax.jit
     @jax.vmap
     def hold(key, goal, hand_joints, hold_ctrl):
-        placed, model = env.goal_grasp_in_air(env.reset(key, goal), hand_joints, hold_ctrl)
+        placed, model = env.goal_grasp_in_air(env.reset(key, goal=goal), hand_joints, hold_ctrl)
         d = placed.data
         k = track[2] if track else 0
 
@@ -115,7 +115,7 @@ def make_rollout(env, num_envs, steps, track):
     def rollout(key):
         keys = jax.random.split(key, num_envs + 1)
         goals = jax.random.randint(keys[0], (num_envs,), 0, env.tasks.num_goals)
-        state = jax.vmap(env.reset)(keys[1:], goals)
+        state = jax.vmap(lambda k, g: env.reset(k, goal=g))(keys[1:], goals)
         k = track[2] if track else 0
 
         def body(carry, k_act):

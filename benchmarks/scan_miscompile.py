@@ -1,9 +1,9 @@
 """Checks the XLA miscompilation behind ppo_expert.py's one-update-per-call rule on a CPU (docs/known_problems.md).
 
 The env is stepped with random actions as PPO's update chunk steps it: an outer lax.scan (the updates) around a
-scan of env steps (the rollout), the goal pool passed in as data, goals resampled at auto-reset. With an outer
-scan of one iteration no object leaves the table in these few steps; on jax 0.6.2's XLA:CPU an outer scan of
-three launches objects from the first step (about 40% of envs "fall" per step). Run it after changing jax:
+scan of env steps (the rollout), the goal pool carried as data (in the env state), goals resampled at auto-reset.
+With an outer scan of one iteration no object leaves the table in these few steps; on jax 0.6.2's XLA:CPU an outer
+scan of three launches objects from the first step (about 40% of envs "fall" per step). Run it after changing jax:
 
     python benchmarks/scan_miscompile.py --data data/default
 
@@ -38,20 +38,19 @@ class Args:
 
 
 def fall_rates(env: E.PregraspEnv, args: Args, outer: int) -> np.ndarray:
-    """(outer, steps) share of envs that fell at each step, the pool passed to the program as data."""
+    """(outer, steps) share of envs that fell at each step, the env params (goal pool, settings) carried as data."""
     s0 = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), args.envs))
 
     def env_step(carry, key):
-        state, pool = carry
         action = 0.8 * jax.random.normal(key, (args.envs, E.ACTION_DIM))
-        state = jax.vmap(env.step, in_axes=(0, 0, None))(state, action, pool)
-        return (state, pool), state.metrics["fell"].mean()
+        state = jax.vmap(env.step)(carry, action)
+        return state, state.metrics["fell"].mean()
 
     def rollout(carry, _):
         return jax.lax.scan(env_step, carry, jax.random.split(jax.random.PRNGKey(5), args.steps))
 
-    run = jax.jit(lambda s, pool: jax.lax.scan(rollout, (s, pool), None, length=outer)[1])
-    return np.asarray(run(s0, env.goal_pool))
+    run = jax.jit(lambda s: jax.lax.scan(rollout, s, None, length=outer)[1])
+    return np.asarray(run(s0))
 
 
 def main(args: Args) -> None:

@@ -222,7 +222,7 @@ def main(args: Args) -> dict:
     @jax.jit
     def run(key, noise):
         k_reset, k_noise = jax.random.split(key)
-        state = jax.vmap(env.reset)(jax.random.split(k_reset, n), goals)
+        state = jax.vmap(lambda k, g: env.reset(k, goal=g))(jax.random.split(k_reset, n), goals)
 
         def body(carry, k):
             state, ended, success, last = carry

@@ -308,7 +308,7 @@ def test_settings_are_data_of_the_compiled_programs(env, tasks, fns):
     np.testing.assert_allclose(np.asarray(noisy.settings.obs_noise), [0.05, np.deg2rad(5.0)], rtol=1e-6)
 
     def reset(e):
-        return jax.jit(jax.vmap(lambda k, s: e.reset(k, settings=s), in_axes=(0, None)))
+        return jax.jit(jax.vmap(lambda k, s: e.reset(k, e.params._replace(settings=s)), in_axes=(0, None)))
 
     def step(e):
         return jax.jit(jax.vmap(e.step))
@@ -323,7 +323,8 @@ def test_settings_are_data_of_the_compiled_programs(env, tasks, fns):
     np.testing.assert_array_equal(np.asarray(clean.data.qpos), np.asarray(seen.data.qpos))
     assert not np.allclose(np.asarray(clean.obs["student"]), np.asarray(seen.obs["student"]))
     stepped = fns["step"](seen, _zeros())
-    np.testing.assert_allclose(np.asarray(stepped.info["settings"].thresholds), np.tile([0.5, 0.1, 0.2], (BATCH, 1)))
+    np.testing.assert_allclose(np.asarray(stepped.info["params"].settings.thresholds),
+                               np.tile([0.5, 0.1, 0.2], (BATCH, 1)))
     rewards = {}
     for kind, state in (("sum", stepped), ("mutual", fns["step"](clean, _zeros()))):  # each as its settings say
         m = state.metrics
@@ -352,8 +353,9 @@ def test_cpu_compile_flags_only_where_jax_runs_on_the_cpu_alone(monkeypatch):
 
 def _with_action_rate(state, coef):
     """`state` with per-env action-rate weights `coef` (BATCH,) in its settings: data of the session's step."""
-    settings = state.info["settings"]._replace(action_rate_coef=jnp.asarray(coef, jnp.float32))
-    return state.replace(info={**state.info, "settings": settings})
+    params = state.info["params"]
+    settings = params.settings._replace(action_rate_coef=jnp.asarray(coef, jnp.float32))
+    return state.replace(info={**state.info, "params": params._replace(settings=settings)})
 
 
 def test_action_rate_penalty_weighs_the_change_of_the_executed_action(env, fns):
@@ -390,7 +392,7 @@ def test_action_rate_penalty_weighs_the_change_of_the_executed_action(env, fns):
     prev = np.asarray(s3.info["prev_action"])
     np.testing.assert_array_equal(prev[1], 0.0)
     np.testing.assert_array_equal(prev[[0, 2, 3]], c1[[0, 2, 3]])
-    np.testing.assert_array_equal(np.asarray(s3.info["settings"].action_rate_coef), coef)
+    np.testing.assert_array_equal(np.asarray(s3.info["params"].settings.action_rate_coef), coef)
 
 
 def test_a_hand_action_moves_its_targets_by_the_finger_action_scale(env, tasks, fns):

@@ -578,7 +578,8 @@ def test_rest_starts_drop_the_object_in_a_reachable_resting_pose(clustered_data)
     goal = int(np.flatnonzero(prob.sum(1) > 0)[0])
     tasks = tasks_from_dataset(data, rest_poses=True)
     env = E.PregraspEnv(tasks, E.EnvConfig(episode_length=8, rest_start_prob=1.0))
-    reset = jax.jit(jax.vmap(lambda k, s: env.reset(k, jnp.int32(goal), None, s), in_axes=(0, None)))
+    reset = jax.jit(jax.vmap(lambda k, s: env.reset(k, env.params._replace(settings=s), goal=jnp.int32(goal)),
+                             in_axes=(0, None)))
     keys = jax.random.split(jax.random.PRNGKey(0), 64)
     up = lambda q: np.asarray(jax.vmap(lambda q: quat_to_mat(q).T @ jnp.array([0.0, 0, 1]))(q))  # noqa: E731
     obj = slice(env._obj_qpos + 3, env._obj_qpos + 7)

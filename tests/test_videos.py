@@ -70,7 +70,7 @@ def test_expert_episodes_become_mp4s_with_a_ghost(tiny_data, tmp_path):
     env = V.D.make_env(tasks_from_dataset(tiny_data), 3, RELAXED)
     renderer = V.Renderer(env, tiny_data, 160, 120)
     try:
-        qpos = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(0), 0).data.qpos)
+        qpos = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(0), goal=0).data.qpos)
         renderer.set_object(int(tiny_data.goals["object_id"][0]))
         renderer.set_goal(0)
         with_ghost = renderer.frame(qpos)

@@ -1,4 +1,4 @@
-"""A toy env with env.PregraspEnv's interface (reset / step / observations / State, goal pools), on which PPO,
+"""A toy env with env.PregraspEnv's interface (reset / step / observations / State, EnvParams), on which PPO,
 demonstration collection, the students and DAgger learn in seconds on a CPU: the tests' stand-in for the scene."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 
 import env as E
 from assets.backend import select
-from assets.tasks import GoalPool, draw_goal, make_goal_pool
+from assets.tasks import draw_goal, make_goal_pool
 
 
 class ToyEnv:
@@ -32,22 +32,24 @@ class ToyEnv:
         self.targets = jnp.asarray(0.6 * np.stack([np.cos(angle), np.sin(angle)], -1), jnp.float32)
         self.num_goals = num_goals
         self.goal_pool = make_goal_pool(np.arange(num_goals), num_goals)
+        self.params = E.EnvParams(self.goal_pool, settings=None)  # no Settings: nothing of the scene's applies
 
     def _obs(self, pos, goal):
         target = self.targets[goal]
         return {"teacher": jnp.concatenate([pos, target, target - pos]), "student": jnp.concatenate([pos, target])}
 
-    def reset(self, key, goal=None, pool: GoalPool | None = None) -> E.State:
+    def reset(self, key, params: E.EnvParams | None = None, *, goal=None) -> E.State:
+        params = self.params if params is None else params
         k_goal, k_pos, k_next = jax.random.split(key, 3)
-        goal = draw_goal(k_goal, self.goal_pool if pool is None else pool) if goal is None else goal
+        goal = draw_goal(k_goal, params.pool) if goal is None else goal
         pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
         obs = self._obs(pos, goal)
         info = {"goal": goal, "step": jnp.zeros((), jnp.int32), "rng": k_next, "truncation": jnp.zeros(()),
-                "final_obs": obs}
+                "final_obs": obs, "params": params}
         return E.State(data=pos, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                        metrics={"success": jnp.zeros(()), "reward/total": jnp.zeros(())}, info=info)
 
-    def step(self, state: E.State, action, pool: GoalPool | None = None) -> E.State:
+    def step(self, state: E.State, action) -> E.State:
         info, goal = state.info, state.info["goal"]
         target = self.targets[goal]
         pos = jnp.clip(state.data + self.step_size * jnp.clip(action, -1.0, 1.0), -1.5, 1.5)
@@ -59,7 +61,7 @@ class ToyEnv:
         done = success | timeout
         obs = self._obs(pos, goal)
         k_reset, k_next = jax.random.split(info["rng"])
-        fresh = self.reset(k_reset, None if self.config.resample_goal else goal, pool)
+        fresh = self.reset(k_reset, info["params"], goal=None if self.config.resample_goal else goal)
         stepped = E.State(data=pos, obs=obs, reward=reward, done=done.astype(jnp.float32),
                           metrics={"success": success.astype(jnp.float32), "reward/total": reward},
                           info=dict(info, step=step, rng=k_next))
