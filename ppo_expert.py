@@ -36,8 +36,9 @@ same update scanned over the whole run, one program (PureJaxRL's form; the tests
 
 Stacked experts (`--cluster each`). make_train(num_experts=X) stacks X experts' train states (vmap over the
 update); each owns --num-envs env slots drawing goals from its own pool, and all slots step as one batch, so the
-experts of a data set share one compiled program and the batch the simulator is fastest at. main_each writes
-each expert's run directory as main would; the experts move in lockstep (the same update count). Every
+experts of a data set share one compiled program and the batch the simulator is fastest at. `main` trains every
+run this way, one expert being X = 1 (expert_runs, start, train_runs, evaluate_runs), and writes each expert's run
+directory as a single-expert run writes it; the experts move in lockstep (the same update count). Every
 checkpoint also writes a compact record (record.npz, float16 networks) that a run continues from elsewhere.
 
 Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
@@ -1015,7 +1016,7 @@ def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# RUN PIECES SHARED BY main AND main_each
+# RUN PIECES
 
 
 def write_config(out_dir: pathlib.Path, args: Args, data: dataset.Dataset, digest: str, goals: GoalSelection,
@@ -1121,239 +1122,238 @@ def initial_expert(args: Args, trainer: Trainer, digest: str) -> Callable[[Train
         where = f"{ckpt_dir} (update {found[0]})"
 
     def put(train: TrainState) -> TrainState:
-        stacked = train.lr.ndim > 0  # (X,) learning rates: one per stacked expert
+        many = train.lr.size > 1  # (X,) learning rates: one per stacked expert
         def like_train(o, t):  # the fresh state's shape (X copies when stacked), dtype and sharding
             return jax.device_put(jnp.broadcast_to(jnp.asarray(o, t.dtype), t.shape), t.sharding)
-        print(f"fine-tuning from {where}" + (f", every one of the {train.lr.shape[0]} experts" if stacked else ""))
+        print(f"fine-tuning from {where}" + (f", every one of the {train.lr.size} experts" if many else ""))
         return train.replace(**{k: jax.tree.map(like_train, getattr(other, k), getattr(train, k))
                                 for k in ("params", "obs_norm", "value_norm")})
     return put
 
 
 # ----------------------------------------------------------------------------------------------------------
-# EVERY CLUSTER'S EXPERT IN ONE PROGRAM (--cluster each)
+# THE EXPERTS OF A RUN: one (--cluster 3, 1,4,7, all, --goals), or every cluster's in one program (--cluster each)
 
 
 @dataclasses.dataclass(frozen=True)
-class StackedExpert:
-    args: Args  # the expert's own arguments: --cluster its id, --seed its seed (as a single-expert run's)
+class ExpertRun:
+    args: Args  # the expert's own arguments (of --cluster each: --cluster its id, --seed its seed)
     goals: GoalSelection
     out_dir: pathlib.Path
 
 
-def stacked_experts(args: Args, data: dataset.Dataset, data_name: str) -> list[StackedExpert]:
-    """The experts of `--cluster each` (every cluster with training goals) or `each:1,4,7` (those), times
-    --stack-seeds seeds from --seed, each with the run directory a single-expert run of it would use (under
-    --out-dir, when given)."""
+def expert_runs(args: Args, data: dataset.Dataset, data_name: str) -> list[ExpertRun]:
+    """The experts a command trains: the one of --cluster / --goals (in --out-dir); or, for `--cluster each`
+    (every cluster with training goals) or `each:1,4,7` (those), one per cluster times --stack-seeds seeds from
+    --seed, each in the run directory a single-expert run of it would use (under --out-dir, when given)."""
+    if not args.cluster.startswith("each"):
+        goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
+        out = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
+        return [ExpertRun(args, goals, out)]
     labels = read_clusters(data)
     if labels is None:
         raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first")
     if args.goals or args.objects:
         raise UsageError("--cluster each trains every cluster's expert on all its goals: leave out --goals and "
                          "--objects")
-    if args.stack_seeds < 1:
-        raise UsageError(f"--stack-seeds {args.stack_seeds}: pass 1 or more")
-    which = args.cluster[len("each"):]
-    split = data.goal_split()
+    which, split = args.cluster[len("each"):], data.goal_split()
+    malformed = UsageError(f"--cluster {args.cluster!r}: write each, or each: and comma-separated cluster ids "
+                           "(each:1,4,7)")
     if which == "":
         clusters = [int(c) for c in np.unique(labels) if np.any((labels == c) & (split == "train"))]
     elif which.startswith(":"):
         try:
             clusters = sorted({int(c) for c in which[1:].split(",")})
         except ValueError:
-            raise UsageError(f"--cluster {args.cluster!r}: write each, or each: and comma-separated cluster ids "
-                             "(each:1,4,7)") from None
+            raise malformed from None
     else:
-        raise UsageError(f"--cluster {args.cluster!r}: write each, or each: and comma-separated cluster ids "
-                         "(each:1,4,7)")
-    experts = []
+        raise malformed
+    runs = []
     for c in clusters:
         for seed in range(args.seed, args.seed + args.stack_seeds):
             one = dataclasses.replace(args, cluster=str(c), seed=seed, out_dir=None, stack_seeds=1)
             goals = select_goals(data, one.cluster)  # refuses unknown clusters and clusters without training goals
             out = default_out_dir(one, data_name)
             out = pathlib.Path(args.out_dir) / out.name if args.out_dir else out
-            experts.append(StackedExpert(dataclasses.replace(one, out_dir=str(out)), goals, out))
-    return experts
+            runs.append(ExpertRun(dataclasses.replace(one, out_dir=str(out)), goals, out))
+    return runs
 
 
-def stacked_pool(experts: list[StackedExpert], num_goals: int) -> GoalPool:
+def runs_pool(runs: list[ExpertRun], num_goals: int) -> GoalPool:
     """One goal pool per expert over one shared ids array: expert x draws ids[start[x]:start[x] + count[x]]."""
-    ids = np.concatenate([e.goals.train for e in experts]).astype(np.int32)
-    counts = np.array([len(e.goals.train) for e in experts], np.int32)
+    ids = np.concatenate([r.goals.train for r in runs]).astype(np.int32)
+    counts = np.array([len(r.goals.train) for r in runs], np.int32)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
     padded = np.resize(ids, -(-len(ids) // num_goals) * num_goals)  # a multiple of the task set's size
     return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
 
 
-def start_stacked(args: Args, experts: list[StackedExpert], trainer: Trainer, env: E.PregraspEnv, num_goals: int,
-                  digest: str) -> tuple[Runner, int, int]:
-    """The stacked runner, update and env steps a --cluster each run starts from: every expert from its checkpoint
-    or compact record, all at the same update, or none (then from --init-from's expert, or fresh); every check
-    before anything compiles."""
+def start(args: Args, runs: list[ExpertRun], trainer: Trainer, env: E.PregraspEnv, num_goals: int,
+          digest: str) -> tuple[Runner, int, int]:
+    """The runner (X experts stacked), update and env steps a run starts from: each expert RESUMED from its last
+    checkpoint (the whole train state) or CONTINUED from its compact record (parameters, normalisers, learning
+    rate, counts; Adam anew), all at the same update; else FINE-TUNED from --init-from (parameters and
+    normalisers), or fresh. Every check before anything compiles."""
     found = []
-    for e in experts:
-        ckpt = latest_checkpoint(e.out_dir / "checkpoints")
+    for r in runs:
+        ckpt = latest_checkpoint(r.out_dir / "checkpoints")
         if ckpt is not None:
-            check_compatible(ckpt[1], e.out_dir / "checkpoints", trainer, e.args)
-            check_checkpoint_run(ckpt[1], e.out_dir / "checkpoints", e.args)
-        if ckpt is not None or (e.out_dir / RECORD_FILE).exists():
-            check_same_run(e.out_dir / "config.json", e.args)
+            check_compatible(ckpt[1], r.out_dir / "checkpoints", trainer, r.args)
+            check_checkpoint_run(ckpt[1], r.out_dir / "checkpoints", r.args)
+        # a compact record brought from another machine (save_record) continues the run it belongs to, whatever
+        # that run was fine-tuned from
+        if ckpt is not None or (r.out_dir / RECORD_FILE).exists():
+            check_same_run(r.out_dir / "config.json", r.args)
         found.append(ckpt)
     like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
     starts, records = [], {}
-    for x, (e, ckpt) in enumerate(zip(experts, found, strict=True)):
+    for x, (r, ckpt) in enumerate(zip(runs, found, strict=True)):
         if ckpt is not None:
             starts.append(("checkpoint", int(ckpt[1]["update"]), int(ckpt[1]["env_steps"])))
-        elif (e.out_dir / RECORD_FILE).exists():
-            records[x] = load_record(e.out_dir / RECORD_FILE, like, digest)  # read once, used below
+        elif (r.out_dir / RECORD_FILE).exists():
+            records[x] = load_record(r.out_dir / RECORD_FILE, like, digest)  # read once, used below
             starts.append(("record", int(records[x][1]["update"]), int(records[x][1]["env_steps"])))
         else:
             starts.append(("new", 0, 0))
     if len({s[1:] for s in starts}) > 1:
-        at = ", ".join(f"{e.out_dir.name} at update {s[1]}" for e, s in zip(experts, starts, strict=True))
+        at = ", ".join(f"{r.out_dir.name} at update {s[1]}" for r, s in zip(runs, starts, strict=True))
         raise UsageError(f"the experts of one --cluster each run train in lockstep, but {at}; continue them one "
                          "by one (--cluster ID) to the same update, or delete the odd ones")
     update, env_steps = starts[0][1], starts[0][2]
     finetune = initial_expert(args, trainer, digest) if args.init_from and update == 0 else None
 
-    keys = jnp.stack([jax.random.PRNGKey(e.args.seed) for e in experts])
-    # each expert's key from its own seed, folded with its cluster so that two clusters do not share draws
-    keys = jax.vmap(jax.random.fold_in)(keys, jnp.asarray([int(e.args.cluster) for e in experts]))
-    runner = trainer.init(keys, stacked_pool(experts, num_goals), env.settings)
+    if args.cluster.startswith("each"):  # each expert's key from its seed, folded with its cluster
+        keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(r.args.seed), int(r.args.cluster)) for r in runs])
+    else:
+        keys = jax.random.PRNGKey(args.seed)[None]
+    runner = trainer.init(keys, runs_pool(runs, num_goals), env.settings)
     if finetune is not None:
         runner = runner.replace(train=finetune(runner.train))
-    if update > 0:
-        states = []
-        one = jax.tree.map(lambda v: v[0], runner.train)  # one expert's structure, shapes and shardings
-        for x, (e, ckpt) in enumerate(zip(experts, found, strict=True)):
-            if ckpt is not None:
-                state, meta = restore_checkpoint(e.out_dir / "checkpoints", ckpt[0], one, with_meta=True)
-                if int(meta["update"]) != update:  # an unreadable newest checkpoint: fell back to an older one
-                    raise UsageError(f"{e.out_dir}'s newest readable checkpoint is at update {meta['update']}, the "
-                                     f"other experts' at {update}; continue it alone (--cluster {e.args.cluster}) "
+    if update == 0:
+        return runner, 0, 0
+    states = []
+    one = jax.tree.map(lambda v: v[0], runner.train)  # one expert's structure, shapes and shardings
+    for x, (r, ckpt) in enumerate(zip(runs, found, strict=True)):
+        if ckpt is not None:
+            state, meta = restore_checkpoint(r.out_dir / "checkpoints", ckpt[0], one, with_meta=True)
+            if int(meta["update"]) != update:  # an unreadable newest checkpoint: fell back to an older one
+                if len(runs) == 1:
+                    update, env_steps = int(meta["update"]), int(meta["env_steps"])
+                else:
+                    raise UsageError(f"{r.out_dir}'s newest readable checkpoint is at update {meta['update']}, the "
+                                     f"other experts' at {update}; continue it alone (--cluster {r.args.cluster}) "
                                      "to that update first")
-                states.append(state)
-            else:
-                states.append(records[x][0])
-        runner = runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states))
-        print(f"resuming {len(experts)} experts from update {update} ({', '.join(sorted({s[0] for s in starts}))})")
-    return runner, update, env_steps
+            states.append(state)
+        else:
+            states.append(records[x][0])
+    kinds = sorted({s[0] for s in starts})
+    if len(runs) > 1:
+        print(f"resuming {len(runs)} experts from update {update} ({', '.join(kinds)})")
+    elif kinds == ["record"]:
+        print(f"continuing from the compact record {runs[0].out_dir / RECORD_FILE} (update {update}, {env_steps} env "
+              "steps)")
+    else:
+        print(f"resuming from update {update} ({env_steps} env steps)")
+    return runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states)), update, env_steps
 
 
-def train_stacked(args: Args, experts: list[StackedExpert], trainer: Trainer, runner: Runner, key: tuple,
-                  update: int, env_steps: int, digest: str) -> tuple[Runner, int, int]:
-    """TRAIN the stacked experts to the run's last update or --time-limit, as train_chunks does one expert: each
-    expert's metrics, checkpoints and compact record in its own run directory."""
-    X, num_updates = len(experts), count_updates(args)
-    managers = [ocp.CheckpointManager((e.out_dir / "checkpoints").resolve(),
+def train_runs(args: Args, runs: list[ExpertRun], trainer: Trainer, runner: Runner, key: tuple, update: int,
+               env_steps: int, digest: str, logs: bool) -> tuple[Runner, int, int]:
+    """TRAIN the experts to the run's last update or --time-limit: chunks of --updates-per-call updates, each one
+    call of the compiled chunk; between calls each expert's metrics (metrics.jsonl, TensorBoard), and when due its
+    checkpoint and compact record, in its own run directory. Returns the runner, update and env steps reached."""
+    X, num_updates = len(runs), count_updates(args)  # trainer.num_updates may be another run's
+    managers = [ocp.CheckpointManager((r.out_dir / "checkpoints").resolve(),  # atomic, asynchronous
                                       options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
-                for e in experts]
+                for r in runs]
     num_chunks = -(-(num_updates - update) // args.updates_per_call)
     t_start = time.time()
     if num_chunks > 0:
         t0 = time.time()
-        print(f"compiling the update chunk of {X} experts (minutes on a CPU; seconds from the compilation cache)",
-              flush=True)
+        print(f"compiling the update chunk{f' of {X} experts' if X > 1 else ''} (about a minute on a CPU; seconds "
+              "from the compilation cache)", flush=True)
         chunk, reused = shared(("chunk",) + key, lambda: trainer.update_chunk.lower(runner).compile())
-        print("the update chunk is an earlier run's" if reused
+        print("the update chunk is an earlier run's (same program)" if reused
               else f"compiled the update chunk in {time.time() - t0:.0f} s")
-        writers = [SummaryWriter(str(e.out_dir)) for e in experts]
+        writers = [SummaryWriter(str(r.out_dir)) if logs else None for r in runs]
         total_per_update = X * trainer.steps_per_update
         bar = tqdm(total=num_updates * total_per_update, initial=X * env_steps, unit="step", unit_scale=True,
-                   dynamic_ncols=True, disable=not args.progress)
+                   dynamic_ncols=True, disable=not (args.progress and logs))
         for _ in range(num_chunks):
             t0 = time.time()
             runner, metrics = chunk(runner)
-            metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)  # (K, X, ...)
+            # the metrics are replicated: this process's copy (waits for the chunk); (K, X, ...)
+            metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)
             check_finite_loss(metrics, update, managers)
             sps = args.updates_per_call * total_per_update / (time.time() - t0)
             rates = []
-            for x, e in enumerate(experts):
+            for x, r in enumerate(runs):
                 mine = jax.tree.map(lambda v, x=x: v[:, x], metrics)
-                steps, rate = log_chunk(mine, env_steps, trainer.steps_per_update, sps, e.goals.train,
-                                        e.out_dir / "metrics.jsonl", writers[x])
-                rates.append(rate or 0.0)
+                steps, rate = log_chunk(mine, env_steps, trainer.steps_per_update, sps, r.goals.train,
+                                        r.out_dir / "metrics.jsonl" if logs else None, writers[x])
+                rates.append(rate)
             env_steps = steps
             previous, update = update, int(metrics["update"][-1, 0])
+            seen = [r for r in rates if r is not None]
+            success = f"{np.mean(seen):.3f}" if seen else "-"
             bar.update(args.updates_per_call * total_per_update)
-            bar.set_postfix(sps=f"{sps:.3g}", success=f"{np.mean(rates):.3f}",
-                            learning=f"{sum(r > 0 for r in rates)}/{X}")
+            bar.set_postfix(sps=f"{sps:.3g}", success=success,
+                            **({"learning": f"{sum(bool(r) for r in rates)}/{X}"} if X > 1 else {}))
             out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
             if checkpoint_due(args, previous, update, num_updates, out_of_time):
-                if not args.progress:
+                if not args.progress and logs:
                     print(f"update {update}: {X * env_steps} env steps, {sps:.3g}/s, {time.time() - t_start:.0f} s; "
-                          f"training success {np.mean(rates):.3f} (mean over the experts), "
-                          f"{sum(r > 0 for r in rates)} of {X} experts succeed", flush=True)
-                for x, e in enumerate(experts):
+                          f"training success {success}" + (f" (mean over the experts), {sum(bool(r) for r in rates)} "
+                                                           f"of {X} experts succeed" if X > 1 else ""), flush=True)
+                for x, r in enumerate(runs):
                     one = jax.tree.map(lambda v, x=x: v[x], runner.train)
-                    meta = checkpoint_meta(e.args, trainer, update, env_steps)
+                    meta = checkpoint_meta(r.args, trainer, update, env_steps)
                     save_checkpoint(managers[x], one, meta)
-                    save_record(e.out_dir, one, meta, digest)
+                    if logs:
+                        save_record(r.out_dir, one, meta, digest)
             if out_of_time:
                 break
         bar.close()
         for w in writers:
-            w.close()
+            if w is not None:
+                w.close()
     for m in managers:
         m.wait_until_finished()
         m.close()
     return runner, update, env_steps
 
 
-def evaluate_stacked(args: Args, data: dataset.Dataset, experts: list[StackedExpert], tasks: TaskSet,
-                     config: E.EnvConfig, env: E.PregraspEnv, train: TrainState, update: int, env_steps: int,
-                     mesh: Mesh) -> list[dict]:
-    """EVALUATE every expert on its cluster's training and test goals, in one batch, with the paper's resets; each
-    expert's eval.json."""
-    X = len(experts)
+def evaluate_runs(args: Args, data: dataset.Dataset, runs: list[ExpertRun], tasks: TaskSet, config: E.EnvConfig,
+                  env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
+                  logs: bool) -> list[dict]:
+    """EVALUATE every expert on its training goals and, if any, its test goals, in one batch, with the paper's
+    resets; each expert's report (eval.json)."""
+    X = len(runs)
     eval_args, eval_env = evaluation_env(args, tasks, config, env, X * args.num_envs)
-    goal_ids = np.concatenate([np.concatenate([e.goals.train, e.goals.test]) for e in experts])
-    owner = np.concatenate([np.full(len(e.goals.train) + len(e.goals.test), x) for x, e in enumerate(experts)])
+    goal_ids = np.concatenate([np.concatenate([r.goals.train, r.goals.test]) for r in runs])
+    owner = np.concatenate([np.full(len(r.goals.train) + len(r.goals.test), x) for x, r in enumerate(runs)])
     t0 = time.time()
-    print(f"evaluating {X} experts on {len(goal_ids)} goals x {args.eval_episodes} episodes", flush=True)
+    print(f"evaluating {f'{X} experts ' if X > 1 else ''}on {len(goal_ids)} goals x {args.eval_episodes} episodes",
+          flush=True)
     success, dist = evaluate(eval_args, eval_env, train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
-                             share=True, distances=True, experts=owner, progress=args.progress)
+                             share=True, distances=True, experts=owner, progress=args.progress and logs)
     reports = []
-    for x, e in enumerate(experts):
-        mine = owner == x
-        report = expert_report(data, e.goals, update, env_steps, args, success[mine], dist[mine])
-        n = len(e.goals.train)
-        dataset.write_json(e.out_dir / "eval.json", report)
+    for x, r in enumerate(runs):
+        report = expert_report(data, r.goals, update, env_steps, args, success[owner == x], dist[owner == x])
+        if logs:
+            dataset.write_json(r.out_dir / "eval.json", report)
         reports.append(report)
-        print(f"c{e.args.cluster} s{e.args.seed}: {report['train']['success']:.3f} on {n} training goals"
-              + (f", {report['test']['success']:.3f} on {len(e.goals.test)} test goals" if report["test"] else ""))
+        final = report["train"]["final_distance_median"]
+        print((f"c{r.args.cluster} s{r.args.seed}: " if X > 1 else "")
+              + f"success {report['train']['success']:.3f} on {len(r.goals.train)} training goals"
+              + (f", {report['test']['success']:.3f} on {len(r.goals.test)} test goals" if report["test"] else "")
+              + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
+              f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
     train_n = sum(r["train"]["num_goals"] for r in reports)
     mixture = sum(r["train"]["success"] * r["train"]["num_goals"] for r in reports) / train_n
-    print(f"evaluated in {time.time() - t0:.0f} s; goal-weighted over the experts: {mixture:.3f} on training goals")
+    print(f"evaluated in {time.time() - t0:.0f} s" + (f"; goal-weighted over the experts: {mixture:.3f} on "
+                                                      "training goals" if X > 1 else ""))
     return reports
-
-
-def main_each(args: Args, mesh: Mesh) -> list[dict] | None:
-    """Trains (or resumes) one expert per cluster side by side in one compiled program (make_train's
-    num_experts), each written to its own run directory as a single-expert run writes it; evaluates them.
-    main has checked the arguments and made the mesh."""
-    data, data_name = load_data(args.data)
-    experts = stacked_experts(args, data, data_name)
-    X = len(experts)
-    tasks, config = training_tasks(args, data, envs=X * args.num_envs // mesh.size)
-    train_goals = np.unique(np.concatenate([e.goals.train for e in experts]))
-    env = E.PregraspEnv(tasks, config, goal_ids=train_goals)
-    key = ("train-each", X, program_key(args, env, mesh))
-    trainer, _ = shared(key, lambda: make_train(args, env, mesh, num_experts=X))
-    digest = dataset.content_digest(data)
-
-    runner, update, env_steps = start_stacked(args, experts, trainer, env, tasks.num_goals, digest)
-    for e in experts:
-        write_config(e.out_dir, e.args, data, digest, e.goals, trainer,
-                     stacked={"experts": [x.out_dir.name for x in experts], "command_cluster": args.cluster})
-        dataset.trim_jsonl(e.out_dir / "metrics.jsonl", "update", update)
-    print(f"{X} experts in one program ({', '.join(f'c{e.args.cluster}/s{e.args.seed}' for e in experts)}), "
-          f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
-    runner, update, env_steps = train_stacked(args, experts, trainer, runner, key, update, env_steps, digest)
-    if not evaluates_now(args, update, count_updates(args)):
-        return None
-    return evaluate_stacked(args, data, experts, tasks, config, env, runner.train, update, env_steps, mesh)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -1409,134 +1409,41 @@ def make_mesh(args: Args) -> tuple[Args, Mesh]:
     return args, mesh
 
 
-def start(args: Args, trainer: Trainer, env: E.PregraspEnv, out_dir: pathlib.Path,
-          digest: str) -> tuple[Runner, int, int]:
-    """The runner a run starts from, and its update and env steps: RESUMED from the run's last checkpoint (the whole
-    train state), CONTINUED from its compact record (parameters, normalisers, learning rate, counts; Adam anew),
-    FINE-TUNED from --init-from (parameters and normalisers), or fresh; every check before anything compiles."""
-    ckpt_dir = out_dir / "checkpoints"
-    resume = latest_checkpoint(ckpt_dir)
-    # a compact record brought from another machine (save_record) continues the run it belongs to, whatever
-    # that run was fine-tuned from
-    record = out_dir / RECORD_FILE if resume is None and (out_dir / RECORD_FILE).exists() else None
-    finetune = None
-    if resume is not None:
-        check_compatible(resume[1], ckpt_dir, trainer, args)
-        check_same_run(out_dir / "config.json", args)
-        check_checkpoint_run(resume[1], ckpt_dir, args)
-    elif record is not None:
-        check_same_run(out_dir / "config.json", args)
-    elif args.init_from:
-        finetune = initial_expert(args, trainer, digest)
-    runner = trainer.init(jax.random.PRNGKey(args.seed), env.goal_pool, env.settings)
-    if resume is not None:  # the envs start afresh
-        train, meta = restore_checkpoint(ckpt_dir, resume[0], runner.train, with_meta=True)
-        print(f"resuming from update {meta['update']} ({meta['env_steps']} env steps)")
-    elif record is not None:
-        train, meta = load_record(record, runner.train, digest)
-        print(f"continuing from the compact record {record} (update {meta['update']}, {meta['env_steps']} env steps)")
-    else:
-        return runner.replace(train=finetune(runner.train)) if finetune is not None else runner, 0, 0
-    return runner.replace(train=train), int(meta["update"]), int(meta["env_steps"])
-
-
-def train_chunks(args: Args, trainer: Trainer, runner: Runner, programs: tuple, update: int, env_steps: int,
-                 goals: GoalSelection, out_dir: pathlib.Path, digest: str, logs: bool) -> tuple[Runner, int, int]:
-    """TRAIN to the run's last update or --time-limit: chunks of --updates-per-call updates, each one call of the
-    compiled chunk; logs between calls, checkpoints (and the compact record) when due. Returns the runner, update
-    and env steps reached."""
-    num_updates = count_updates(args)  # trainer.num_updates may be another run's
-    metrics_path = out_dir / "metrics.jsonl"
-    options = ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep)
-    mgr = ocp.CheckpointManager((out_dir / "checkpoints").resolve(), options=options)  # atomic, asynchronous
-    num_chunks = -(-(num_updates - update) // args.updates_per_call)
-    t_start = time.time()
-    if num_chunks > 0:
-        t0 = time.time()
-        print("compiling the update chunk (about a minute on a CPU; seconds from the compilation cache)", flush=True)
-        chunk, reused = shared(("chunk", programs), lambda: trainer.update_chunk.lower(runner).compile())
-        print("the update chunk is an earlier run's (same program)" if reused
-              else f"compiled the update chunk in {time.time() - t0:.0f} s")
-        writer = SummaryWriter(str(out_dir)) if logs else None
-        bar = tqdm(total=num_updates * trainer.steps_per_update, initial=env_steps, unit="step",
-                   unit_scale=True, dynamic_ncols=True, disable=not (args.progress and logs))
-        for _ in range(num_chunks):
-            t0 = time.time()
-            runner, metrics = chunk(runner)
-            # the metrics are replicated: this process's copy (waits for the chunk)
-            metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)
-            check_finite_loss(metrics, update, [mgr])
-            sps = args.updates_per_call * trainer.steps_per_update / (time.time() - t0)
-            env_steps, success = log_chunk(metrics, env_steps, trainer.steps_per_update, sps, goals.train,
-                                           metrics_path if logs else None, writer)
-            previous, update = update, int(metrics["update"][-1])
-            bar.update(args.updates_per_call * trainer.steps_per_update)
-            bar.set_postfix(sps=f"{sps:.3g}", success="-" if success is None else f"{success:.3f}")
-            out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
-            if checkpoint_due(args, previous, update, num_updates, out_of_time):
-                meta = checkpoint_meta(args, trainer, update, env_steps)
-                save_checkpoint(mgr, runner.train, meta)
-                if logs:
-                    save_record(out_dir, runner.train, meta, digest)
-            if out_of_time:
-                break
-        bar.close()
-        if writer is not None:
-            writer.close()
-    mgr.wait_until_finished()
-    mgr.close()
-    return runner, update, env_steps
-
-
-def evaluate_expert(args: Args, data: dataset.Dataset, goals: GoalSelection, tasks: TaskSet, config: E.EnvConfig,
-                    env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
-                    logs: bool) -> dict:
-    """EVALUATE on the cluster's training goals and, if any, its test goals; the report (eval.json)."""
-    eval_args, eval_env = evaluation_env(args, tasks, config, env, args.num_envs)
-    t0 = time.time()
-    print(f"evaluating on {len(goals.train) + len(goals.test)} goals x {args.eval_episodes} episodes", flush=True)
-    success, dist = evaluate(eval_args, eval_env, train, np.concatenate([goals.train, goals.test]),
-                             jax.random.PRNGKey(args.seed + 1), mesh, share=True, distances=True,
-                             progress=args.progress and logs)
-    report = expert_report(data, goals, update, env_steps, args, success, dist)
-    final = report["train"]["final_distance_median"]
-    print(f"evaluated in {time.time() - t0:.0f} s: success {report['train']['success']:.3f} on training goals"
-          + (f", {report['test']['success']:.3f} on test goals" if report["test"] else "")
-          + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
-          f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
-    return report
-
-
-def main(args: Args) -> dict | None:
-    """Trains (or resumes) one expert and evaluates it; returns the eval report (None without evaluation)."""
+def main(args: Args) -> dict | list[dict] | None:
+    """Trains (or resumes) the experts of args and evaluates them: one (returns its eval report), or with
+    --cluster each one per cluster side by side in one compiled program (make_train's num_experts), each written
+    to its own run directory as a single-expert run writes it (returns their reports). None without evaluation."""
     check_args(args)
     args, mesh = make_mesh(args)
-    if args.cluster.startswith("each"):
-        return main_each(args, mesh)
     data, data_name = load_data(args.data)
-    goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
-    out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
-    logs = jax.process_index() == 0  # one process writes config, metrics and TensorBoard; all write checkpoints
-    tasks, config = training_tasks(args, data)
-    env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
-    programs = program_key(args, env, mesh)
-    trainer, _ = shared(("train", programs), lambda: make_train(args, env, mesh))
+    runs = expert_runs(args, data, data_name)
+    X, each = len(runs), args.cluster.startswith("each")
+    logs = jax.process_index() == 0  # one process writes configs, metrics and TensorBoard; all write checkpoints
+    tasks, config = training_tasks(args, data, envs=X * args.num_envs // mesh.size)
+    env = E.PregraspEnv(tasks, config, goal_ids=np.unique(np.concatenate([r.goals.train for r in runs])))
+    key = ("train", X, program_key(args, env, mesh))
+    trainer, _ = shared(key, lambda: make_train(args, env, mesh, num_experts=X))
     digest = dataset.content_digest(data)
 
-    runner, update, env_steps = start(args, trainer, env, out_dir, digest)
-    if logs:
-        write_config(out_dir, args, data, digest, goals, trainer)
-        dataset.trim_jsonl(out_dir / "metrics.jsonl", "update", update)
-    print(f"expert on {len(goals.train)} training goals ({len(goals.objects)} objects), {len(goals.test)} test "
-          f"goals; {args.num_envs} envs on {mesh.size} device(s); writing {out_dir}")
-    runner, update, env_steps = train_chunks(args, trainer, runner, programs, update, env_steps, goals, out_dir,
-                                             digest, logs)
-    if not evaluates_now(args, update, num_updates=count_updates(args)):
+    runner, update, env_steps = start(args, runs, trainer, env, tasks.num_goals, digest)
+    for r in runs:
+        if logs:
+            write_config(r.out_dir, r.args, data, digest, r.goals, trainer,
+                         **({"stacked": {"experts": [o.out_dir.name for o in runs], "command_cluster": args.cluster}}
+                            if each else {}))
+            dataset.trim_jsonl(r.out_dir / "metrics.jsonl", "update", update)
+    if each:
+        print(f"{X} experts in one program ({', '.join(f'c{r.args.cluster}/s{r.args.seed}' for r in runs)}), "
+              f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
+    else:
+        print(f"expert on {len(runs[0].goals.train)} training goals ({len(runs[0].goals.objects)} objects), "
+              f"{len(runs[0].goals.test)} test goals; {args.num_envs} envs on {mesh.size} device(s); writing "
+              f"{runs[0].out_dir}")
+    runner, update, env_steps = train_runs(args, runs, trainer, runner, key, update, env_steps, digest, logs)
+    if not evaluates_now(args, update, count_updates(args)):
         return None
-    report = evaluate_expert(args, data, goals, tasks, config, env, runner.train, update, env_steps, mesh, logs)
-    if logs:
-        dataset.write_json(out_dir / "eval.json", report)
-    return report
+    reports = evaluate_runs(args, data, runs, tasks, config, env, runner.train, update, env_steps, mesh, logs)
+    return reports if each else reports[0]
 
 
 if __name__ == "__main__":

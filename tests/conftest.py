@@ -65,7 +65,8 @@ def env(tasks):
 @pytest.fixture(scope="session")
 def fns(env):
     """Jitted, vmapped reset (keys, or keys and goals) and step of the session env."""
-    return {"reset": jax.jit(jax.vmap(env.reset)), "step": jax.jit(jax.vmap(env.step))}
+    return {"reset": jax.jit(jax.vmap(lambda key, goal=None: env.reset(key, goal=goal))),
+            "step": jax.jit(jax.vmap(env.step))}
 
 
 def _fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> pathlib.Path:

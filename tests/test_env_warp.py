@@ -24,7 +24,8 @@ def warp_env(tasks):
 
 @pytest.fixture(scope="module")
 def warp_fns(warp_env):
-    return {"reset": jax.jit(jax.vmap(warp_env.reset)), "step": jax.jit(jax.vmap(warp_env.step))}
+    return {"reset": jax.jit(jax.vmap(lambda key, goal=None: warp_env.reset(key, goal=goal))),
+            "step": jax.jit(jax.vmap(warp_env.step))}
 
 
 def test_warp_buffers_hold_every_envs_contacts(warp_env):
