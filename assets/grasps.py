@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+from typing import Literal
 
 import mujoco
 import numpy as np
+import scipy.optimize
 import trimesh
 
 from assets import objects as objects_lib
@@ -55,6 +57,23 @@ PALM_HALF_THICKNESS = 0.011  # m: the OpenAI palm collision box's half-extent al
 THUMB_AIM = 0.5  # share of the part's half-extent in front of its centre that the thumb reaches for
 SETTLE_TIME_CONSTANT = 0.05  # s, of the drag on the object while it settles
 DISTAL_GEOMS = ("C_ffdistal", "C_mfdistal", "C_rfdistal", "C_lfdistal", "C_thdistal")
+PALM_GEOMS = ("C_palm0", "C_palm1")
+
+# The contact search (SynthConfig.search = "contact").
+PRESS_GAP = (0.0, 0.001)  # m the object is pressed into the palm (from just touching it), so that the palm holds it
+THUMB_AIMS = (0.0, 0.5, 1.0)  # the THUMB_AIMs the contact search's thumb tries per placement
+# (MCP, PIP) closing targets (rad) a finger tries: flexing both fully wraps it, a straighter MCP hooks its tip over
+FINGER_SYNERGIES = ((1.571, 1.571), (0.8, 1.571), (0.3, 1.571), (1.571, 0.6))
+CLOSE_STEPS = 12  # steps of a finger's kinematic closing from open to closed
+BISECTIONS = 4  # bisections of the step in which a link first touches
+CONTACT_DISTANCE = 0.0015  # m: a hand geom this close to the grasped part is one of the grasp's contacts
+PENETRATION_SLACK = 0.0005  # m of penetration the search's energy tolerates (the contacts' soft layer)
+ENERGY_DISTANCE = 0.005  # m: the distance energy's unit (a contact this far off costs 1)
+ENERGY_PENETRATION = 0.001  # m: the penetration energy's unit
+WRENCH_LENGTH = 0.05  # m: contact torques enter the force-closure residual divided by this
+MAX_FORCE_RATIO = 4.0  # the largest contact force of the residual's fit, in units of its smallest (1)
+NO_CLOSURE = 3.0  # the force-closure residual of a grasp with no contact
+REFINE_POS, REFINE_ROT = 0.004, 0.15  # m, rad: the local stage's first perturbations, shrinking to zero
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +101,17 @@ class SynthConfig:
     The OpenAI ShadowHand's finger servos give at most 0.9 N m; at 0.5 kg, the heaviest mass the env
     draws, no synthesised grasp of a bottle, mug or box holds (0 of 160 candidates each), at 0.1 kg a
     few percent do. The paper does not state the mass its validation used."""
+    search: Literal["close", "contact"] = "close"
+    """How a candidate's grasp is made before the settle and the hold test: "close" (the fingers close in
+    simulation onto the placed part, steps 1-2 above) or "contact" (a search over placements pressed against
+    the palm for the one whose contacts come closest to force closure, `GraspSynthesizer.contact_grasp`)."""
+    contact_samples: int = 16
+    """"contact": placements drawn per candidate (the global stage of the search)."""
+    contact_refine: int = 16
+    """"contact": perturbations of the best placement tried after them (the local stage)."""
+    grip: float = 0.5
+    """"contact": the hold targets press the contacts with internal forces whose largest joint torque is this
+    share of that servo's force range."""
 
 
 @dataclasses.dataclass
@@ -144,7 +174,10 @@ class GraspSynthesizer:
         hand_jnt = [m.joint(p + j).id for j in scene.HAND_JOINTS]
         self.jnt_lo, self.jnt_hi = m.jnt_range[hand_jnt, 0].copy(), m.jnt_range[hand_jnt, 1].copy()
         self.unstable = False
+        self.last_report: dict | None = None  # the last attempt's validity report, for the failure statistics
         self.is_thumb_act = np.array([j.startswith("TH") for j in scene.HAND_ACTUATED])
+        self.is_mcp = np.array([j in ("FFJ2", "MFJ2", "RFJ2", "LFJ2") for j in scene.HAND_ACTUATED])
+        self.is_pip = np.array([j in ("FFJ1", "MFJ1", "RFJ1", "LFJ1") for j in scene.HAND_ACTUATED])
         obj_joint = m.joint("object_joint").id
         self.obj_qpos, self.obj_qvel = m.jnt_qposadr[obj_joint], m.jnt_dofadr[obj_joint]
         self.obj_geoms = {m.geom(f"object_part{i}").id for i in range(len(obj.parts))}
@@ -331,17 +364,22 @@ class GraspSynthesizer:
 
     def settle(self, close_ctrl) -> np.ndarray:
         """Step 3: let the object go in zero gravity while the servos squeeze; returns the hold targets."""
-        m, d, cfg = self.model, self.data, self.config
+        d, cfg = self.data, self.config
         q = d.qpos[self.act_qpos]
         # the thumb opposes four fingers, so it squeezes harder (its servos have up to 2.6x the force range)
         squeeze = np.where(self.is_thumb_act, cfg.thumb_squeeze, cfg.squeeze)
         hold = np.clip(q + np.clip(close_ctrl - q, -squeeze, squeeze), self.act_lo, self.act_hi)
+        return self._settle_at(hold)
+
+    def _settle_at(self, hold) -> np.ndarray:
+        """The zero-gravity settle from the current state with the servos at `hold`; returns `hold`."""
+        m, d = self.model, self.data
         m.opt.gravity[:] = 0
         d.ctrl[:] = hold
         # quasi-static: a drag on the object (time constant SETTLE_TIME_CONSTANT) lets it slide to where the
         # contact forces balance instead of being flung out by the first unbalanced push
         self._drag(True)
-        for _ in range(cfg.settle_steps):
+        for _ in range(self.config.settle_steps):
             mujoco.mj_step(m, d)
         self._drag(False)
         d.qvel[:] = 0
@@ -383,19 +421,24 @@ class GraspSynthesizer:
         """One candidate through the four steps; the Goal if it is valid, else None. The goal is validated
         as it is stored: joints clipped to their ranges, values rounded to float32."""
         with self._quiet():
-            placed = self.sample_placement(rng, part)
-            if placed is None:
-                return None
-            pos, quat, prim, close_ctrl = placed
-            self.close_hand(pos, quat, close_ctrl)
-            hold = self.settle(close_ctrl)
+            if self.config.search == "contact":
+                hold = self._settle_at(self.contact_grasp(rng, part))
+            else:
+                placed = self.sample_placement(rng, part)
+                if placed is None:
+                    self.last_report = {"valid": False, "placement": False}
+                    return None
+                pos, quat, prim, close_ctrl = placed
+                self.close_hand(pos, quat, close_ctrl)
+                hold = self.settle(close_ctrl)
             if self.unstable:
+                self.last_report = {"valid": False, "unstable": True}
                 return None
             obj_pos, obj_quat = self._object_pose()
             joints = np.clip(self.data.qpos[self.hand_qpos], self.jnt_lo, self.jnt_hi)
             goal = dict(obj_pos=obj_pos.astype(np.float32), obj_quat=(obj_quat / np.linalg.norm(obj_quat)).astype(
                 np.float32), hand_joints=joints.astype(np.float32), hold_ctrl=hold.astype(np.float32))
-            report = self.recheck(**goal, margin=ACCEPT_MARGIN)
+            report = self.last_report = self.recheck(**goal, margin=ACCEPT_MARGIN)
             if not report["valid"]:
                 return None
             return Goal(part=part, **goal, hand_points=self.hand_points(seed=int(rng.integers(1 << 31))),
@@ -430,6 +473,246 @@ class GraspSynthesizer:
             mujoco.set_mju_user_warning(previous)
 
     # --------------------------------------------------------------------------------------------
+    # The contact search (SynthConfig.search = "contact")
+    #
+    # A stand-in for DexGraspNet's energy-based refinement, on the CPU: placements of the part pressed against
+    # the palm (a power grasp: the palm is one of the contacts), each finger closed kinematically onto it (the
+    # rule of close_hand: a touching link stops the joints between it and the palm), scored by
+    #   E = E_fc + E_dis + E_pen,
+    # E_fc the force-closure residual (min over contact forces f >= 1 of |sum of their wrenches|, frictionless:
+    # the internal forces that press the object without pushing it anywhere), E_dis how far the thumb, the two
+    # nearest other fingertips and the palm are from the part, E_pen the penetration; the best of
+    # `contact_samples` placements, then of `contact_refine` perturbations of it. The hold targets press each
+    # contact with the force that balanced the residual, so that the squeeze, not friction, holds the object
+    # still; the settle and the hold test are the same as for "close".
+
+    def _contact_tables(self):
+        """Per finger (FF MF RF LF TH): its actuators (a mask over the 20) and its collision geoms; the palm's
+        geoms; every hand collision geom; and the coupled distal joints (qpos of J0, of J1, J0 / J1)."""
+        if hasattr(self, "_tables"):
+            return self._tables
+        m, p = self.model, scene.HAND_PREFIX
+        hand_body = {b for b in range(m.nbody) if m.body(b).name.startswith(p)}
+        hand = [g for g in range(m.ngeom) if m.geom_bodyid[g] in hand_body and m.geom_contype[g]
+                and m.body(m.geom_bodyid[g]).name not in (p + "forearm", p + "wrist")]
+        fingers = {}
+        for f in ("FF", "MF", "RF", "LF", "TH"):
+            acts = np.array([j.startswith(f) for j in scene.HAND_ACTUATED])
+            geoms = [g for g in hand if m.geom(g).name.startswith(p + "C_" + f.lower())]
+            fingers[f] = (acts, np.array(geoms))
+        coupled = []
+        for t in range(m.ntendon):  # T_*J1c: coef0 q0 + coef1 q1 held at zero
+            adr = m.tendon_adr[t]
+            pair = sorted(zip(m.wrap_objid[adr:adr + 2], m.wrap_prm[adr:adr + 2], strict=True),
+                          key=lambda jc: not m.joint(jc[0]).name.endswith("J0"))
+            (j0, c0), (j1, c1) = pair
+            coupled.append((m.jnt_qposadr[j0], m.jnt_qposadr[j1], m.jnt_dofadr[j0], m.jnt_dofadr[j1], -c1 / c0))
+        palm = np.array([m.geom(p + g).id for g in PALM_GEOMS])
+        self._tables = fingers, palm, np.array(hand), coupled, mujoco.MjData(m)
+        return self._tables
+
+    def _pose_hand(self, pos, quat, ctrl) -> None:
+        """The search's kinematic state: the object at (pos, quat), the actuated joints at `ctrl`, each coupled
+        distal joint following its middle one."""
+        *_, coupled, kin = self._contact_tables()
+        kin.qpos[:] = 0
+        kin.qpos[self.act_qpos] = ctrl
+        for q0, q1, _, _, ratio in coupled:
+            kin.qpos[q0] = ratio * kin.qpos[q1]
+        kin.qpos[self.obj_qpos:self.obj_qpos + 3] = pos
+        kin.qpos[self.obj_qpos + 3:self.obj_qpos + 7] = quat
+        mujoco.mj_kinematics(self.model, kin)
+        mujoco.mj_comPos(self.model, kin)  # for mj_jac
+
+    def _distance(self, geom, targets, distmax: float = 0.05):
+        """(signed distance, fromto) from the nearest of geoms `targets` to hand geom `geom` (object side first)."""
+        kin = self._contact_tables()[-1]
+        best, best_ft, fromto = distmax, np.zeros(6), np.zeros(6)
+        for t in targets:
+            dist = mujoco.mj_geomDistance(self.model, kin, int(t), int(geom), distmax, fromto)
+            if dist < best:
+                best, best_ft = dist, fromto.copy()
+        return best, best_ft
+
+    def close_kinematic(self, pos, quat, thumb_ctrls) -> np.ndarray:
+        """Each finger's targets ramp from open to closed in CLOSE_STEPS steps with the object fixed; where a
+        link first touches (to BISECTIONS bisections of the step) the joints between it and the palm stop, the
+        ones beyond it go on: close_hand's rule, without dynamics. A finger's distal joint is coupled to its middle
+        one, so once its middle link touches its tip cannot: each of the four fingers closes along each of
+        FINGER_SYNERGIES and keeps the one that brings its tip nearest the object, and the thumb likewise
+        towards each of `thumb_ctrls` (closing targets). Returns the actuated joints' values."""
+        fingers, *_ = self._contact_tables()
+        ctrl = self.open_ctrl.copy()
+        for name, (acts, geoms) in fingers.items():
+            tip, best = geoms[-1], (np.inf, ctrl)
+            for synergy in (thumb_ctrls if name == "TH" else FINGER_SYNERGIES):
+                if name == "TH":
+                    target = synergy
+                else:
+                    target = self.close_ctrl.copy()
+                    target[acts & self.is_mcp], target[acts & self.is_pip] = synergy
+                trial = self._close_finger(pos, quat, ctrl, target, acts, geoms)
+                self._pose_hand(pos, quat, trial)
+                dist = self._distance(tip, self.obj_geom_ids)[0]
+                if dist < best[0]:
+                    best = (dist, trial)
+            ctrl = best[1]
+        return ctrl
+
+    def _close_finger(self, pos, quat, ctrl, close_ctrl, acts, geoms) -> np.ndarray:
+        """close_kinematic for one finger (its actuators `acts`, its geoms `geoms`)."""
+        active, alpha = acts.copy(), 0.0
+        for step in range(1, CLOSE_STEPS + 1):
+            hi = step / CLOSE_STEPS
+            trial, hit = self._finger_at(pos, quat, ctrl, close_ctrl, active, geoms, hi)
+            if not hit:
+                ctrl, alpha = trial, hi
+                continue
+            lo = alpha
+            for _ in range(BISECTIONS):
+                mid = (lo + hi) / 2
+                trial, mid_hit = self._finger_at(pos, quat, ctrl, close_ctrl, active, geoms, mid)
+                if mid_hit:
+                    hi, hit = mid, mid_hit
+                else:
+                    lo, ctrl = mid, trial
+            alpha = lo
+            for g in hit:
+                active &= ~self.stops[self.model.geom_bodyid[g]]
+            if not active.any():
+                break
+        return ctrl
+
+    def _finger_at(self, pos, quat, ctrl, close_ctrl, active, geoms, alpha):
+        """`ctrl` with the `active` targets at `alpha` of the way from open to `close_ctrl`, and which of the
+        finger's `geoms` then penetrate the object."""
+        trial = ctrl.copy()
+        trial[active] = ((1 - alpha) * self.open_ctrl + alpha * close_ctrl)[active]
+        self._pose_hand(pos, quat, trial)
+        return trial, [g for g in geoms if self._distance(g, self.obj_geom_ids, 0.01)[0] < 0]
+
+    def _contact_normal(self, geom, point) -> np.ndarray:
+        """The unit normal at a contact `point` on the object, pointing out of it towards hand geom `geom`: from
+        the point to the nearest point of a capsule's axis, or along the box axis the point lies furthest out on."""
+        kin = self._contact_tables()[-1]
+        centre, rot, size = kin.geom_xpos[geom], kin.geom_xmat[geom].reshape(3, 3), self.model.geom_size[geom]
+        if self.model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = rot[:, 2]
+            foot = centre + axis * np.clip((point - centre) @ axis, -size[1], size[1])
+            n = foot - point
+        else:
+            local = rot.T @ (point - centre)
+            k = int(np.argmax(np.abs(local) / size))
+            n = -rot[:, k] * np.sign(local[k])
+        return n / max(np.linalg.norm(n), 1e-9)
+
+    def grasp_energy(self, pos, quat, ctrl, part_geoms) -> tuple[float, list]:
+        """The search's energy of the kinematic grasp (object at (pos, quat), joints `ctrl`) on `part_geoms`, and
+        its contacts (geom, point, normal, force): see the section's comment."""
+        fingers, palm, hand, *_ = self._contact_tables()
+        self._pose_hand(pos, quat, ctrl)
+        contacts, pen, near = [], 0.0, {}
+        for g in hand:
+            dist, fromto = self._distance(g, part_geoms)
+            other = self._distance(g, self.obj_geom_ids, 0.01)[0] if len(part_geoms) < len(self.obj_geom_ids) else dist
+            pen += max(0.0, -min(dist, other) - PENETRATION_SLACK)
+            near[g] = max(dist, 0.0)
+            if dist < CONTACT_DISTANCE:
+                contacts.append([g, fromto[:3].copy(), self._contact_normal(g, fromto[:3])])
+        tips = [near[self.model.geom(scene.HAND_PREFIX + g).id] for g in DISTAL_GEOMS]
+        e_dis = tips[-1] + sum(sorted(tips[:-1])[:MIN_FINGERTIPS - 1]) + min(near[g] for g in palm)
+        if not contacts:
+            return NO_CLOSURE + e_dis / ENERGY_DISTANCE + pen / ENERGY_PENETRATION, []
+        # the wrenches on the object of unit pushes at the contacts (along -normal), about its centre of mass
+        push = -np.array([c[2] for c in contacts])
+        arm = np.array([c[1] for c in contacts]) - pos
+        wrench = np.concatenate([push, np.cross(arm, push) / WRENCH_LENGTH], axis=1).T
+        fit = scipy.optimize.lsq_linear(wrench, np.zeros(6), bounds=(1.0, MAX_FORCE_RATIO))
+        for c, f in zip(contacts, fit.x, strict=True):
+            c.append(f)
+        return float(np.linalg.norm(wrench @ fit.x)) + e_dis / ENERGY_DISTANCE + pen / ENERGY_PENETRATION, contacts
+
+    def _press_placement(self, rng, part: str):
+        """A placement of a primitive of `part` as in sample_placement (long axis across the fingers, tilted,
+        rolled, at a random height), pressed against the palm (PRESS_GAP)."""
+        cfg = self.config
+        prim = self._primitive(rng, part)
+        prim_rot = _mat_from_quat(prim.quat)
+        axis_obj = prim_rot @ _long_axis(prim, rng)
+        tilt = np.deg2rad(rng.uniform(-cfg.tilt_deg, cfg.tilt_deg))
+        axis_palm = np.array([np.cos(tilt), 0.0, np.sin(tilt)]) * rng.choice([-1.0, 1.0])
+        rot = _axis_frame(axis_palm) @ _rot_z(rng.uniform(0, 2 * np.pi)) @ _axis_frame(axis_obj).T
+        extent = _support(prim, rot @ prim_rot, np.array([0.0, 1.0, 0.0]))
+        low = max(cfg.height[0], THUMB_BASE_HEIGHT + _support(prim, rot @ prim_rot, np.array([0.0, 0.0, 1.0])))
+        centre = np.array([rng.uniform(*cfg.lateral), -(PALM_HALF_THICKNESS + extent),
+                           rng.uniform(low, max(low, cfg.height[1]))])
+        pos, quat = centre - rot @ np.asarray(prim.pos), _quat_from_mat(rot)
+        # the object's nearest point to the palm (another part may stand out further than this primitive)
+        _, palm, *_ = self._contact_tables()
+        self._pose_hand(pos, quat, self.open_ctrl)
+        gap = min(self._distance(g, self.obj_geom_ids)[0] for g in palm)
+        pos = pos + np.array([0.0, gap + rng.uniform(*PRESS_GAP), 0.0])
+        return pos, quat, prim
+
+    def _score(self, pos, quat, prim, part_geoms):
+        """(energy, (pos, quat, prim, joints, contacts)) of the placement, its fingers closed kinematically, the
+        thumb reaching for each of THUMB_AIMS."""
+        rot = _mat_from_quat(quat)
+        extent = _support(prim, rot @ _mat_from_quat(prim.quat), np.array([0.0, 1.0, 0.0]))
+        centre = pos + rot @ np.asarray(prim.pos)
+        thumbs = [self.thumb_toward(centre - np.array([0.0, share * extent, 0.0])) for share in THUMB_AIMS]
+        ctrl = self.close_kinematic(pos, quat, thumbs)
+        energy, contacts = self.grasp_energy(pos, quat, ctrl, part_geoms)
+        return energy, (pos, quat, prim, ctrl, contacts)
+
+    def contact_grasp(self, rng, part: str) -> np.ndarray:
+        """The search's grasp of `part`: sets self.data to it (the object free, at rest) and returns its hold
+        targets."""
+        cfg = self.config
+        part_geoms = np.array([self.model.geom(f"object_part{i}").id for i, p in enumerate(self.obj.parts)
+                               if p.label == part])
+        if not len(part_geoms):
+            raise ValueError(f"object {self.obj.name} has no part labelled {part!r}")
+        best = min((self._score(*self._press_placement(rng, part), part_geoms) for _ in range(cfg.contact_samples)),
+                   key=lambda s: s[0])
+        for k in range(cfg.contact_refine):
+            shrink = 1.0 - k / cfg.contact_refine
+            pos, quat, prim, *_ = best[1]
+            turn = np.zeros(4)
+            mujoco.mju_axisAngle2Quat(turn, _unit(rng.normal(size=3)), rng.normal() * REFINE_ROT * shrink)
+            new_quat = np.zeros(4)
+            mujoco.mju_mulQuat(new_quat, turn, quat)
+            trial = self._score(pos + rng.normal(size=3) * REFINE_POS * shrink, new_quat, prim, part_geoms)
+            if trial[0] < best[0]:
+                best = trial
+        pos, quat, _, ctrl, contacts = best[1]
+        hold = self.hold_targets(pos, quat, ctrl, contacts)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = self._contact_tables()[-1].qpos
+        mujoco.mj_forward(m, d)
+        return hold
+
+    def hold_targets(self, pos, quat, ctrl, contacts) -> np.ndarray:
+        """Servo targets that press the contacts with their forces (grasp_energy's f, along -normal), scaled so
+        that the largest joint torque is `grip` of its servo's force range: the torque a servo needs is J^T F
+        over the contacts beyond it (a coupled distal joint's through its middle joint's servo), and a position
+        servo of gain kp gives it at kp * (target - q)."""
+        m = self.model
+        *_, coupled, kin = self._contact_tables()
+        self._pose_hand(pos, quat, ctrl)
+        tau, jac = np.zeros(m.nv), np.zeros((3, m.nv))
+        for g, point, normal, force in contacts:
+            mujoco.mj_jac(m, kin, jac, None, point, m.geom_bodyid[g])
+            tau += jac.T @ (-normal * force)
+        for _, _, dof0, dof1, ratio in coupled:
+            tau[dof1] += ratio * tau[dof0]
+        act_tau = tau[m.jnt_dofadr[m.actuator_trnid[:, 0]]]
+        limit = m.actuator_forcerange[:, 1]
+        scale = self.config.grip / max(np.max(np.abs(act_tau) / limit), 1e-9)
+        return np.clip(ctrl + scale * act_tau / m.actuator_gainprm[:, 0], self.act_lo, self.act_hi)
+
+    # --------------------------------------------------------------------------------------------
     # Hand surface points
 
     def _hand_meshes(self):
@@ -457,6 +740,10 @@ class GraspSynthesizer:
         dense, _ = trimesh.sample.sample_surface(mesh, 16 * NUM_HAND_POINTS, seed=seed)
         dense = dense[dense[:, 2] > -0.05]
         return objects_lib.farthest_point_sample(np.asarray(dense), NUM_HAND_POINTS, seed).astype(np.float32)
+
+
+def _unit(v) -> np.ndarray:
+    return np.asarray(v, float) / np.linalg.norm(v)
 
 
 def _rot_z(angle: float) -> np.ndarray:
