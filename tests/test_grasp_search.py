@@ -1,0 +1,40 @@
+"""The grasp synthesis's searches (assets/grasps.py SynthConfig.search): "close", the default, is unchanged by the
+option; "contact" makes a grasp that presses the part against the palm. CPU MuJoCo only, a few seconds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from assets import grasps, object_set
+
+
+def test_close_search_is_unchanged():
+    # the candidates the code before SynthConfig.search made from this seed: the second is the first valid goal
+    obj, _ = object_set.sample_object("knife", 0, 0)
+    synth = grasps.GraspSynthesizer(obj)
+    rng = np.random.default_rng([0, 1, 0])
+    assert synth.attempt(rng, "handle") is None
+    goal = synth.attempt(rng, "handle")
+    assert goal is not None
+    np.testing.assert_allclose(goal.obj_pos, [0.01445936, -0.02702334, 0.08707203], atol=1e-6)
+    np.testing.assert_allclose(goal.hold_ctrl[3], 0.49371725, atol=1e-6)
+
+
+def test_contact_search_presses_the_part_against_the_palm():
+    obj, _ = object_set.sample_object("mug", 0, 0)
+    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact", contact_samples=4, contact_refine=2))
+    with synth._quiet():
+        hold = synth.contact_grasp(np.random.default_rng(0), "body")
+    assert hold.shape == (20,) and np.all(hold >= synth.act_lo) and np.all(hold <= synth.act_hi)
+    _, palm, *_ = synth._contact_tables()
+    body = [synth.model.geom(f"object_part{i}").id for i, p in enumerate(obj.parts) if p.label == "body"]
+    assert min(synth._distance(g, body)[0] for g in palm) < grasps.CONTACT_DISTANCE  # the palm touches the body
+
+
+def test_contact_search_finds_a_valid_grasp_on_an_apple():
+    # apple_001's body: 14 of 50 contact candidates valid in benchmarks/grasp_yield.py (close: 0 of 200)
+    obj, _ = object_set.sample_object("apple", 1, 0)
+    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact"))
+    goal = synth.attempt(np.random.default_rng(0), "body")
+    assert goal is not None, synth.last_report
+    assert synth.recheck(goal.obj_pos, goal.obj_quat, goal.hand_joints, goal.hold_ctrl)["valid"]
