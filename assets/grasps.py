@@ -293,6 +293,21 @@ class GraspSynthesizer:
         mujoco.mj_forward(self.model, self.data)
         return self._contacts()[0] <= 0.0005
 
+    def _orient(self, rng, part: str):
+        """A primitive of `part` and its rotation into the palm frame, its long axis across the fingers (tilted in
+        the palm plane, rolled at random); its half-extent along the palm normal, and the lowest height of its
+        centre along the fingers that keeps it above the thumb's base (so the thumb can swing round its front)."""
+        prim = self._primitive(rng, part)
+        prim_rot = _mat_from_quat(prim.quat)
+        axis_obj = prim_rot @ _long_axis(prim, rng)
+        tilt = np.deg2rad(rng.uniform(-self.config.tilt_deg, self.config.tilt_deg))
+        axis_palm = np.array([np.cos(tilt), 0.0, np.sin(tilt)]) * rng.choice([-1.0, 1.0])
+        rot = _axis_frame(axis_palm) @ _rot_z(rng.uniform(0, 2 * np.pi)) @ _axis_frame(axis_obj).T
+        extent = _support(prim, rot @ prim_rot, np.array([0.0, 1.0, 0.0]))
+        low = max(self.config.height[0],
+                  THUMB_BASE_HEIGHT + _support(prim, rot @ prim_rot, np.array([0.0, 0.0, 1.0])))
+        return prim, rot, extent, low
+
     def sample_placement(self, rng, part: str, tries: int = 10):
         """Step 1: (object pos, quat in the palm frame, the primitive, closing targets) with a
         primitive of `part` lying in front of the palm, its long axis across the fingers (tilted in the
@@ -300,16 +315,7 @@ class GraspSynthesizer:
         fingers; the fingers close fully and the thumb reaches for the part's front. None if the open
         hand cannot be placed clear of the object."""
         cfg = self.config
-        prim = self._primitive(rng, part)
-        prim_rot = _mat_from_quat(prim.quat)
-        axis_obj = prim_rot @ _long_axis(prim, rng)
-        tilt = np.deg2rad(rng.uniform(-cfg.tilt_deg, cfg.tilt_deg))
-        axis_palm = np.array([np.cos(tilt), 0.0, np.sin(tilt)]) * rng.choice([-1.0, 1.0])
-        rot = _axis_frame(axis_palm) @ _rot_z(rng.uniform(0, 2 * np.pi)) @ _axis_frame(axis_obj).T
-        # the primitive's extent along the palm normal (-y) puts it at the gap from the palm surface
-        extent = _support(prim, rot @ prim_rot, np.array([0.0, 1.0, 0.0]))
-        # above the thumb's base, so that the thumb can swing round the part's front
-        low = max(cfg.height[0], THUMB_BASE_HEIGHT + _support(prim, rot @ prim_rot, np.array([0.0, 0.0, 1.0])))
+        prim, rot, extent, low = self._orient(rng, part)
         centre = np.array([rng.uniform(*cfg.lateral), -(PALM_HALF_THICKNESS + extent + rng.uniform(*cfg.gap)),
                            rng.uniform(low, max(low, cfg.height[1]))])
         pos, quat = centre - rot @ np.asarray(prim.pos), _quat_from_mat(rot)
@@ -636,14 +642,7 @@ class GraspSynthesizer:
         """A placement of a primitive of `part` as in sample_placement (long axis across the fingers, tilted,
         rolled, at a random height), pressed against the palm (PRESS_GAP)."""
         cfg = self.config
-        prim = self._primitive(rng, part)
-        prim_rot = _mat_from_quat(prim.quat)
-        axis_obj = prim_rot @ _long_axis(prim, rng)
-        tilt = np.deg2rad(rng.uniform(-cfg.tilt_deg, cfg.tilt_deg))
-        axis_palm = np.array([np.cos(tilt), 0.0, np.sin(tilt)]) * rng.choice([-1.0, 1.0])
-        rot = _axis_frame(axis_palm) @ _rot_z(rng.uniform(0, 2 * np.pi)) @ _axis_frame(axis_obj).T
-        extent = _support(prim, rot @ prim_rot, np.array([0.0, 1.0, 0.0]))
-        low = max(cfg.height[0], THUMB_BASE_HEIGHT + _support(prim, rot @ prim_rot, np.array([0.0, 0.0, 1.0])))
+        prim, rot, extent, low = self._orient(rng, part)
         centre = np.array([rng.uniform(*cfg.lateral), -(PALM_HALF_THICKNESS + extent),
                            rng.uniform(low, max(low, cfg.height[1]))])
         pos, quat = centre - rot @ np.asarray(prim.pos), _quat_from_mat(rot)
