@@ -1069,7 +1069,7 @@ def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int, only=(), de
 def evaluate_splits(args: Args, env, state: TrainState, data: dataset.Dataset, eval_goals: dict, key,
                     action_dim: int | None = None, policy: Callable | None = None) -> dict:
     """evaluate() on the goals of every split at once (one compiled rollout for all of them); returns
-    {"train": report, "test": report} (ppo_expert.eval_report; None for a split not in eval_goals)."""
+    {"train": report, "test": report} (common.eval_report; None for a split not in eval_goals)."""
     names = [n for n in ("train", "test") if n in eval_goals]
     ids = np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names])
     success = evaluate(args, env, state, ids, key, action_dim, policy)

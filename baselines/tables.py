@@ -57,6 +57,7 @@ import common
 import demos as D
 import diffusion_student as S
 import env as E
+import experts
 import ppo_expert as PE
 from assets import build, dataset
 from baselines import bc as BC
@@ -257,10 +258,10 @@ def is_finished(run: Run) -> bool:
     before = json.loads(config_path.read_text()).get("args", {})
     now = _json(dataclasses.asdict(run.args))
     # a field the run's config lacks (a flag added after it ran) counts as that field's default: the run ran
-    # with what the default does; unless the default has changed since (PE.FORMER_DEFAULTS)
+    # with what the default does; unless the default has changed since (experts.FORMER_DEFAULTS)
     defaults = _json(dataclasses.asdict(type(run.args)()))
     if isinstance(run.args, PE.Args):
-        defaults.update(PE.FORMER_DEFAULTS)
+        defaults.update(experts.FORMER_DEFAULTS)
     if any(before.get(k, defaults.get(k)) != v for k, v in now.items() if k not in FREE_FIELDS):
         return False
     report = json.loads(report_path.read_text())

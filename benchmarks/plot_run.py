@@ -7,7 +7,7 @@ panels.
 
 A gzipped metrics.jsonl.gz (as some runs under results/ are kept) is read the same way.
 
-For a single run trained on at most ppo_expert.GOAL_SLOTS goals, the success panel also draws each goal's
+For a single run trained on at most experts.GOAL_SLOTS goals, the success panel also draws each goal's
 success rate over a window of WINDOW updates (its goal/<id>/ columns).
 
 The reward panel is each run's own reward (the mutual and the sum reward differ in scale); the distances,

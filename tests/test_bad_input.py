@@ -74,8 +74,8 @@ def test_cluster_ae_refuses_a_non_finite_learning_rate(tmp_path):
 def test_a_diverged_run_stops_in_one_sentence():
     metrics = {"loss/total": np.array([1.0, np.nan])}
     with pytest.raises(PE.UsageError, match="the PPO loss became non-finite after update 7"):
-        PE.check_finite_loss(metrics, 7, [])
-    PE.check_finite_loss({"loss/total": np.array([1.0, 2.0])}, 7, [])
+        experts.check_finite_loss(metrics, 7, [])
+    experts.check_finite_loss({"loss/total": np.array([1.0, 2.0])}, 7, [])
 
 
 def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path, capsys):
@@ -103,11 +103,11 @@ def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path, 
 
 def test_a_checkpoint_records_its_run_defining_arguments():
     args = PE.Args(cluster="3", reward="mutual")
-    meta = {"run": PE.run_defining(args)}
-    PE.check_checkpoint_run(meta, "ckpt", args)
+    meta = {"run": experts.run_defining(args)}
+    experts.check_checkpoint_run(meta, "ckpt", args)
     with pytest.raises(PE.UsageError, match="ckpt was trained with --reward 'mutual', not --reward 'sum'"):
-        PE.check_checkpoint_run(meta, "ckpt", dataclasses.replace(args, reward="sum"))
-    PE.check_checkpoint_run({}, "ckpt", dataclasses.replace(args, reward="sum"))  # older checkpoints: config.json
+        experts.check_checkpoint_run(meta, "ckpt", dataclasses.replace(args, reward="sum"))
+    experts.check_checkpoint_run({}, "ckpt", dataclasses.replace(args, reward="sum"))  # older checkpoints: config.json
 
 
 def test_non_finite_object_arrays_are_refused_on_load(tiny_data, tmp_path):

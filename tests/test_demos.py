@@ -1,4 +1,4 @@
-"""demos.py and ppo_expert.load_expert: loading an expert from a checkpoint of a toy PPO run; the window index
+"""demos.py and experts.load_expert: loading an expert from a checkpoint of a toy PPO run; the window index
 arithmetic against hand-made trajectories; collection on the toy env with scripted policies (only successes,
 per-goal caps, alignment of observations and actions, an interrupted run resumed to the same set, bad input);
 end to end on the tiny data set with untrained experts and relaxed success thresholds (one MJX compile: the

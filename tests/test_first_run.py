@@ -44,6 +44,6 @@ def test_shipped_expert_belongs_to_the_shipped_data(tmp_path):
     assert [int(g) for g in args.goals.split(",")] == config["train_goals"]
     shipped = dict(config, args=dict(config["args"], data=args.data))
     (tmp_path / "config.json").write_text(json.dumps(shipped))
-    PE.check_same_run(tmp_path / "config.json", args)
+    experts.check_same_run(tmp_path / "config.json", args)
     assert PE.count_updates(args) <= meta["update"]
     assert (args.num_steps, args.num_epochs) == (config["args"]["num_steps"], config["args"]["num_epochs"])

@@ -147,9 +147,9 @@ def test_ppo_learns_toy_task():
     rate, episodes = np.asarray(metrics["success_rate"]), np.asarray(metrics["episodes"])
     np.testing.assert_allclose(won.sum(1), np.where(episodes > 0, rate, 0) * episodes, atol=1e-3)
     assert won[-10:].sum() > 0 and np.all(by_goal[-10:].sum(0) > 0)  # every goal drawn, some succeed
-    row = PE.scalars(metrics, 39, pool_goals=[0, 1, 2, 3])
+    row = experts.scalars(metrics, 39, pool_goals=[0, 1, 2, 3])
     assert "goal/episodes" not in row and row["goal/2/episodes"] == by_goal[39, 2]
-    assert "goal/0/episodes" not in PE.scalars(metrics, 39, pool_goals=np.arange(PE.GOAL_SLOTS + 1))
+    assert "goal/0/episodes" not in experts.scalars(metrics, 39, pool_goals=np.arange(experts.GOAL_SLOTS + 1))
     eval_env = ToyEnv(config=E.EnvConfig(episode_length=25, resample_goal=False))
     goals = np.arange(4)
     untrained = PE.evaluate(TOY, eval_env, trainer.init(jax.random.PRNGKey(0)).train, goals, jax.random.PRNGKey(1))
@@ -468,16 +468,16 @@ def test_bad_input_gets_one_sentence(clustered_data, tiny_data, tmp_path):
     one = common.select_goals(data, "all", num_objects=1, objects_seed=3)
     assert len(one.objects) == 1
     assert one.train.tolist() == np.flatnonzero(data.goals["object_id"] == one.objects[0]).tolist()
-    assert PE.default_out_dir(PE.Args(cluster="1,4,7"), "default") == \
+    assert experts.default_out_dir(PE.Args(cluster="1,4,7"), "default") == \
         pathlib.Path("runs/experts/default-c1-4-7-mutual-teacher-s0")
-    assert PE.default_out_dir(PE.Args(cluster="3"), "default") == \
+    assert experts.default_out_dir(PE.Args(cluster="3"), "default") == \
         pathlib.Path("runs/experts/default-c3-mutual-teacher-s0")
     # explicit goals
     assert common.select_goals(data, "all", goals="2,1,2").train.tolist() == [1, 2]
     assert common.select_goals(data, "all", goals="1").objects.tolist() == [data.goals["object_id"][1]]
-    assert PE.default_out_dir(PE.Args(goals="1,2"), "default") == \
+    assert experts.default_out_dir(PE.Args(goals="1,2"), "default") == \
         pathlib.Path("runs/experts/default-g1-2-mutual-teacher-s0")
-    assert PE.default_out_dir(PE.Args(goals="640", nominal_orientation_prob=1.0), "default") == \
+    assert experts.default_out_dir(PE.Args(goals="640", nominal_orientation_prob=1.0), "default") == \
         pathlib.Path("runs/experts/default-g640-mutual-teacher-s0-nom1")
     with pytest.raises(PE.UsageError, match="leave out --cluster"):
         common.select_goals(data, "0", goals="1")
@@ -680,7 +680,7 @@ def test_bounded_mean_stays_in_the_action_box_and_a_record_keeps_it(tmp_path):
 
     args = PE.Args(hidden_sizes=hidden, bounded_mean=True)
     trainer = PE.Trainer(None, None, None, num_updates=1, steps_per_update=1, obs_dim=obs_dim, action_dim=action_dim)
-    meta = PE.checkpoint_meta(args, trainer, 3, 96)
+    meta = experts.checkpoint_meta(args, trainer, 3, 96)
     dataset.write_json(tmp_path / "config.json", {"args": dataclasses.asdict(args)})
     experts.save_record(tmp_path, state, meta, "digest")
     assert experts.read_record(tmp_path / experts.RECORD_FILE)[1]["run"]["bounded_mean"] is True
@@ -692,7 +692,7 @@ def test_bounded_mean_stays_in_the_action_box_and_a_record_keeps_it(tmp_path):
     again, _ = actor.apply(expert.actor_params, experts.normalize(expert.obs_norm, obs))
     np.testing.assert_array_equal(act, np.asarray(again))
     with pytest.raises(PE.UsageError, match="was trained with --bounded-mean, not --no-bounded-mean"):
-        PE.check_checkpoint_run(meta, "record", dataclasses.replace(args, bounded_mean=False))
+        experts.check_checkpoint_run(meta, "record", dataclasses.replace(args, bounded_mean=False))
     old = dataclasses.asdict(args)
     del old["bounded_mean"]  # a run from before the flag
     dataset.write_json(tmp_path / "config.json", {"args": old})

@@ -1,5 +1,5 @@
 """baselines/tables.py, the harness behind the paper's tables: on a copy of the tiny data set with five clusters,
-every run the tables plan is given a config.json and an eval report (built with ppo_expert.eval_report, the
+every run the tables plan is given a config.json and an eval report (built with common.eval_report, the
 scripts' own report format); the harness then writes every table and figure from them without training anything,
 reads its cells from the reports (editing one changes its cell), plans Table I's sub experiments from Ours-SE's
 report, reruns a run whose config no longer matches and refuses what it cannot do. The trainings themselves are
