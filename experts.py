@@ -590,13 +590,13 @@ def start(args: Args, runs: list[ExpertRun], trainer: Trainer, env: E.PregraspEn
     found = []
     for r in runs:
         ckpt = latest_checkpoint(r.out_dir / "checkpoints")
-        if ckpt is not None:
-            check_compatible(ckpt[1], r.out_dir / "checkpoints", trainer, r.args)
-            check_checkpoint_run(ckpt[1], r.out_dir / "checkpoints", r.args)
         # a compact record brought from another machine (save_record) continues the run it belongs to, whatever
         # that run was fine-tuned from
         if ckpt is not None or (r.out_dir / RECORD_FILE).exists():
             check_same_run(r.out_dir / "config.json", r.args)
+        if ckpt is not None:
+            check_compatible(ckpt[1], r.out_dir / "checkpoints", trainer, r.args)
+            check_checkpoint_run(ckpt[1], r.out_dir / "checkpoints", r.args)
         found.append(ckpt)
     like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
     starts, records = [], {}
