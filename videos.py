@@ -109,6 +109,7 @@ def load_policy(run) -> Policy:
                       dynamics=D.expert_dynamics(args))
     if "num_train_timesteps" in args or config.get("model") == "bc":  # diffusion_student.py, baselines/bc.py
         import diffusion_student as DS
+        import students
 
         if config.get("model") == "bc":
             from baselines import bc
@@ -118,16 +119,17 @@ def load_policy(run) -> Policy:
             student = DS.load_student(run)
 
         def carry(env, batch):
-            shapes = jax.eval_shape(lambda k: DS.observe(env.reset(k).obs, student.args.geometry, student.args.vector),
+            a = student.args
+            shapes = jax.eval_shape(lambda k: students.observe(env.reset(k).obs, a.geometry, a.vector),
                                     jax.random.PRNGKey(0))
             return {k: jnp.zeros((batch, student.args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
 
         demos_meta = json.loads((pathlib.Path(config["demos_dir"]) / "meta.json").read_text())
-        return Policy(act=DS.history_act(student.policy, student.args.geometry, student.args.vector),
+        return Policy(act=students.history_act(student.policy, student.args.geometry, student.args.vector),
                       params=(student.params, student.norm),
                       carry=carry, record=demos_meta, goals=None,
                       point_cloud=student.args.geometry == "pose+pointcloud",
-                      nominal=DS.eval_nominal_prob(student.args, demos_meta),
+                      nominal=students.eval_nominal_prob(student.args, demos_meta),
                       dynamics=D.expert_dynamics(demos_meta))
     raise UsageError(f"{config_path} is neither an expert's nor a student's; pass a ppo_expert.py, "
                      "diffusion_student.py or baselines/bc.py run directory")

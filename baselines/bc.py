@@ -8,13 +8,13 @@ student's demonstration windows, so that model and loss are the only difference 
 Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26).
 
-What is shared with diffusion_student.py (and why): the windows (demos.windows: every length-T_p slice of every
-trajectory, padded at the start with pad_before = T_o - 1 as Chi et al.'s SequenceSampler), the min-max
-normaliser to [-1, 1] fitted on the selected demos (diffusion_student.fit_normalizer), the optimiser and its
-schedule (AdamW 1e-4, weight decay 1e-3 on weight matrices, betas (0.9, 0.95), 1000 warm-up steps then cosine),
-the EMA of the weights that is evaluated, and the closed-loop evaluation (diffusion_student.evaluate with this
-policy: the last T_o observations, the first repeated at an episode's start, and the executed action is index
-T_o - 1 of the predicted T_p sequence). What differs: the network is an MLP on the flattened observation window
+What is shared with diffusion_student.py (and why), all of it students.py's: the windows (demos.windows: every
+length-T_p slice of every trajectory, padded at the start with pad_before = T_o - 1 as Chi et al.'s SequenceSampler),
+the min-max normaliser to [-1, 1] fitted on the selected demos, the optimiser and its schedule (AdamW 1e-4, weight
+decay 1e-3 on weight matrices, betas (0.9, 0.95), 1000 warm-up steps then cosine), the EMA of the weights that is
+evaluated, the training loop (students.fit) and the closed-loop evaluation (students.evaluate with this policy: the
+last T_o observations, the first repeated at an episode's start, and the executed action is index T_o - 1 of the
+predicted T_p sequence). What differs: the network is an MLP on the flattened observation window
 that outputs the whole normalised action sequence at once (3 x 512, Mish: our choice, the paper gives no BC
 architecture), and the loss is the mean squared error to the demonstrated actions (a regressor averages the modes
 of a multimodal expert; that is the comparison Table III makes).
@@ -29,7 +29,7 @@ pose):
 
 `make_policy(args, action_dim)` gives `policy(params, norm, obs_history, key) -> action`, the diffusion student's
 signature (baselines/dagger.py and the video renderer use either); `load_policy(run_dir)` restores one as a
-diffusion_student.Student.
+students.Student.
 """
 
 from __future__ import annotations
@@ -44,19 +44,16 @@ from typing import Literal, NamedTuple
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
-import orbax.checkpoint as ocp
 import tyro
-from tensorboardX import SummaryWriter
-from tqdm import tqdm
 
 import common
 import demos as D
-import diffusion_student as S
+import students
 from assets import dataset
 from assets.tasks import tasks_from_dataset
 from common import UsageError
+from students import Batch, Norms, TrainData, TrainState
 
 
 @dataclasses.dataclass
@@ -158,7 +155,7 @@ class Args:
     """MJX backend: jax or warp."""
 
 
-ACTIVATIONS = {"mish": S.mish, "relu": nn.relu}
+ACTIVATIONS = {"mish": jax.nn.mish, "relu": nn.relu}  # mish: x tanh(softplus(x))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -183,16 +180,16 @@ class Regressor(nn.Module):
 
 
 # ----------------------------------------------------------------------------------------------------------
-# STATE CONTAINERS (diffusion_student.TrainState: params, ema_params, opt_state, norm, step, key)
+# STATE CONTAINERS (students.TrainState: params, ema_params, opt_state, norm, step, key)
 
 
 class Trainer(NamedTuple):
     """What make_train returns."""
 
-    init: Callable[[jax.Array, S.Norms], S.TrainState]
-    update: Callable[[S.TrainState, S.Batch], tuple[S.TrainState, dict]]  # one gradient step; jitted
-    chunk: Callable[[S.TrainState, S.TrainData], tuple[S.TrainState, dict]]  # --steps-per-call, on-device batches
-    chunk_batches: Callable[[S.TrainState, S.Batch], tuple[S.TrainState, dict]]  # over given (K, B, ..) batches
+    init: Callable[[jax.Array, Norms], TrainState]
+    update: Callable[[TrainState, Batch], tuple[TrainState, dict]]  # one gradient step; jitted
+    chunk: Callable[[TrainState, TrainData], tuple[TrainState, dict]]  # --steps-per-call, on-device batches
+    chunk_batches: Callable[[TrainState, Batch], tuple[TrainState, dict]]  # over given (K, B, ..) batches
     model: Regressor
 
 
@@ -205,7 +202,7 @@ def make_model(args: Args, action_dim: int) -> Regressor:
                      activation=args.activation)
 
 
-def bc_loss(model: Regressor, params, batch: S.Batch):
+def bc_loss(model: Regressor, params, batch: Batch):
     """Mean squared error between the predicted and the demonstrated (normalised) action sequences."""
     return jnp.mean((model.apply(params, batch.obs) - batch.action) ** 2)
 
@@ -215,10 +212,10 @@ def make_policy(args: Args, action_dim: int) -> Callable:
     predicted sequence. obs_history: {"obs": (B, T_o, D_o) raw observations, oldest first}; key unused."""
     model = make_model(args, action_dim)
 
-    def policy(params, norm: S.Norms, obs_history: dict, key):
+    def policy(params, norm: Norms, obs_history: dict, key):
         del key  # deterministic
-        actions = model.apply(params, S.normalize_obs(args, norm.obs, obs_history["obs"]))  # (B, T_p, D_a)
-        return S.unnormalize(norm.action, actions[:, args.obs_steps - 1])
+        actions = model.apply(params, students.normalize_obs(args, norm.obs, obs_history["obs"]))  # (B, T_p, D_a)
+        return students.unnormalize(norm.action, actions[:, args.obs_steps - 1])
 
     return policy
 
@@ -230,31 +227,31 @@ def make_policy(args: Args, action_dim: int) -> Callable:
 def make_train(args: Args, obs_dim: int, action_dim: int) -> Trainer:
     """The jitted training functions of the regressor (diffusion_student.make_train's, with the MSE loss)."""
     model = make_model(args, action_dim)
-    schedule = S.lr_schedule(args.learning_rate, args.warmup_steps, args.train_steps)
+    schedule = students.lr_schedule(args.learning_rate, args.warmup_steps, args.train_steps)
     tx = optax.adamw(schedule, b1=args.betas[0], b2=args.betas[1], eps=1e-8, weight_decay=args.weight_decay,
-                     mask=S.decay_mask)
+                     mask=students.decay_mask)
 
-    def init(key, norm: S.Norms) -> S.TrainState:
+    def init(key, norm: Norms) -> TrainState:
         k_params, k_state = jax.random.split(key)
         params = model.init(k_params, jnp.zeros((1, args.obs_steps, obs_dim)))
         ema = jax.tree.map(jnp.copy, params)  # its own buffers: a chunk donates the state
-        return S.TrainState(params=params, ema_params=ema, opt_state=tx.init(params), norm=norm,
+        return TrainState(params=params, ema_params=ema, opt_state=tx.init(params), norm=norm,
                             step=jnp.zeros((), jnp.int32), key=k_state)
 
-    def update(state: S.TrainState, batch: S.Batch) -> tuple[S.TrainState, dict]:
+    def update(state: TrainState, batch: Batch) -> tuple[TrainState, dict]:
         loss, grads = jax.value_and_grad(lambda p: bc_loss(model, p, batch))(state.params)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
-        decay = S.ema_decay(state.step, args.ema_power, args.ema_max)
+        decay = students.ema_decay(state.step, args.ema_power, args.ema_max)
         ema = jax.tree.map(lambda e, p: decay * e + (1.0 - decay) * p, state.ema_params, params)
         metrics = {"loss": loss, "lr": schedule(state.step), "ema_decay": decay}
         return state.replace(params=params, ema_params=ema, opt_state=opt_state, step=state.step + 1), metrics
 
-    def chunk(state: S.TrainState, data: S.TrainData):
+    def chunk(state: TrainState, data: TrainData):
         def body(state, _):
             key, k_batch = jax.random.split(state.key)
             idx = jax.random.randint(k_batch, (args.batch_size,), 0, data.win_obs.shape[0])
-            return update(state.replace(key=key), S.draw(data, idx))
+            return update(state.replace(key=key), students.draw(data, idx))
 
         return jax.lax.scan(body, state, None, length=args.steps_per_call)
 
@@ -262,95 +259,15 @@ def make_train(args: Args, obs_dim: int, action_dim: int) -> Trainer:
                    chunk_batches=jax.jit(lambda s, b: jax.lax.scan(update, s, b), donate_argnums=0), model=model)
 
 
-def fit(args: Args, demos: D.Demos, out_dir) -> S.TrainState:
-    """Trains the regressor on `demos` (already selected), or resumes the run in out_dir; returns the train state.
-    Writes checkpoints, metrics.jsonl and TensorBoard events into out_dir."""
-    out_dir = pathlib.Path(out_dir)
-    feats, actions, start, length = S.demo_arrays(demos, args.geometry, args.vector)
-    win = D.windows(dataclasses.replace(demos, traj_start=start), args.obs_steps, args.horizon,
-                    pad_before=args.obs_steps - 1 if args.pad else 0, pad_after=S.pad_after(args))
-    num_windows = len(win.traj)
-    if num_windows == 0:
-        raise UsageError(f"the {demos.num_trajectories} demonstrations give no training window of {args.horizon} "
-                         f"steps (they are at most {int(length.max(initial=0))} steps long); collect longer ones or "
-                         "lower --horizon")
-    obs_dim, action_dim = feats["obs"].shape[-1], actions.shape[-1]
-    trainer = make_train(args, obs_dim, action_dim)
-
-    # NORMALISER fitted on the demos (a resumed run restores its own)
-    norm = S.Norms(obs=S.fit_normalizer(feats["obs"]), action=S.fit_normalizer(actions),
-                   points=S.identity_normalizer(3))
-    ckpt_dir = out_dir / "checkpoints"
-    check = {"model": "bc", "demos_dir": str(demos.root.resolve()), "num_trajectories": int(demos.num_trajectories),
-             "num_windows": num_windows, "obs_dim": obs_dim, "action_dim": action_dim, "geometry": args.geometry,
-             **({"vector": args.vector} if args.vector != "student" else {}), "hidden_sizes": list(args.hidden_sizes),
-             **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}, **S.schedule_check(args)}
-    state = trainer.init(jax.random.PRNGKey(args.seed), norm)
-    resume = common.latest_checkpoint(ckpt_dir)
-    if resume is not None:
-        S.check_resumable(ckpt_dir, resume[1], check)
-        state = common.restore_checkpoint(ckpt_dir, resume[0], state)
-        print(f"resuming from step {int(state.step)}")
-    step = int(state.step)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    S.write_config(out_dir, args, check, len(actions), step)
-    metrics_path = out_dir / "metrics.jsonl"
-    dataset.trim_jsonl(metrics_path, "step", step)
-
-    # DATA on the device if it fits, else batches from the host
-    normed = S.TrainData(obs=np.asarray(S.normalize(S._host(state.norm.obs), feats["obs"]), np.float32),
-                         points=None, actions=np.asarray(S.normalize(S._host(state.norm.action), actions), np.float32),
-                         win_obs=win.obs.astype(np.int32), win_act=win.action.astype(np.int32))
-    nbytes = sum(x.nbytes for x in jax.tree.leaves(normed))
-    on_device = nbytes <= args.device_data_gb * 2**30
-    data = jax.device_put(normed) if on_device else normed
-    rng = np.random.default_rng(args.seed + step)
-
-    # TRAIN: chunks of --steps-per-call steps; logs and checkpoints between them
-    num_chunks = -(-(args.train_steps - step) // args.steps_per_call)
-    mgr = ocp.CheckpointManager(ckpt_dir.resolve(), options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
-    if num_chunks > 0:
-        print(f"BC on {demos.num_trajectories} demonstrations, {len(actions)} steps, {num_windows} windows "
-              f"({nbytes / 2**20:.0f} MiB, {'on the device' if on_device else 'host batches'}); writing {out_dir}")
-        writer = SummaryWriter(str(out_dir))
-        if args.progress:
-            print("training (the first chunk of steps compiles first)", flush=True)
-        bar = tqdm(total=num_chunks * args.steps_per_call + step, initial=step, unit="step", dynamic_ncols=True,
-                   disable=not args.progress)
-        for _ in range(num_chunks):
-            t0 = time.time()
-            if on_device:
-                state, metrics = trainer.chunk(state, data)
-            else:
-                batch = S.draw(normed, rng.integers(0, num_windows, (args.steps_per_call, args.batch_size)))
-                state, metrics = trainer.chunk_batches(state, jax.device_put(batch))
-            metrics = jax.device_get(metrics)
-            previous, step = step, int(state.step)
-            row = {"step": step, "loss": float(np.mean(metrics["loss"])), "lr": float(metrics["lr"][-1]),
-                   "ema_decay": float(metrics["ema_decay"][-1]),
-                   "steps_per_s": args.steps_per_call / (time.time() - t0)}
-            if not np.isfinite(row["loss"]):  # diverged: nothing of this chunk is logged or saved
-                mgr.wait_until_finished()
-                raise UsageError(f"the training loss became {row['loss']} by step {step}; the run diverged and "
-                                 "its last checkpoint is kept: lower --learning-rate (or check the demonstrations)")
-            with open(metrics_path, "a") as f:
-                f.write(json.dumps(row) + "\n")
-            for name, v in row.items():
-                if name != "step":
-                    writer.add_scalar(name, v, step)
-            bar.update(step - previous)
-            bar.set_postfix(loss=f"{row['loss']:.4f}")
-            if step // args.checkpoint_every > previous // args.checkpoint_every or step >= args.train_steps:
-                mgr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
-                                                       meta=ocp.args.JsonSave({"update": step, **check})))
-        bar.close()
-        writer.close()
-    mgr.wait_until_finished()
-    mgr.close()
-    return state
+def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
+    """Trains the regressor on `demos` (already selected), or resumes the run in out_dir; returns the train state
+    (students.fit: the diffusion student's windows, normaliser, checkpoints and logs)."""
+    check = {"model": "bc", "hidden_sizes": list(args.hidden_sizes),
+             **{k: getattr(args, k) for k in ("obs_steps", "horizon", "activation", "pad")}}
+    return students.fit(args, demos, out_dir, lambda o, a, p: make_train(args, o, a), check, what="BC")
 
 
-def load_policy(run_dir) -> S.Student:
+def load_policy(run_dir) -> students.Student:
     """The EMA policy of a BC run directory, from its latest checkpoint (as diffusion_student.load_student)."""
     run_dir = pathlib.Path(run_dir)
     config_path = run_dir / "config.json"
@@ -358,15 +275,12 @@ def load_policy(run_dir) -> S.Student:
     if not config_path.exists() or found is None or found[1].get("model") != "bc":
         raise UsageError(f"{run_dir} holds no trained BC policy; train one with python -m baselines.bc")
     config = json.loads(config_path.read_text())
-    raw = config["args"]
-    args = Args(**{f.name: tuple(raw[f.name]) if isinstance(raw[f.name], list) else raw[f.name]
-                   for f in dataclasses.fields(Args) if f.name in raw})
+    args = students.restore_args(Args, config["args"])
     obs_dim, action_dim = config["obs_dim"], config["action_dim"]
-    norm = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
-                   points=S.identity_normalizer(3))
+    norm = students.identity_norms(obs_dim, action_dim)
     like = make_train(args, obs_dim, action_dim).init(jax.random.PRNGKey(0), norm)
     state = common.restore_checkpoint(run_dir / "checkpoints", found[0], like)
-    return S.Student(policy=make_policy(args, action_dim), params=state.ema_params, norm=state.norm, args=args)
+    return students.Student(policy=make_policy(args, action_dim), params=state.ema_params, norm=state.norm, args=args)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -389,14 +303,14 @@ def main(args: Args) -> dict | None:
                          finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
                          fractions=("ema_power", "ema_max", "betas"))
     data, data_name = common.load_data(args.data)
-    demos_dir, demo_set = S.open_demos(args, data, data_name)
-    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
+    demos_dir, demo_set = students.open_demos(args, data, data_name)
+    eval_goals = students.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_set.meta.get("goals"))
-    nominal = S.eval_nominal_prob(args, demo_set.meta)
+    nominal = students.eval_nominal_prob(args, demo_set.meta)
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, False,
                      args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal, **D.expert_dynamics(demo_set.meta))
-    S.check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
+    students.check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     state = fit(args, D.select(demo_set, args.demos), out_dir)
 
@@ -410,8 +324,8 @@ def main(args: Args) -> dict | None:
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos,
               "nominal_orientation_prob": nominal}
-    report.update(S.evaluate_splits(args, env, state, data, eval_goals, jax.random.PRNGKey(args.seed + 1),
-                                    action_dim, policy=policy))
+    report.update(students.evaluate_splits(args, env, state, data, eval_goals, jax.random.PRNGKey(args.seed + 1),
+                                           students.one_action_plan(policy), 1, action_dim))
     print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
         f"{report[n]['success']:.3f} on {n} goals" for n in ("train", "test") if report[n]))
     dataset.write_json(out_dir / args.eval_file, report)

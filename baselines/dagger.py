@@ -73,6 +73,7 @@ import common
 import demos as D
 import diffusion_student as S
 import env as E
+import students
 from assets import dataset
 from assets.tasks import tasks_from_dataset
 from baselines import bc as BC
@@ -212,7 +213,7 @@ class Collector(NamedTuple):
 
 class Result(NamedTuple):
     summaries: list[dict]  # one per finished iteration (metrics.jsonl's lines)
-    student: tuple[Any, S.Norms]  # the last student's EMA params and normaliser
+    student: tuple[Any, students.Norms]  # the last student's EMA params and normaliser
     collector: Collector
 
 
@@ -240,7 +241,7 @@ def mixture_act(expert: Callable, student: Callable, geometry: str, mixing: str)
     def act(params, obs, carry: MixCarry, first, key):
         expert_params, student_params, norm, p_expert = params
         k_coin, k_student = jax.random.split(key)
-        history = S.push_history(carry.history, S.observe(obs, geometry), first)
+        history = students.push_history(carry.history, students.observe(obs, geometry), first)
         coin = jax.random.bernoulli(k_coin, p_expert, first.shape)
         if mixing == "episode":
             coin = jnp.where(first, coin, carry.expert)
@@ -303,7 +304,7 @@ def make_collector(args: Args, env, expert: Callable, obs_keys: Sequence[str], e
     record = tuple(dict.fromkeys([*obs_keys, expert_obs]))
     rollout = D.make_rollout(env, act, env.config.episode_length, record, args.rollout)
     label = jax.jit(lambda params, x: jnp.clip(expert(params, {expert_obs: x}, None), -1.0, 1.0))
-    shapes = jax.eval_shape(lambda k: S.observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
+    shapes = jax.eval_shape(lambda k: students.observe(env.reset(k).obs, args.geometry), jax.random.PRNGKey(0))
     history = {k: jnp.zeros((args.num_envs, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
     return Collector(rollout=rollout, label=label, carry=MixCarry(history, jnp.zeros(args.num_envs, bool)),
                      num_envs=args.num_envs)
@@ -374,7 +375,7 @@ def run(args: Args, env, jobs: Sequence[D.Job], expert: Callable, out_dir, num_g
 
     # the student of iteration -1, which never acts (beta_0 = 1): an untrained one of the right structure
     obs_dim = col.carry.history["obs"].shape[-1]
-    norm = S.Norms(S.identity_normalizer(obs_dim), S.identity_normalizer(action_dim), S.identity_normalizer(3))
+    norm = students.identity_norms(obs_dim, action_dim)
     state = kind.init(sargs, obs_dim, action_dim)(jax.random.PRNGKey(args.seed), norm)
     student, student_iteration = (state.ema_params, state.norm), -1
     summaries = []
@@ -480,7 +481,7 @@ def main(args: Args) -> dict | None:
     data, data_name = common.load_data(args.data)
     found, experts, nominal = D.find_experts(data, data_name, args, "DAgger")
     template = experts[0]
-    eval_goals = S.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
+    eval_goals = students.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                  demo_goals=found[0][1] if args.expert_run else None)
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, impl=args.impl,
                      nominal_orientation_prob=nominal, **D.expert_dynamics(template.args))

@@ -28,6 +28,7 @@ from record import append_rows, stamp  # benchmarks/record.py, beside this scrip
 import common
 import diffusion_student as S
 import env as E
+import students
 from baselines import bc as BC
 
 
@@ -67,8 +68,7 @@ def time_calls(fn, *inputs, repeats: int) -> float:
 
 def main(args: Args) -> list[dict]:
     obs_dim, action_dim = E.STUDENT_OBS_DIM, E.ACTION_DIM
-    identity = S.Norms(obs=S.identity_normalizer(obs_dim), action=S.identity_normalizer(action_dim),
-                       points=S.identity_normalizer(3))
+    identity = students.identity_norms(obs_dim, action_dim)
     models = []  # (name, policy, params, norm, obs_steps, {input: (..) per step})
     for layers in () if args.runs else args.n_layer:
         for sampler, steps in [(s, k) for s in args.sampler for k in (args.ddim_steps if s == "ddim" else (0,))]:

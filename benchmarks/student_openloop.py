@@ -25,6 +25,7 @@ from record import stamp, write_report  # benchmarks/record.py, beside this scri
 import common
 import demos as D
 import diffusion_student as S
+import students
 from baselines import bc as BC
 
 
@@ -43,7 +44,7 @@ class Args:
     """Where the report is written as JSON ('' to skip)."""
 
 
-def load(run: str) -> S.Student:
+def load(run: str) -> students.Student:
     """A BC policy or a diffusion student, whichever the run directory holds."""
     try:
         return BC.load_policy(run)
@@ -68,7 +69,7 @@ def main(args: Args) -> dict:
     report = {"demos_dir": args.demos_dir, "fine": args.fine, "students": {}, **stamp()}
     for run in args.runs:
         student = load(run)
-        feats, actions, start, length = S.demo_arrays(demos, student.args.geometry)
+        feats, actions, start, length = students.demo_arrays(demos, student.args.geometry)
         hist = histories(feats, start, length, student.args.obs_steps)
         policy = jax.jit(student.policy)
         key = jax.random.PRNGKey(args.seed)

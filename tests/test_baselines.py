@@ -24,10 +24,10 @@ import tyro
 from toy_env import ToyEnv
 
 import demos as D
-import diffusion_student as S
 import env as E
 import experts
 import ppo_expert as PE
+import students
 from assets import dataset
 from assets.tasks import tasks_from_dataset
 from baselines import bc as BC
@@ -89,18 +89,18 @@ def test_bc_learns_toy_targets_resumes_and_restores(tmp_path):
     assert [r["step"] for r in rows] == [100, 200, 300, 400, 500, 600]
     assert rows[-1]["loss"] < rows[0]["loss"] / 10, [r["loss"] for r in rows]
     policy = BC.make_policy(TOY_BC, 2)
-    goals = np.arange(4)
-    trained = S.evaluate(TOY_BC, env, state, goals, jax.random.PRNGKey(3), 2, policy=policy)
-    untrained = S.evaluate(TOY_BC, env, BC.make_train(TOY_BC, 4, 2).init(jax.random.PRNGKey(0), state.norm), goals,
-                           jax.random.PRNGKey(3), 2, policy=policy)
+    plan, goals = students.one_action_plan(policy), np.arange(4)
+    trained = students.evaluate(TOY_BC, env, state, goals, jax.random.PRNGKey(3), plan, 1, 2)
+    untrained = students.evaluate(TOY_BC, env, BC.make_train(TOY_BC, 4, 2).init(jax.random.PRNGKey(0), state.norm),
+                                  goals, jax.random.PRNGKey(3), plan, 1, 2)
     print("toy BC success per goal, untrained:", untrained, "trained:", trained)
     assert trained.mean() >= 0.9 and untrained.mean() < 0.3
 
     # the executed action is index T_o - 1 of the predicted sequence, unnormalised
     history = {"obs": jnp.asarray(np.asarray(demos.obs["student"][:6]).reshape(3, 2, 4))}
-    seq = BC.make_model(TOY_BC, 2).apply(state.ema_params, S.normalize(state.norm.obs, history["obs"]))
+    seq = BC.make_model(TOY_BC, 2).apply(state.ema_params, students.normalize(state.norm.obs, history["obs"]))
     np.testing.assert_allclose(np.asarray(policy(state.ema_params, state.norm, history, None)),
-                               np.asarray(S.unnormalize(state.norm.action, seq[:, 1])), rtol=1e-6)
+                               np.asarray(students.unnormalize(state.norm.action, seq[:, 1])), rtol=1e-6)
 
     # RESUME from the step-400 checkpoint; RESTORE
     cut = tmp_path / "cut"
@@ -353,7 +353,7 @@ def test_dagger_scan_rollout_traces_on_the_real_env(tiny_data):
     args = DG.Args(num_envs=8, rollout="scan", geometry="pose+bbox", hidden_sizes=(32,), mixing="episode")
     col = DG.make_collector(args, env, D.expert_policy(expert), ["student", "bbox"], "teacher")
     dim = E.STUDENT_OBS_DIM + 6
-    norm = S.Norms(S.identity_normalizer(dim), S.identity_normalizer(E.ACTION_DIM), S.identity_normalizer(3))
+    norm = students.identity_norms(dim, E.ACTION_DIM)
     student = BC.make_train(DG.student_args(args), dim, E.ACTION_DIM).init(jax.random.PRNGKey(0), norm)
     params = ((expert.actor_params, expert.obs_norm), student.ema_params, student.norm, np.float32(0.5))
     recs = jax.eval_shape(col.rollout, params, col.carry, jnp.arange(8, dtype=jnp.int32), jax.random.PRNGKey(1))

@@ -119,10 +119,11 @@ def test_windows_by_hand():
     # --pad-end (the students' and BC's): every step of every trajectory is executed (index T_o - 1) by a window;
     # without it the last T_p - T_o steps never are (and a 1-step trajectory gives no window)
     import diffusion_student as S
+    import students
 
     for pad_end, missed in ((True, set()), (False, {3, 4, 6, 7, 8})):
         args = S.Args(obs_steps=2, horizon=4, pad=True, pad_end=pad_end)
-        w = D.windows(table, 2, 4, pad_before=1, pad_after=S.pad_after(args))
+        w = D.windows(table, 2, 4, pad_before=1, pad_after=students.pad_after(args))
         assert set(range(9)) - set(w.action[:, 1].tolist()) == missed
     # alignment: the action executed at the current step (index T_o - 1) is that step's; all inside the trajectory
     for pad in [(0, 0), (1, 0), (1, 2)]:

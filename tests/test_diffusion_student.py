@@ -25,6 +25,7 @@ import diffusion_student as S
 import env as E
 import experts
 import ppo_expert as PE
+import students
 from assets.tasks import tasks_from_dataset
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -116,14 +117,14 @@ def test_perfect_noise_predictor_recovers_x0(method, steps):
 
 def test_normalizer_ema_and_learning_rate():
     x = np.array([[0.0, 5.0, 2.0], [2.0, 7.0, 2.0], [1.0, 6.0, 2.0]])
-    norm = S.fit_normalizer(x)
-    y = np.asarray(S.normalize(norm, jnp.asarray(x)))
+    norm = students.fit_normalizer(x)
+    y = np.asarray(students.normalize(norm, jnp.asarray(x)))
     np.testing.assert_allclose(y, [[-1, -1, 0], [1, 1, 0], [0, 0, 0]], atol=1e-6)  # a constant dimension goes to 0
-    np.testing.assert_allclose(np.asarray(S.unnormalize(norm, jnp.asarray(y))), x, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(students.unnormalize(norm, jnp.asarray(y))), x, atol=1e-5)
     # Chi's EMAModel.get_decay: 0 for the first two updates, then 1 - (1 + step - 1)^-0.75, at most 0.9999
-    decay = [float(S.ema_decay(jnp.int32(s), 0.75, 0.9999)) for s in (0, 1, 2, 10, 10**7)]
+    decay = [float(students.ema_decay(jnp.int32(s), 0.75, 0.9999)) for s in (0, 1, 2, 10, 10**7)]
     np.testing.assert_allclose(decay, [0.0, 0.0, 1 - 2**-0.75, 1 - 10**-0.75, 0.9999], rtol=1e-5)
-    lr = S.lr_schedule(1e-4, 1000, 11000)
+    lr = students.lr_schedule(1e-4, 1000, 11000)
     values = [float(lr(s)) for s in (0, 500, 1000, 6000, 11000)]
     np.testing.assert_allclose(values, [0.0, 5e-5, 1e-4, 5e-5, 0.0], rtol=1e-5, atol=1e-12)
 
@@ -133,25 +134,26 @@ def test_observation_vectors_and_the_observation_clip():
     228; --obs-clip bounds what a dimension the demos barely moved becomes out of their range (0: unbounded)."""
     obs = {"student": np.arange(E.STUDENT_OBS_DIM, dtype=np.float32)[None],
            "teacher": np.arange(E.TEACHER_OBS_DIM, dtype=np.float32)[None], "bbox": np.ones((1, 6), np.float32)}
-    assert S.observe(obs, "pose")["obs"].shape == (1, E.STUDENT_OBS_DIM)
-    paper = S.observe(obs, "pose", "paper")["obs"]
+    assert students.observe(obs, "pose")["obs"].shape == (1, E.STUDENT_OBS_DIM)
+    paper = students.observe(obs, "pose", "paper")["obs"]
     assert paper.shape == (1, 69) and np.array_equal(paper[0], np.arange(69))
-    assert S.observe(obs, "pose+bbox", "teacher")["obs"].shape == (1, E.TEACHER_OBS_DIM + 6)
-    assert S.input_keys("pose+bbox", "teacher") == ("teacher", "bbox") and S.input_keys("pose", "paper") == ("student",)
-    assert S.observe(obs, "pose", "student+velocities")["obs"].shape == (1, E.STUDENT_OBS_DIM + 36)
-    assert S.observe(obs, "pose", "student+errors")["obs"].shape == (1, E.STUDENT_OBS_DIM + 25)
-    assert S.input_keys("pose+bbox", "student+errors") == ("student", "teacher", "bbox")
-    norm = S.fit_normalizer(np.array([[0.0, 1.0], [1.0, 1.0002]]))  # a span of 2e-4: scaled by 1e4
+    assert students.observe(obs, "pose+bbox", "teacher")["obs"].shape == (1, E.TEACHER_OBS_DIM + 6)
+    assert students.input_keys("pose+bbox", "teacher") == ("teacher", "bbox")
+    assert students.input_keys("pose", "paper") == ("student",)
+    assert students.observe(obs, "pose", "student+velocities")["obs"].shape == (1, E.STUDENT_OBS_DIM + 36)
+    assert students.observe(obs, "pose", "student+errors")["obs"].shape == (1, E.STUDENT_OBS_DIM + 25)
+    assert students.input_keys("pose+bbox", "student+errors") == ("student", "teacher", "bbox")
+    norm = students.fit_normalizer(np.array([[0.0, 1.0], [1.0, 1.0002]]))  # a span of 2e-4: scaled by 1e4
     x = jnp.asarray([[0.5, 2.0]])
-    assert float(S.normalize_obs(SMALL, norm, x)[0, 1]) > 1e3
-    np.testing.assert_allclose(np.asarray(S.normalize_obs(dataclasses.replace(SMALL, obs_clip=1.5), norm, x)),
+    assert float(students.normalize_obs(SMALL, norm, x)[0, 1]) > 1e3
+    np.testing.assert_allclose(np.asarray(students.normalize_obs(dataclasses.replace(SMALL, obs_clip=1.5), norm, x)),
                                [[0.0, 1.5]], atol=1e-5)
 
 
 def test_push_history():
     hist = {"obs": jnp.arange(2 * 2 * 1, dtype=jnp.float32).reshape(2, 2, 1)}  # (B = 2, T_o = 2, 1): [0, 1], [2, 3]
     new = {"obs": jnp.array([[10.0], [20.0]])}
-    out = S.push_history(hist, new, jnp.array([False, True]))
+    out = students.push_history(hist, new, jnp.array([False, True]))
     assert out["obs"][..., 0].tolist() == [[1.0, 10.0], [20.0, 20.0]]
 
 
@@ -162,8 +164,8 @@ def test_chunk_act_executes_a_plan_then_plans_again():
     def plan(params, norm, history, key):
         return history["obs"][:, -1, :1, None] * 10 + jnp.arange(3.0)[None, :, None]
 
-    act = jax.jit(S.chunk_act(plan, "pose"))
-    carry = S.init_chunk_carry({"obs": jnp.zeros((2, 2, 1))}, 3, 1)
+    act = jax.jit(students.chunk_act(plan, "pose"))
+    carry = students.init_chunk_carry({"obs": jnp.zeros((2, 2, 1))}, 3, 1)
     executed = []
     for t in range(5):
         first = jnp.array([t == 0, t in (0, 2)])
@@ -374,10 +376,10 @@ def test_scan_rollouts_trace_on_the_real_env(tiny_data):
     assert recs.action.shape == (300, 8, 26) and recs.done.shape == recs.success.shape == (300, 8)
     args = S.Args(n_layer=1, n_emb=32, geometry="pose+pointcloud", sampler="ddim", inference_steps=2)
     dim = E.STUDENT_OBS_DIM
-    norm = S.Norms(S.identity_normalizer(dim), S.identity_normalizer(26), S.identity_normalizer(3))
+    norm = students.identity_norms(dim, 26)
     state = S.make_train(args, dim, 26, 512).init(key, norm)
     history = {"obs": jnp.zeros((8, 2, dim)), "points": jnp.zeros((8, 2, 512, 3))}
-    act = S.history_act(S.make_policy(args, 26), args.geometry)
+    act = students.history_act(S.make_policy(args, 26), args.geometry)
     rollout = D.make_rollout(env, act, 300, (), "scan")
     recs = jax.eval_shape(rollout, (state.ema_params, state.norm), history, goals, key)
     assert recs.action.shape == (300, 8, 26) and recs.done.dtype == bool
@@ -385,14 +387,14 @@ def test_scan_rollouts_trace_on_the_real_env(tiny_data):
 
 def test_eval_goals_pick_goal_ids_under_their_split(tiny_data):
     train = np.flatnonzero(tiny_data.goal_split() == "train")
-    picked = S.eval_goal_ids(tiny_data, ("train", "test"), 1, only=train[[-1, 0]])
+    picked = students.eval_goal_ids(tiny_data, ("train", "test"), 1, only=train[[-1, 0]])
     assert list(picked) == ["train"] and picked["train"].tolist() == [train[0], train[-1]]
     with pytest.raises(PE.UsageError, match=r"--eval-goals must lie in \[0, "):
-        S.eval_goal_ids(tiny_data, ("train",), 1, only=[tiny_data.num_goals])
+        students.eval_goal_ids(tiny_data, ("train",), 1, only=[tiny_data.num_goals])
     with pytest.raises(PE.UsageError, match="none of --eval-goals is a goal of --eval-splits test"):
-        S.eval_goal_ids(tiny_data, ("test",), 1, only=train[:1])
+        students.eval_goal_ids(tiny_data, ("test",), 1, only=train[:1])
     # the train split of a student of one expert's demonstrations is that expert's goals
-    picked = S.eval_goal_ids(tiny_data, ("train",), 1, demo_goals=train[1:3].tolist())
+    picked = students.eval_goal_ids(tiny_data, ("train",), 1, demo_goals=train[1:3].tolist())
     assert picked["train"].tolist() == train[1:3].tolist()
 
 

@@ -18,6 +18,7 @@ from test_diffusion_student import SMALL, bimodal_demos, synthetic_demos, tiny_a
 
 import diffusion_student as S
 import env as E
+import students
 from common import UsageError
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))  # its `record` import
@@ -61,8 +62,7 @@ def test_distilled_timesteps_and_the_x0_target():
 def test_a_distilled_student_starts_from_evenly_spaced_teacher_layers():
     args = dataclasses.replace(SMALL, n_layer=3, n_emb=16)
     init = lambda a: S.make_train(a, 5, 2).init(  # noqa: E731
-        jax.random.PRNGKey(a.n_layer), S.Norms(S.identity_normalizer(5), S.identity_normalizer(2),
-                                               S.identity_normalizer(3))).ema_params
+        jax.random.PRNGKey(a.n_layer), students.identity_norms(5, 2)).ema_params
     teacher, student = init(args), init(dataclasses.replace(args, n_layer=2))
     got = S.init_from_teacher(student, teacher)["params"]
     assert sorted(got) == sorted(student["params"])
@@ -94,7 +94,7 @@ def test_the_one_step_sampler_keeps_both_modes_of_a_bimodal_toy(tmp_path):
 
     ddim = {k: draw(dataclasses.replace(args, sampler="ddim", inference_steps=k), state.ema_params, state.norm)
             for k in (1, 4)}
-    teacher = S.Student(S.make_policy(args, 1), state.ema_params, state.norm, args)
+    teacher = students.Student(S.make_policy(args, 1), state.ema_params, state.norm, args)
     distill = S.distill_args(dataclasses.replace(SMALL, distill_from=str(tmp_path / "teacher"), n_layer=1,
                                                  teacher_steps=4, sample_steps=1, train_steps=200, batch_size=128),
                              teacher)

@@ -52,10 +52,10 @@ def test_reset_step_shapes_and_finite(env, fns):
                                rtol=1e-5, atol=1e-6)
     # observed quaternions have w >= 0 (student: base, object w.r.t. palm, goal; teacher: the fingertips too)
     assert np.all(s[:, [3, 40, 47]] >= 0) and np.all(t[:, 3] >= 0) and np.all(t[:, 82:102:4] >= 0)
-    # the teacher's parts a student may read beside its own vector (diffusion_student.TEACHER_PARTS)
-    import diffusion_student as S
+    # the teacher's parts a student may read beside its own vector (students.TEACHER_PARTS)
+    import students
 
-    parts = S.TEACHER_PARTS
+    parts = students.TEACHER_PARTS
     np.testing.assert_allclose(t[:, parts["arm_v"]], E.VELOCITY_SCALE * np.asarray(state.data.qvel[:, :6]), atol=1e-5)
     np.testing.assert_allclose(t[:, parts["errors"][:3]], t[:, 158:161] - s[:, 37:40], atol=1e-5)  # goal - object
     np.testing.assert_allclose(np.linalg.norm(t[:, parts["errors"][3:7]], axis=1), 1.0, atol=1e-5)  # a quaternion
