@@ -27,7 +27,7 @@ import dataclasses
 import json
 import pathlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -44,6 +44,7 @@ import demos as D
 import env as E
 from assets import dataset
 from common import UsageError
+from experts import Expert, expert_action, load_expert
 
 GEOMETRY_KEYS = {"pose": (), "pose+bbox": ("bbox",), "pose+pointcloud": ("points",)}  # beside the vector's key
 PAPER_STUDENT_DIM = E.STUDENT_OBS_DIM - 20  # the paper's 69-D student vector: ours without the 20 hand targets
@@ -441,45 +442,53 @@ def fit(args, demos: D.Demos, out_dir, make_trainer: Callable, check: dict, norm
 # EVALUATION (closed loop, the paper's resets; each slot's first episode)
 
 
-def evaluate(args, env, state: TrainState, goal_ids, key, plan: Callable, action_steps: int,
-             action_dim: int | None = None) -> np.ndarray:
-    """Success rate of a student (state's EMA parameters and normaliser) on each goal, closed loop.
+def closed_loop(args, env, goal_ids, key, act: Callable, carry, params_for: Callable) -> np.ndarray:
+    """(len(goal_ids),) success rates of `act` (demos.make_rollout's) on each goal, in goal_ids' order.
 
     Every goal is run for args.eval_episodes episodes, each in its own env slot, reset onto its goal and stepped
-    env.config.episode_length times; only each slot's first episode counts. The slot keeps its last T_o
-    observations (the first one repeated at the episode start) and executes `action_steps` actions of each plan
-    (chunk_act; the paper's 1). `env` should keep its goal at auto-reset (demos.make_env).
-
-    Args:
-      plan: plan(params, norm, obs_history, key) -> (B, action_steps, D_a), the actions to execute from now on
-        (diffusion_student.make_plan; a one-action policy p as lambda ...: p(...)[:, None]).
-    Returns:
-      (len(goal_ids),) success rates, in goal_ids' order.
+    env.config.episode_length times; only each slot's first episode counts. The slots run in batches of
+    args.eval_envs (always that many: the padding repeats slots and is dropped, so that every evaluation on one env
+    is one compiled rollout, and on a CPU its env step is the demonstrations'), batch i from fold_in(key, i): two
+    policies evaluated with one key on one env start from the same resets. `env` should keep its goal at
+    auto-reset (demos.make_env). params_for(goals (B,)) -> the batch's rollout params; carry: act's at the start.
     """
     if args.eval_envs < 1:
         raise UsageError(f"--eval-envs {args.eval_envs}: an evaluation needs at least one env")
     goal_ids = np.asarray(goal_ids, np.int32)
-    action_dim = getattr(env, "action_dim", E.ACTION_DIM) if action_dim is None else action_dim
     slots = np.repeat(goal_ids, args.eval_episodes)
-    # always eval_envs envs (the padding repeats slots and is dropped): every evaluation on one env is one compiled
-    # rollout, and on a CPU its env step is the demonstrations' (demos.make_rollout shares it at equal batch sizes)
     batch = args.eval_envs
     padded = np.resize(slots, -(-len(slots) // batch) * batch)
-    act = chunk_act(plan, args.geometry, args.vector)
     rollout = D.make_rollout(env, act, env.config.episode_length, (), args.rollout)
-    shapes = jax.eval_shape(lambda k: observe(env.observations(env.reset(k)), args.geometry, args.vector),
-                            jax.random.PRNGKey(0))
-    history = {k: jnp.zeros((batch, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
-    history = init_chunk_carry(history, action_steps, action_dim)
     success = []
     if args.progress:
         print(f"evaluating {len(goal_ids)} goals x {args.eval_episodes} episodes in {len(padded) // batch} rollout(s) "
               f"of {batch} envs (the first compiles: minutes on a CPU, seconds from the cache)", flush=True)
     for i in tqdm(range(0, len(padded), batch), desc="evaluating", disable=not args.progress or len(padded) == batch):
-        goals = jnp.asarray(padded[i:i + batch])
-        recs = rollout((state.ema_params, state.norm), history, goals, jax.random.fold_in(key, i))
+        goals = padded[i:i + batch]
+        recs = rollout(params_for(goals), carry, jnp.asarray(goals), jax.random.fold_in(key, i))
         success.append(D.first_episode_success(np.asarray(recs.done), np.asarray(recs.success)))
     return np.concatenate(success)[:len(slots)].reshape(len(goal_ids), args.eval_episodes).mean(axis=1)
+
+
+def evaluate(args, env, state: TrainState, goal_ids, key, plan: Callable, action_steps: int,
+             action_dim: int | None = None) -> np.ndarray:
+    """Success rate of a student (state's EMA parameters and normaliser) on each goal, closed loop (closed_loop's
+    protocol). Each slot keeps its last T_o observations (the first one repeated at the episode start) and executes
+    `action_steps` actions of each plan (chunk_act; the paper's 1).
+
+    Args:
+      plan: plan(params, norm, obs_history, key) -> (B, action_steps, D_a), the actions to execute from now on
+        (diffusion_student.make_plan; a one-action policy: one_action_plan).
+    Returns:
+      (len(goal_ids),) success rates, in goal_ids' order.
+    """
+    action_dim = getattr(env, "action_dim", E.ACTION_DIM) if action_dim is None else action_dim
+    shapes = jax.eval_shape(lambda k: observe(env.observations(env.reset(k)), args.geometry, args.vector),
+                            jax.random.PRNGKey(0))
+    history = {k: jnp.zeros((args.eval_envs, args.obs_steps, *s.shape), s.dtype) for k, s in shapes.items()}
+    carry = init_chunk_carry(history, action_steps, action_dim)
+    return closed_loop(args, env, goal_ids, key, chunk_act(plan, args.geometry, args.vector), carry,
+                       lambda goals: (state.ema_params, state.norm))
 
 
 def one_action_plan(policy: Callable) -> Callable:
@@ -487,18 +496,83 @@ def one_action_plan(policy: Callable) -> Callable:
     return lambda params, norm, obs_history, key: policy(params, norm, obs_history, key)[:, None]
 
 
-def evaluate_splits(args, env, state: TrainState, data: dataset.Dataset, eval_goals: dict, key, plan: Callable,
-                    action_steps: int, action_dim: int | None = None) -> dict:
-    """evaluate() on the goals of every split at once (one compiled rollout for all of them); returns
-    {"train": report, "test": report} (common.eval_report; None for a split not in eval_goals)."""
+def evaluate_experts(args, env, teacher: Sequence[Expert], expert_of_goal: np.ndarray, goal_ids, key) -> np.ndarray:
+    """Success rate of the experts' deterministic policies on each goal, each goal run by its own expert
+    (teacher[expert_of_goal[goal]]), under closed_loop's protocol: with a student's args, env and key, on the same
+    goals and from the same resets as the student's evaluation. The experts share one architecture; each acts on
+    every slot and each slot takes its goal's expert's action."""
+    template = teacher[0]
+    stack = jax.tree.map(lambda *xs: jnp.stack(xs), *[(e.actor_params, e.obs_norm) for e in teacher])
+    which_of = np.asarray(expert_of_goal, np.int32)
+
+    def act(params, obs, carry, first, key):
+        (actors, norms), which = params
+        every = jax.vmap(lambda a, n: expert_action(template._replace(actor_params=a, obs_norm=n), obs))(actors, norms)
+        return jnp.take_along_axis(every, which[None, :, None], axis=0)[0], carry
+
+    return closed_loop(args, env, goal_ids, key, act, (), lambda goals: (stack, jnp.asarray(which_of[goals])))
+
+
+def evaluate_splits(data: dataset.Dataset, eval_goals: dict, rates: Callable[[np.ndarray], np.ndarray]) -> dict:
+    """{"train": report, "test": report} (common.eval_report; None for a split not in eval_goals) from
+    rates(goal ids) -> success rates, called once on every split's goals (one compiled rollout for all)."""
     names = [n for n in ("train", "test") if n in eval_goals]
-    ids = np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names])
-    success = evaluate(args, env, state, ids, key, plan, action_steps, action_dim)
+    success = rates(np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names]))
     reports, i = {"train": None, "test": None}, 0
     for n in names:
         reports[n] = common.eval_report(data, eval_goals[n], success[i:i + len(eval_goals[n])])
         i += len(eval_goals[n])
     return reports
+
+
+def demo_teacher(data: dataset.Dataset, demos_meta: dict) -> tuple[dict, list[Expert], np.ndarray]:
+    """The experts a demonstration set was collected from (demos.py's meta.json "expert_dirs": {label: run}),
+    loaded, and each goal's expert (num_goals,): the only one, or by the data set's clusters (label c{cluster},
+    test goals too) for a mixture; -1 for a goal whose cluster has none."""
+    dirs = demos_meta.get("expert_dirs")
+    if not dirs:
+        raise UsageError(f"the demonstrations of {demos_meta.get('data_name', 'this data set')} name no experts "
+                         "(their meta.json has no expert_dirs: collected before demos.py recorded them, or not from "
+                         "experts); collect them again with python demos.py, or leave out --eval-teacher")
+    teacher = [load_expert(run) for run in dirs.values()]
+    shapes = {(e.obs, tuple(e.args["hidden_sizes"]), e.args.get("bounded_mean", False)) for e in teacher}
+    if len(shapes) > 1:
+        raise UsageError(f"the experts of these demonstrations ({', '.join(dirs.values())}) differ in observation, "
+                         "network or mean bound; --eval-teacher evaluates experts of one architecture")
+    if len(teacher) == 1:
+        return dirs, teacher, np.zeros(data.num_goals, np.int32)
+    labels = common.read_clusters(data)
+    if labels is None:
+        raise UsageError(f"{data.root} has no {common.CLUSTERS_FILE}, which says which of the demonstrations' "
+                         f"{len(teacher)} experts runs which goal; run python cluster_ae.py or leave out "
+                         "--eval-teacher")
+    index = {label: i for i, label in enumerate(dirs)}
+    return dirs, teacher, np.array([index.get(f"c{c}", -1) for c in labels], np.int32)
+
+
+def teacher_report(args, env, data: dataset.Dataset, eval_goals: dict, demos_meta: dict, key) -> dict:
+    """eval.json's "teacher" (--eval-teacher): the demonstrations' experts (demo_teacher) evaluated on the student's
+    goals and resets (evaluate_experts with the student's args, env and key), per split; goals whose cluster has no
+    expert are left out and counted."""
+    dirs, teacher, which = demo_teacher(data, demos_meta)
+    covered = {n: np.asarray(g)[which[np.asarray(g, np.int64)] >= 0] for n, g in eval_goals.items()}
+    reports = evaluate_splits(data, {n: g for n, g in covered.items() if len(g)},
+                              lambda ids: evaluate_experts(args, env, teacher, which, ids, key))
+    missing = {n: int(len(eval_goals[n]) - len(covered[n])) for n in eval_goals}
+    return {**reports, "experts": dirs, "goals_without_expert": missing}
+
+
+def summary(report: dict) -> str:
+    """A student's eval.json in one line: success per split and, with a "teacher", the teacher's on the same goals
+    and resets and the share of it the student keeps."""
+    def kept(n):
+        t = report.get("teacher", {}).get(n) if report.get("teacher") else None
+        if t is None:
+            return ""
+        share = f", keeps {report[n]['success'] / t['success']:.0%}" if t["success"] > 0 else ""
+        return f" (teacher {t['success']:.3f}{share})"
+    return "success " + ", ".join(f"{report[n]['success']:.3f} on {n} goals{kept(n)}" for n in ("train", "test")
+                                  if report.get(n))
 
 
 def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int, only=(), demo_goals=None,

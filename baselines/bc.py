@@ -136,6 +136,8 @@ class Args:
     """Goal splits to evaluate on: train (the demos' goals) and test (unseen objects)."""
     eval_file: str = "eval.json"
     """Name of the evaluation report in --out-dir (one per evaluation setting)."""
+    eval_teacher: bool = False
+    """Also evaluate the demonstrations' experts on the same goals and resets (diffusion_student.py --eval-teacher)."""
     eval_goals: tuple[int, ...] = ()
     """Evaluate on these goal ids only (diffusion_student.py --eval-goals)."""
     nominal_orientation_prob: float | None = None
@@ -324,10 +326,12 @@ def main(args: Args) -> dict | None:
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos,
               "nominal_orientation_prob": nominal}
-    report.update(students.evaluate_splits(args, env, state, data, eval_goals, jax.random.PRNGKey(args.seed + 1),
-                                           students.one_action_plan(policy), 1, action_dim))
-    print(f"evaluated in {time.time() - t0:.0f} s: success " + ", ".join(
-        f"{report[n]['success']:.3f} on {n} goals" for n in ("train", "test") if report[n]))
+    key, plan = jax.random.PRNGKey(args.seed + 1), students.one_action_plan(policy)
+    report.update(students.evaluate_splits(data, eval_goals, lambda ids: students.evaluate(
+        args, env, state, ids, key, plan, 1, action_dim)))
+    if args.eval_teacher:  # the same goals and resets (key)
+        report["teacher"] = students.teacher_report(args, env, data, eval_goals, demo_set.meta, key)
+    print(f"evaluated in {time.time() - t0:.0f} s: {students.summary(report)}")
     dataset.write_json(out_dir / args.eval_file, report)
     return report
 

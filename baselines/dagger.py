@@ -32,7 +32,7 @@ Iteration i = 0, 1, ..., --iterations - 1:
        goals, --iteration-eval-episodes per goal.
 
 At the end the last student is evaluated on the training and test goals (--eval-episodes per goal: eval.json).
-Evaluation follows diffusion_student.evaluate's protocol: one slot per episode, episode_length steps, only each
+Evaluation follows students.evaluate's protocol: one slot per episode, episode_length steps, only each
 slot's first episode counts, the last T_o observations with the first repeated at an episode's start.
 
 Output, in --out-dir (default runs/baselines/dagger-{dataset}-{moe|single|run dir name}-{student}-s{seed}):
@@ -188,12 +188,12 @@ class MixCarry(NamedTuple):
 
 
 class StudentKind(NamedTuple):
-    """A student's functions; both kinds keep a diffusion_student.TrainState (EMA params and normaliser)."""
+    """A student's functions; both kinds keep a students.TrainState (EMA params and normaliser)."""
 
     fit: Callable  # (args, demos, out_dir) -> TrainState, resumable
     make_policy: Callable  # (args, action_dim) -> policy(params, norm, obs_history, key) -> action
     init: Callable  # (args, obs_dim, action_dim) -> init(key, norm) -> TrainState
-    load: Callable  # run_dir -> diffusion_student.Student
+    load: Callable  # run_dir -> students.Student
 
 
 STUDENTS = {
@@ -232,7 +232,7 @@ def mixture_act(expert: Callable, student: Callable, geometry: str, mixing: str)
     Args:
       expert: expert(params, obs, key) -> (B, A) on the env's observation dict (demos.expert_policy).
       student: policy(params, norm, obs_history, key) -> (B, A) (diffusion_student.make_policy, bc.make_policy).
-      geometry: the student's observation (diffusion_student.observe).
+      geometry: the student's observation (students.observe).
       mixing: "step" (a coin per step) or "episode" (a coin per episode, thrown at its first step).
     The act's params are (expert_params, student_params, student_norm, beta); its carry a MixCarry. The student's
     history is kept up to date whoever acts, so that it sees the episode's real past when it takes over.
@@ -312,7 +312,7 @@ def make_collector(args: Args, env, expert: Callable, obs_keys: Sequence[str], e
 
 def student_success(col: Collector, expert_params, student: tuple, goal_ids, episodes: int, key) -> np.ndarray:
     """(len(goal_ids),) success rates of the student alone (the mixture at beta = 0), episodes per goal, each
-    slot's first episode (diffusion_student.evaluate's protocol). expert_params: any expert's (never executed)."""
+    slot's first episode (students.evaluate's protocol). expert_params: any expert's (never executed)."""
     params, norm = student
     success = []
     for k, (slots, real) in enumerate(slot_batches(goal_ids, episodes, col.num_envs)):

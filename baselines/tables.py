@@ -138,8 +138,8 @@ SCALES = {
         ppo={"num_envs": 4096, "total_timesteps": 4096 * 12 * 400, "eval_episodes": 4, "checkpoint_every": 100},
         os_objects=(1, 9, 100, 0),
         demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
-        student={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 2},
-        bc={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 4},
+        student={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 2, "eval_teacher": True},
+        bc={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 4, "eval_teacher": True},
         dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 20000,
                 "checkpoint_every": 5000, "eval_episodes": 4}),
     # the paper's budgets: every script's defaults
@@ -176,7 +176,7 @@ THROUGHPUT = {
 FREE_FIELDS = frozenset({"progress", "time_limit", "eval_at_stop", "out_dir", "max_to_keep", "checkpoint_every",
                          "distributed", "impl", "steps_per_call", "updates_per_call", "eval_file", "eval_envs",
                          "eval_splits", "eval_episodes", "obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale",
-                         "rollout", "device_data_gb"})
+                         "rollout", "device_data_gb", "eval_teacher"})
 # ... except for the evaluation, whose settings eval.json records itself and which must match the plan
 EVAL_FIELDS = {"eval_episodes": "episodes_per_goal", "obs_noise_pos_cm": "obs_noise_pos_cm",
                "obs_noise_rot_deg": "obs_noise_rot_deg", "success_scale": "success_scale"}
@@ -207,6 +207,10 @@ class Args:
     unfinished run on one H100 with MuJoCo Warp (THROUGHPUT), per table and in all; run nothing, write nothing."""
     report_only: bool = False
     """Run nothing: write the tables from the finished runs, '-' where a run is missing."""
+    students_json: str | None = None
+    """Where Table III's students go as rows (student_results: teacher, teacher_success, student, demos_per_goal,
+    split, success, episodes, sampler, device, date; default {out-dir}/students.json), e.g.
+    results/students_default.json."""
     stack_experts: bool = False
     """Train the unfinished experts of one table row that differ only in their cluster (Ours' cluster experts,
     Ours (sub)) side by side in one program (ppo_expert.py --cluster each:IDS) instead of one after another;
@@ -269,6 +273,8 @@ def is_finished(run: Run) -> bool:
            for field, key in EVAL_FIELDS.items() if hasattr(run.args, field)):
         return False
     if any(not report.get(s) for s in getattr(run.args, "eval_splits", ("train",))):
+        return False
+    if getattr(run.args, "eval_teacher", False) and not report.get("teacher"):  # evaluated without its teacher
         return False
     return report_progress(run.kind, report) >= planned_progress(run.kind, run.args)
 
@@ -654,6 +660,40 @@ class Harness:
         return markdown(f"Table III: students, success (%) on training / test goals ({self.header})",
                         ["Method", "Train", "Paper train", "Test", "Paper test", "Runs"], body, notes)
 
+    def student_results(self) -> list[dict]:
+        """Table III's students as rows, one per finished run and split: the teacher (the demonstrations' directory;
+        DAgger's experts), its success on the same goals and resets (the student's eval.json "teacher", written with
+        --eval-teacher; None without it, and for DAgger, whose experts label rather than act), the student's
+        success, its episodes, sampler, device and the date of its eval file."""
+        rows = []
+        for runs in self.student_rows().values():
+            run = runs[0]
+            report = read_report(run)
+            if report is None:
+                continue
+            config = json.loads((run.out_dir / "config.json").read_text()) if (run.out_dir / "config.json").exists() \
+                else {}
+            a = run.args
+            if run.kind == "dagger":
+                teacher, student, demos, sampler = f"{a.experts} experts", "dagger", None, f"{a.student} student"
+            elif run.kind == "bc":
+                teacher, student, demos, sampler = pathlib.Path(a.demos_dir).name, "bc", a.demos, "regression"
+            else:
+                teacher, student, demos = pathlib.Path(a.demos_dir).name, "diffusion", a.demos
+                sampler = "-".join(str(report[k]) for k in ("sampler", "inference_steps") if k in report) or None
+            date = time.strftime("%Y-%m-%d", time.localtime((run.out_dir / run.eval_file).stat().st_mtime))
+            device = (config.get("devices") or [None])[0]
+            for split in ("train", "test"):
+                if not report.get(split):
+                    continue
+                ours = report["teacher"].get(split) if report.get("teacher") else None
+                rows.append({"teacher": teacher, "teacher_success": ours["success"] if ours else None,
+                             "student": student, "demos_per_goal": demos, "split": split,
+                             "success": report[split]["success"],
+                             "episodes": report[split]["num_goals"] * report["episodes_per_goal"], "sampler": sampler,
+                             "device": device, "date": date})
+        return rows
+
     def table4(self) -> str:
         n = self.scale.table4_demos
         rows = {g: [self.plan.student(n, g, points=True)] for g in PAPER_T4}
@@ -846,6 +886,9 @@ def main(args: Args) -> dict[str, str]:
         out_dir.mkdir(parents=True, exist_ok=True)
         if name != "fig5":
             dataset.write_text(out_dir / f"table{name}.md", text)
+        if name == "3":
+            path = pathlib.Path(args.students_json) if args.students_json else out_dir / "students.json"
+            dataset.write_json(path, {"rows": harness.student_results()})
         if not args.report_only:
             record_timings(out_dir / "timings.jsonl", name, time.monotonic() - start, harness.ran[ran_before:])
     if args.dry_run:

@@ -77,7 +77,7 @@ TOY_BC = BC.Args(hidden_sizes=(64, 64), learning_rate=3e-3, warmup_steps=20, tra
 
 def test_bc_learns_toy_targets_resumes_and_restores(tmp_path):
     """20 demos per goal of the straight-line expert; 600 steps: the loss falls tenfold and the EMA policy reaches
-    its target in at least 90% of the episodes, through diffusion_student.evaluate (untrained: few). A run cut after
+    its target in at least 90% of the episodes, through students.evaluate (untrained: few). A run cut after
     its step-400 checkpoint resumes to the same parameters; load_policy restores the policy."""
     env = ToyEnv(config=TOY_CONFIG)
     rollout = D.make_rollout(env, D.stateless(straight), 25, ("student",), "scan")
@@ -117,6 +117,38 @@ def test_bc_learns_toy_targets_resumes_and_restores(tmp_path):
         BC.fit(dataclasses.replace(TOY_BC, hidden_sizes=(32,)), demos, cut)
     with pytest.raises(PE.UsageError, match="holds no trained BC policy"):
         BC.load_policy(tmp_path / "demos")
+
+
+def toy_expert(gain: float) -> experts.Expert:
+    """A linear expert on the ToyEnv's teacher vector (position, target, offset): its action is gain x offset."""
+    state = experts.expert_state_like(6, 2, (), 0.5)
+    kernel = np.zeros((6, 2), np.float32)
+    kernel[4, 0] = kernel[5, 1] = gain
+    dense = {"kernel": jnp.asarray(kernel), "bias": jnp.zeros(2)}
+    actor = {"params": {**state.params["actor"]["params"], "MLP_0": {"Dense_0": dense}}}
+    return experts.Expert(actor_params=actor, obs_norm=state.obs_norm, args={"hidden_sizes": [], "init_std": 0.5},
+                          obs="teacher", step=0)
+
+
+def test_teachers_are_evaluated_on_their_students_goals_and_resets():
+    """students.evaluate_experts runs each goal's expert under students.evaluate's protocol: with one key, a
+    mixture's per-goal results are its experts' alone, goal by goal, and the expert run as a student's plan gives
+    exactly the expert's results (the same slots and resets)."""
+    env = ToyEnv(config=TOY_CONFIG)
+    args = dataclasses.replace(TOY_BC, vector="teacher", eval_episodes=8, eval_envs=16)  # two batches of 16 slots
+    good, idle = toy_expert(2.5), toy_expert(0.0)
+    goals, key = np.arange(4), jax.random.PRNGKey(5)
+    first = students.evaluate_experts(args, env, [good, idle], np.zeros(4, int), goals, key)
+    second = students.evaluate_experts(args, env, [good, idle], np.ones(4, int), goals, key)
+    which = np.array([0, 1, 1, 0])
+    mixed = students.evaluate_experts(args, env, [good, idle], which, goals, key)
+    print("toy experts' success per goal, the good one:", first, "the idle one:", second, "mixed:", mixed)
+    assert first.mean() > 0.9 and second.mean() < 0.3
+    np.testing.assert_array_equal(mixed, np.where(which == 0, first, second))
+    state = students.TrainState(params=None, ema_params=None, opt_state=None, norm=None, step=jnp.zeros((), int),
+                                key=key)
+    plan = lambda params, norm, history, k: experts.expert_action(good, history["obs"][:, -1])[:, None]  # noqa: E731
+    np.testing.assert_array_equal(students.evaluate(args, env, state, goals, key, plan, 1, 2), first)
 
 
 def synthetic_demos(root, data, length=5):

@@ -125,6 +125,13 @@ def test_writes_every_table_from_the_reports_and_reuses_finished_runs(world, cap
     assert_filled(written)
     timings = [json.loads(ln) for ln in (tables / "timings.jsonl").read_text().splitlines()]
     assert [(r["table"], r["ran"]) for r in timings] == [(t, 0) for t in T.TABLES]  # nothing ran: table rows only
+    # Table III's students as the rows of students.json: every run of the table, each split, the fields
+    rows = json.loads((tables / "students.json").read_text())["rows"]
+    assert {(r["student"], r["demos_per_goal"]) for r in rows} == \
+        {("dagger", None)} | {(s, n) for s in ("bc", "diffusion") for n in T.SCALES["tiny"].demo_counts}
+    assert all(set(r) == {"teacher", "teacher_success", "student", "demos_per_goal", "split", "success", "episodes",
+                          "sampler", "device", "date"} for r in rows)
+    assert {r["split"] for r in rows} == {"train", "test"} and all(r["teacher_success"] is None for r in rows)
 
 
 def assert_filled(written: dict[str, str]) -> None:
@@ -161,6 +168,15 @@ def test_cells_are_read_from_eval_json(world):
     write_run(ours, data, labels, success=lambda run, g: float(data.goal_split()[g] == "test"))
     test_share = 100 * np.mean(data.goal_split() == "test")
     assert f"{test_share:.1f} % (paper: 72.6)" in harness.table3()
+    # its teacher's success on the same goals and resets (--eval-teacher) goes into its students.json rows
+    report = json.loads((ours.out_dir / "eval.json").read_text())
+    report["teacher"] = {"train": {"success": 0.5}, "test": None}
+    dataset.write_json(ours.out_dir / "eval.json", report)
+    rows = [r for r in harness.student_results() if r["student"] == "diffusion"
+            and r["demos_per_goal"] == harness.scale.demo_counts[-1]]
+    assert {r["split"]: (r["success"], r["teacher_success"]) for r in rows} == {"train": (0.0, 0.5),
+                                                                                "test": (1.0, None)}
+    assert all(r["episodes"] == report[r["split"]]["num_goals"] * report["episodes_per_goal"] for r in rows)
 
 
 def test_sub_clusters_follow_the_se_report(world):
