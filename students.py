@@ -550,11 +550,11 @@ def demo_teacher(data: dataset.Dataset, demos_meta: dict) -> tuple[dict, list[Ex
     return dirs, teacher, np.array([index.get(f"c{c}", -1) for c in labels], np.int32)
 
 
-def teacher_report(args, env, data: dataset.Dataset, eval_goals: dict, demos_meta: dict, key) -> dict:
-    """eval.json's "teacher" (--eval-teacher): the demonstrations' experts (demo_teacher) evaluated on the student's
-    goals and resets (evaluate_experts with the student's args, env and key), per split; goals whose cluster has no
-    expert are left out and counted."""
-    dirs, teacher, which = demo_teacher(data, demos_meta)
+def teacher_report(args, env, data: dataset.Dataset, eval_goals: dict, found: tuple, key) -> dict:
+    """eval.json's "teacher" (--eval-teacher): the demonstrations' experts (found: demo_teacher's) evaluated on the
+    student's goals and resets (evaluate_experts with the student's args, env and key), per split; goals whose
+    cluster has no expert are left out and counted."""
+    dirs, teacher, which = found
     covered = {n: np.asarray(g)[which[np.asarray(g, np.int64)] >= 0] for n, g in eval_goals.items()}
     reports = evaluate_splits(data, {n: g for n, g in covered.items() if len(g)},
                               lambda ids: evaluate_experts(args, env, teacher, which, ids, key))

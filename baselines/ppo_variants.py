@@ -43,6 +43,7 @@ import numpy as np
 import tyro
 
 import common
+import experts
 import ppo_expert as PE
 from assets import build, dataset
 from common import UsageError
@@ -135,7 +136,7 @@ def se_run_dir(args: Args) -> pathlib.Path:
     """Ours-SE's run: --se-run, or ppo_expert's default out dir of `--cluster all` with this data set and seed."""
     if args.se_run:
         return pathlib.Path(args.se_run)
-    return PE.default_out_dir(ppo_args(args, cluster="all"), data_name(args.data))
+    return experts.default_out_dir(ppo_args(args, cluster="all"), data_name(args.data))
 
 
 def ppo_args(args: Args, cluster: str, **variant) -> PE.Args:
@@ -189,11 +190,11 @@ def plan(args: Args, clusters: list[int] | None = None) -> list[PE.Args]:
         elif args.variant == "moe-sub":
             runs = [ppo_args(args, str(c)) for c in clusters]
         else:  # moef-sub: from SE (sub); out dirs apart from moef's (module docstring)
-            init = args.init_from or str(PE.default_out_dir(ppo_args(args, union), name))
+            init = args.init_from or str(experts.default_out_dir(ppo_args(args, union), name))
             runs = []
             for c in clusters:
                 a = ppo_args(args, str(c), init_from=init)
-                runs.append(dataclasses.replace(a, out_dir=str(PE.default_out_dir(a, name)) + "-sub"))
+                runs.append(dataclasses.replace(a, out_dir=str(experts.default_out_dir(a, name)) + "-sub"))
     if args.ppo.out_dir and len(runs) > 1:
         raise UsageError(f"--ppo.out-dir names one run, --variant {args.variant} has {len(runs)}; leave it out")
     return runs

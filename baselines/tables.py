@@ -288,7 +288,7 @@ def stackable_groups(runs: list[Run], data_name: str) -> list[list[Run]]:
         a = r.args
         if r.kind != "ppo" or a.init_from or a.goals or a.objects or not a.cluster.isdigit() or is_finished(r):
             continue
-        if r.out_dir.name != PE.default_out_dir(a, data_name).name:
+        if r.out_dir.name != experts.default_out_dir(a, data_name).name:
             continue
         found = common.latest_checkpoint(r.out_dir / "checkpoints")
         rest = json.dumps(_json({**dataclasses.asdict(a), "cluster": None}), sort_keys=True)
@@ -427,7 +427,7 @@ class Plan:
     def ppo_variant(self, variant: str, clusters: list[int] | None = None, **kw) -> list[Run]:
         pv = PV.Args(variant=variant, data=self.data, seed=self.seed, ppo=PE.Args(**self.scale.ppo, impl=self.impl),
                      **kw)
-        return [Run("ppo", a, pathlib.Path(a.out_dir) if a.out_dir else PE.default_out_dir(a, self.data_name))
+        return [Run("ppo", a, pathlib.Path(a.out_dir) if a.out_dir else experts.default_out_dir(a, self.data_name))
                 for a in PV.plan(pv, clusters)]
 
     def demos(self, experts: str = "moe", point_cloud: bool = False, per_goal: int | None = None) -> Run:

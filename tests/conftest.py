@@ -79,7 +79,7 @@ def _fake_expert(experts_dir: pathlib.Path, cluster: str, seed: int = 0) -> path
     import ppo_expert as PE
 
     args = PE.Args(cluster=cluster, hidden_sizes=(32, 32), seed=seed)
-    run = experts_dir / PE.default_out_dir(args, "tiny").name
+    run = experts_dir / experts.default_out_dir(args, "tiny").name
     run.mkdir(parents=True)
     dataset.write_json(run / "config.json", {"args": dataclasses.asdict(args)})
     state = experts.expert_state_like(E.TEACHER_OBS_DIM, E.ACTION_DIM, (32, 32), key=jax.random.PRNGKey(len(cluster)))

@@ -161,7 +161,7 @@ def synthetic_demos(root, data, length=5):
                    {"data_root": str(data.root.resolve())})
 
 
-def test_bc_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path):
+def test_bc_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path, fake_expert):
     synthetic_demos(tmp_path / "demos", tiny_data)
     args = BC.Args(data=str(tiny_data.root), demos_dir=str(tmp_path / "demos"), demos=1, geometry="pose+bbox",
                    hidden_sizes=(32, 32), train_steps=4, steps_per_call=2, warmup_steps=1, checkpoint_every=2,
@@ -184,6 +184,17 @@ def test_bc_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path):
     assert action.shape == (3, E.ACTION_DIM) and np.all(np.isfinite(np.asarray(action)))
     assert BC.default_out_dir(BC.Args(demos=5), tmp_path / "default-moe").as_posix() == \
         "runs/baselines/bc-default-moe-d5-s0"
+    # --eval-teacher: the demonstrations' experts (meta.json's expert_dirs) on the student's goals and resets;
+    # demonstrations that name none are refused before anything runs
+    teacher_args = dataclasses.replace(args, eval_teacher=True, eval_file="eval_teacher.json")
+    with pytest.raises(PE.UsageError, match="name no experts .* leave out --eval-teacher"):
+        BC.main(teacher_args)
+    expert = fake_expert(tmp_path / "experts", "all")
+    meta = json.loads((tmp_path / "demos" / "meta.json").read_text())
+    dataset.write_json(tmp_path / "demos" / "meta.json", {**meta, "expert_dirs": {"call": str(expert)}})
+    ev = BC.main(teacher_args)
+    assert ev["teacher"]["train"]["success"] == 1.0 and ev["teacher"]["test"] is None  # relaxed: every first step
+    assert ev["teacher"]["experts"] == {"call": str(expert)} and ev["teacher"]["goals_without_expert"] == {"train": 0}
     with pytest.raises(PE.UsageError, match="--demos 3: .* holds at most 1 per goal"):
         BC.main(dataclasses.replace(args, demos=3))
     run = subprocess.run([sys.executable, "-m", "baselines.bc", "--data", str(tiny_data.root), "--demos-dir",
@@ -412,7 +423,7 @@ def one(variant, **kw) -> PE.Args:
 
 
 def test_ppo_variants_build_ppo_expert_args():
-    out = lambda a: PE.default_out_dir(a, "default").as_posix()  # noqa: E731
+    out = lambda a: experts.default_out_dir(a, "default").as_posix()  # noqa: E731
     a = one("sum")
     assert (a.reward, a.cluster, a.obs) == ("sum", "all", "teacher")
     assert out(a) == "runs/experts/default-call-sum-teacher-s0"
