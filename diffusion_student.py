@@ -780,7 +780,7 @@ def main(args: Args) -> dict | None:
     eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
                                demo_set.meta.get("goals"))
     nominal = eval_nominal_prob(args, demo_set.meta)
-    teacher = students.demo_teacher(data, demo_set.meta) if args.eval_teacher else None  # refused before training
+    demo_experts = students.demo_teacher(data, demo_set.meta) if args.eval_teacher else None  # refused now
     env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale,
                      args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
                      nominal_orientation_prob=nominal, **D.expert_dynamics(demo_set.meta))
@@ -805,7 +805,7 @@ def main(args: Args) -> dict | None:
     report.update(students.evaluate_splits(data, eval_goals, lambda ids: students.evaluate(
         args, env, state, ids, key, plan, args.action_steps, action_dim)))
     if args.eval_teacher:  # the same goals and resets (key)
-        report["teacher"] = students.teacher_report(args, env, data, eval_goals, teacher, key)
+        report["teacher"] = students.teacher_report(args, env, data, eval_goals, demo_experts, key)
     print(f"evaluated in {time.time() - t0:.0f} s: {students.summary(report)}")
     dataset.write_json(out_dir / args.eval_file, report)
     return report

@@ -6,6 +6,7 @@ Only the model and its loss differ (the comparison Table III makes), so each of 
     feats = students.observe(env_obs, "pose")                  # the student's input at one step
     state = students.fit(args, demos, out_dir, make_trainer, check)  # train on demos.windows, or resume
     success = students.evaluate(args, env, state, goal_ids, key, plan, action_steps, action_dim)
+    teacher = students.evaluate_experts(args, env, experts, expert_of_goal, goal_ids, key)  # same goals and resets
 
 Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26), P points, S demonstration steps, W windows.
