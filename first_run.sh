@@ -45,7 +45,7 @@ say "5/7 the diffusion-policy student on 50 demos, then evaluated (diffusion_stu
 python diffusion_student.py --data "$DATA" --demos-dir "$OUT/demos" --demos 50 --n-layer 2 --n-emb 128 \
     --batch-size 128 --learning-rate 1e-3 --warmup-steps 200 --train-steps 3000 --steps-per-call 500 \
     --sampler ddim --inference-steps 10 --eval-splits train --eval-episodes $EPISODES --eval-envs $ENVS \
-    --out-dir "$OUT/student"
+    --eval-teacher --out-dir "$OUT/student"  # --eval-teacher: the expert too, on the student's goals and resets
 
 say "6/7 BC on the same 50 demos, the same evaluation (baselines/bc.py)"
 python -m baselines.bc --data "$DATA" --demos-dir "$OUT/demos" --demos 50 --train-steps 5000 --warmup-steps 500 \
@@ -56,10 +56,11 @@ python - "$OUT" <<'EOF'
 import json, math, pathlib, sys
 out = pathlib.Path(sys.argv[1])
 rows = ["| policy | run | success on goal 31 (95% interval) |", "| --- | --- | --- |"]
-for name, run in (("PPO expert (teacher)", "expert"), ("diffusion student, 50 demos", "student"),
-                  ("BC, 50 demos", "bc")):
-    report = json.loads((out / run / "eval.json").read_text())
-    p, n = report["train"]["success"], report["episodes_per_goal"] * report["train"]["num_goals"]
+student = json.loads((out / "student" / "eval.json").read_text())
+for name, run, report in (("PPO expert (teacher), on the student's resets", "expert", student["teacher"]),
+                          ("diffusion student, 50 demos", "student", student),
+                          ("BC, 50 demos", "bc", json.loads((out / "bc" / "eval.json").read_text()))):
+    p, n = report["train"]["success"], student["episodes_per_goal"] * report["train"]["num_goals"]
     half = 1.96 * math.sqrt(p * (1 - p) / n) if n else float("nan")
     rows.append(f"| {name} | {out / run} | {100 * p:.1f}% +- {100 * half:.1f} ({n} episodes) |")
 (out / "table.md").write_text("\n".join(rows) + "\n")
