@@ -109,9 +109,11 @@ class SynthConfig:
     """"contact": placements drawn per candidate (the global stage of the search)."""
     contact_refine: int = 16
     """"contact": perturbations of the best placement tried after them (the local stage)."""
-    grip: float = 0.5
+    grip: float = 0.25
     """"contact": the hold targets press the contacts with internal forces whose largest joint torque is this
-    share of that servo's force range."""
+    share of that servo's force range. 0.25 holds about twice as many apples as 0.5 (55 against 28 of 100
+    candidates; knives 20 against 19 of 200; mugs, bowls, frying pans none either way:
+    results/grasp_yield_grip.md): the harder squeeze pushes the object about twice as far while it settles."""
 
 
 @dataclasses.dataclass

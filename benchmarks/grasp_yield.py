@@ -4,9 +4,10 @@
 
 For each category's first --objects instances (the default preset's objects: object_set.generate, seed 0, stored as
 float32 as assets/build.py stores them) and each part its intents name, --close and --contact candidates of each
-search (SynthConfig(search=...)), each from its own seeded generator. Reports valid / candidates, seconds per
-candidate and why candidates failed (the last attempt's report: no clear placement, unstable, no thumb, fewer than
-MIN_FINGERTIPS tips, penetration, drift), per category and search, as JSON (--out) and a markdown table beside it.
+search (SynthConfig(search=..., grip=--grip); a search with none is skipped), each from its own seeded
+generator. Reports valid / candidates, seconds per candidate and why candidates failed (the last attempt's report:
+no clear placement, unstable, no thumb, fewer than MIN_FINGERTIPS tips, penetration, drift), per category and
+search, as JSON (--out) and a markdown table beside it.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ class Args:
     """Candidates per (object, part) for search="close"."""
     contact: int = 25
     """Candidates per (object, part) for search="contact"."""
+    grip: float = grasps.SynthConfig.grip
+    """SynthConfig.grip of the contact search (its hold targets' largest joint torque, in units of that servo's
+    force range)."""
     seed: int = 0
     out: str = "results/grasp_yield.json"
 
@@ -53,8 +57,8 @@ def failure(report: dict | None) -> str:
     return "drift"
 
 
-def run(obj, part: str, search: str, n: int, rng) -> dict:
-    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search=search))
+def run(obj, part: str, search: str, n: int, rng, grip: float) -> dict:
+    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search=search, grip=grip))
     reasons, valid, t0 = collections.Counter(), 0, time.time()
     for _ in range(n):
         if synth.attempt(rng, part) is not None:
@@ -73,8 +77,10 @@ def main(args: Args) -> None:
         parts = sorted({p for labels in object_set.CATEGORIES[obj.category].intents.values() for p in labels})
         for k, part in enumerate(parts):
             for s, (search, n) in enumerate((("close", args.close), ("contact", args.contact))):
+                if not n:
+                    continue
                 row = {"category": obj.category, "object": obj.name, "part": part, "search": search,
-                       **run(obj, part, search, n, np.random.default_rng([args.seed, index, k, s]))}
+                       **run(obj, part, search, n, np.random.default_rng([args.seed, index, k, s]), args.grip)}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     write_report(args.out, {**stamp(), "args": dataclasses.asdict(args), "rows": rows})

@@ -32,7 +32,8 @@ def test_contact_search_presses_the_part_against_the_palm():
 
 
 def test_contact_search_finds_a_valid_grasp_on_an_apple():
-    # apple_001's body: 14 of 50 contact candidates valid in benchmarks/grasp_yield.py (close: 0 of 200)
+    # the contact search holds about half of the apple candidates (results/grasp_yield_grip.md; the close search
+    # none of 200: results/grasp_yield.md)
     obj, _ = object_set.sample_object("apple", 1, 0)
     synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact"))
     goal = synth.attempt(np.random.default_rng(0), "body")
