@@ -488,8 +488,9 @@ class GraspSynthesizer:
     # rule of close_hand: a touching link stops the joints between it and the palm), scored by
     #   E = E_fc + E_dis + E_pen,
     # E_fc the force-closure residual (min over contact forces f >= 1 of |sum of their wrenches|, frictionless:
-    # the internal forces that press the object without pushing it anywhere), E_dis how far the thumb, the two
-    # nearest other fingertips and the palm are from the part, E_pen the penetration; the best of
+    # the internal forces that press the object without pushing it anywhere; the contacts are the hand's on any
+    # part, as one on another part pushes the object too), E_dis how far the thumb, the two nearest other
+    # fingertips and the palm are from the part, E_pen the penetration; the best of
     # `contact_samples` placements, then of `contact_refine` perturbations of it. The hold targets press each
     # contact with the force that balanced the residual, so that the squeeze, not friction, holds the object
     # still; the settle and the hold test are the same as for "close".
@@ -622,11 +623,13 @@ class GraspSynthesizer:
         contacts, pen, near = [], 0.0, {}
         for g in hand:
             dist, fromto = self._distance(g, part_geoms)
-            other = self._distance(g, self.obj_geom_ids, 0.01)[0] if len(part_geoms) < len(self.obj_geom_ids) else dist
+            other, other_ft = (self._distance(g, self.obj_geom_ids, 0.01) if len(part_geoms) < len(self.obj_geom_ids)
+                               else (dist, fromto))
             pen += max(0.0, -min(dist, other) - PENETRATION_SLACK)
             near[g] = max(dist, 0.0)
-            if dist < CONTACT_DISTANCE:
-                contacts.append([g, fromto[:3].copy(), self._contact_normal(g, fromto[:3])])
+            if min(dist, other) < CONTACT_DISTANCE:  # a contact on another part pushes the object too
+                point = (fromto if dist <= other else other_ft)[:3].copy()
+                contacts.append([g, point, self._contact_normal(g, point)])
         tips = [near[self.model.geom(scene.HAND_PREFIX + g).id] for g in DISTAL_GEOMS]
         e_dis = tips[-1] + sum(sorted(tips[:-1])[:MIN_FINGERTIPS - 1]) + min(near[g] for g in palm)
         if not contacts:
