@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole method once, at a tiny scale, on a CPU (12 minutes on 2 cores from a fresh clone, install included):
+# The whole method once, at a tiny scale, on a CPU (about 14 minutes on 2 cores from a fresh clone, install included):
 #   data -> goal clusters -> a PPO expert -> its demonstrations -> the diffusion student (and BC beside it)
 #   -> their evaluation on the same goals and resets -> a small table and a video.
 # Every step is one of the scripts a GPU-scale run uses, with small settings; rerunning continues or reuses.

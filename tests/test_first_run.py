@@ -1,6 +1,6 @@
 """The first run's shipped pieces (first_run.sh, assets/first/): its data set loads, its expert's record belongs
 to that data set, and the script's expert command continues that record without training (it only evaluates).
-The run itself takes ~12 minutes on 2 cores, too long for CI; these checks take a second."""
+The run itself takes ~14 minutes on 2 cores, too long for CI; these checks take a second."""
 from __future__ import annotations
 
 import json
