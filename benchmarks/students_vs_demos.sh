@@ -18,7 +18,10 @@
 # (diffusion_student.py --action-samples K, into eval_mean<K>.json; a diagnostic for experts whose actions chatter,
 # results/RESULTS.md section 4, not the paper's policy). The five trainings run side by side on the card; when
 # the same command runs again, every run resumes from its checkpoints and one with its eval file is skipped.
-# Runs and logs: runs/f4/.
+# The diffusion student of the largest demo count also evaluates the expert (--eval-teacher) on its goals and
+# resets, which BC's and the other student's evaluations share (same seed, goals and eval envs); DAgger's differ.
+# Runs and logs: runs/f4/; the rows (teacher, teacher_success, student, demos_per_goal, split, success, episodes,
+# sampler, device, date) also go to runs/f4/students.json, e.g. for results/students_default.json.
 set -u
 if [ -z "${EXPERT:-}" ] || [ ! -f "${EXPERT}/config.json" ]; then
   echo "set EXPERT to an expert's run directory (ppo_expert.py --out-dir, holding config.json and checkpoints/)," \
@@ -57,11 +60,13 @@ run() {  # name, then the command's arguments; EVAL_FILE (default eval.json) mar
   echo "$name: exit $?" >> "$ROOT/$name.log"
 }
 run demos demos.py "${common[@]}" --expert-run "$EXPERT" --per-goal 20 --max-rounds 10 --out-dir "$ROOT/demos"
+last=${DEMOS##* }
 for n in $DEMOS; do
   run "bc-d$n" baselines/bc.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
       --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
   dp=(diffusion_student.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
       --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n")
+  [ "$n" = "$last" ] && dp+=(--eval-teacher)
   {
     run "dp-d$n" "${dp[@]}"
     # the finished student evaluated again (its training is not repeated) with the mean of MEAN_SAMPLES sequences
@@ -74,12 +79,37 @@ run dagger -m baselines.dagger "${common[@]}" "${evals[@]}" --expert-run "$EXPER
     --train-steps "$STEPS" --out-dir "$ROOT/dagger" &
 wait
 for f in "$ROOT"/*.log; do echo "== $(tail -1 "$f")"; done
-"$PY" - "$ROOT" "$MEAN_SAMPLES" $DEMOS <<'PYEOF'
-import json, pathlib, sys
-root, k = pathlib.Path(sys.argv[1]), int(sys.argv[2])
-rows = [(f"{m}-d{n}", "eval.json") for n in sys.argv[3:] for m in ("bc", "dp")] + [("dagger", "eval.json")]
-rows += [(f"dp-d{n}", f"eval_mean{k}.json") for n in sys.argv[3:]] if k > 0 else []
+"$PY" - "$ROOT" "$MEAN_SAMPLES" "$EXPERT" $DEMOS <<'PYEOF'
+import json, pathlib, sys, time
+root, k, expert, demos = pathlib.Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4:]
+rows = [(f"{m}-d{n}", "eval.json") for n in demos for m in ("bc", "dp")] + [("dagger", "eval.json")]
+rows += [(f"dp-d{n}", f"eval_mean{k}.json") for n in demos] if k > 0 else []
+teacher_path = root / f"dp-d{demos[-1]}" / "eval.json"
+teacher = json.loads(teacher_path.read_text()).get("teacher") if teacher_path.exists() else None
+results = []
+for run, file in rows[:2 * len(demos) + 1]:  # the machine-readable rows: each student's own policy
+    path = root / run / file
+    if not path.exists():
+        continue
+    r, config = json.loads(path.read_text()), root / run / "config.json"
+    config = json.loads(config.read_text()) if config.exists() else {}
+    kind = {"bc": "bc", "dp": "diffusion", "dagger": "dagger"}[run.split("-")[0]]
+    sampler = {"bc": "regression", "dagger": f"{r.get('student')} student"}.get(
+        kind, f"{r.get('sampler')}-{r.get('inference_steps')}")
+    for split in ("train", "test"):
+        if r.get(split):
+            t = teacher.get(split) if teacher and kind != "dagger" else None  # DAgger's resets are its own
+            results.append({"teacher": expert, "teacher_success": t["success"] if t else None, "student": kind,
+                            "demos_per_goal": int(run.split("-d")[1]) if kind != "dagger" else None, "split": split,
+                            "success": r[split]["success"], "episodes": r["episodes_per_goal"] * r[split]["num_goals"],
+                            "sampler": sampler, "device": (config.get("devices") or [None])[0],
+                            "date": time.strftime("%Y-%m-%d", time.localtime(path.stat().st_mtime))})
+(root / "students.json").write_text(json.dumps({"rows": results}, indent=1) + "\n")
 print("| student | training goals | test goals |\n| --- | --- | --- |")
+if teacher:
+    cells = [f"{100 * teacher[s]['success']:.1f}% ({teacher[s]['num_goals']} goals, the students' resets)"
+             if teacher.get(s) else "-" for s in ("train", "test")]
+    print(f"| the expert {expert} | " + " | ".join(cells) + " |")
 for run, file in rows:
     path, name = root / run / file, run + (f", mean of {k} samples" if file != "eval.json" else "")
     if not path.exists():
