@@ -553,13 +553,20 @@ def demo_teacher(data: dataset.Dataset, demos_meta: dict) -> tuple[dict, list[Ex
 
 def teacher_report(args, env, data: dataset.Dataset, eval_goals: dict, found: tuple, key) -> dict:
     """eval.json's "teacher" (--eval-teacher): the demonstrations' experts (found: demo_teacher's) evaluated on the
-    student's goals and resets (evaluate_experts with the student's args, env and key), per split; goals whose
-    cluster has no expert are left out and counted."""
+    student's goals and resets (evaluate_experts with the student's args, env, key and goals, in evaluate_splits'
+    order, so that every slot is the student's), per split; a goal whose cluster has no expert is run by the first
+    (keeping the layout), left out of the report and counted."""
     dirs, teacher, which = found
-    covered = {n: np.asarray(g)[which[np.asarray(g, np.int64)] >= 0] for n, g in eval_goals.items()}
-    reports = evaluate_splits(data, {n: g for n, g in covered.items() if len(g)},
-                              lambda ids: evaluate_experts(args, env, teacher, which, ids, key))
-    missing = {n: int(len(eval_goals[n]) - len(covered[n])) for n in eval_goals}
+    names = [n for n in ("train", "test") if n in eval_goals]
+    ids = np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names])
+    success = evaluate_experts(args, env, teacher, np.maximum(which, 0), ids, key)
+    reports, missing, i = {"train": None, "test": None}, {}, 0
+    for n in names:
+        goals, rates = np.asarray(eval_goals[n], np.int64), success[i:i + len(eval_goals[n])]
+        i += len(goals)
+        ok = which[goals] >= 0
+        missing[n] = int(np.sum(~ok))
+        reports[n] = common.eval_report(data, goals[ok], rates[ok]) if ok.any() else None
     return {**reports, "experts": dirs, "goals_without_expert": missing}
 
 
