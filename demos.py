@@ -85,6 +85,9 @@ class Args:
     """Where the experts' run directories are (ppo_expert.py's default --out-dir's parent)."""
     expert_seed: int = 0
     """The experts' --seed, part of their directory names."""
+    expert_suffix: str = ""
+    """What follows -s{seed} in the experts' directory names (experts.run_name): e.g. -rest0.5 for experts trained
+    with --rest-start-prob 0.5, -nom1 with --nominal-orientation-prob 1."""
     expert_run: str | None = None
     """One expert run directory (ppo_expert.py's --out-dir) to collect from instead of --experts: it runs on the
     training goals in its config.json, with the object upright in its --nominal-orientation-prob of the resets."""
@@ -729,8 +732,9 @@ def expert_run_job(data: dataset.Dataset, run_dir) -> tuple[tuple[str, np.ndarra
 
 
 def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir, expert_seed: int = 0,
-                ) -> list[tuple[str, np.ndarray, pathlib.Path]]:
-    """(label, training goal ids, expert run directory) per expert, by ppo_expert.py's out-dir naming."""
+                suffix: str = "") -> list[tuple[str, np.ndarray, pathlib.Path]]:
+    """(label, training goal ids, expert run directory) per expert, by ppo_expert.py's out-dir naming (run_name,
+    then `suffix`: --expert-suffix)."""
     train = np.flatnonzero(data.goal_split() == "train")
     if not len(train):
         raise UsageError(f"{data.root} has no training goals; rebuild the data set")
@@ -744,11 +748,14 @@ def expert_jobs(data: dataset.Dataset, data_name: str, experts: str, experts_dir
         groups = [(str(k), train[labels[train] == k]) for k in np.unique(labels[train])]
     jobs = []
     for cluster, goals in groups:
-        run = pathlib.Path(experts_dir) / run_name(data_name, cluster, expert_seed)
+        run = pathlib.Path(experts_dir) / (run_name(data_name, cluster, expert_seed) + suffix)
         if not has_weights(run):
             what = "no single expert (SE)" if cluster == "all" else f"no expert for cluster {cluster}"
-            raise UsageError(f"{what} ({run} holds no checkpoint nor record); train it with `python ppo_expert.py "
-                             f"--data {data_name} --cluster {cluster} --seed {expert_seed}`"
+            # the same expert under another variant's name (trained with --rest-start-prob, ...)
+            others = sorted(p.name[len(run.name):] for p in run.parent.glob(run.name + "-*") if has_weights(p))
+            hint = f"; there is {run.name}{others[0]}: pass --expert-suffix {others[0]}" if others else ""
+            raise UsageError(f"{what} ({run} holds no checkpoint nor record{hint}); train it with `python "
+                             f"ppo_expert.py --data {data_name} --cluster {cluster} --seed {expert_seed}`"
                              + ("" if cluster == "all" else " or collect with --experts single"))
         config = run / "config.json"
         trained = json.loads(config.read_text()).get("train_goals") if config.exists() else None
@@ -771,7 +778,7 @@ def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
         job, nominal = expert_run_job(data, args.expert_run)
         found = [job]
     else:
-        found = expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed)
+        found = expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed, args.expert_suffix)
     experts = [load_expert(run) for _, _, run in found]
     template = experts[0]
     for (_, _, run), ex in zip(found, experts, strict=True):

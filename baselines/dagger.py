@@ -92,6 +92,9 @@ class Args:
     """Where the experts' run directories are (ppo_expert.py's default --out-dir's parent)."""
     expert_seed: int = 0
     """The experts' --seed, part of their directory names."""
+    expert_suffix: str = ""
+    """What follows -s{seed} in the experts' directory names (experts.run_name): e.g. -rest0.5 for experts trained
+    with --rest-start-prob 0.5, -nom1 with --nominal-orientation-prob 1."""
     expert_run: str = ""
     """One expert run directory (python ppo_expert.py's --out-dir) that labels the training goals of its
     config.json instead of --experts, from resets with its --nominal-orientation-prob (demos.py --expert-run)."""

@@ -387,6 +387,16 @@ def test_main_bad_input(clustered_data, tiny_data, tmp_path, fake_expert):
     with pytest.raises(PE.UsageError, match=r"no expert for cluster 2 \(.*tiny-c2-mutual-teacher-s0 holds no "
                        r"checkpoint nor record\); train it with `python ppo_expert.py --data tiny --cluster 2"):
         D.main(tiny_args(clustered_data, tmp_path))
+    # experts under a variant's name (ppo_expert.py --rest-start-prob 0.5 appends -rest0.5): named, then found
+    variant = tmp_path / "variant"
+    for c in ("0", "2"):
+        run = fake_expert(variant, c)
+        run.rename(run.with_name(run.name + "-rest0.5"))
+    with pytest.raises(PE.UsageError, match=r"there is tiny-c0-mutual-teacher-s0-rest0.5: pass --expert-suffix "
+                                            r"-rest0.5\)"):
+        D.main(dataclasses.replace(tiny_args(clustered_data, tmp_path), experts_dir=str(variant)))
+    jobs = D.expert_jobs(dataset.load(clustered_data), "tiny", "moe", variant, suffix="-rest0.5")
+    assert [run.name for _, _, run in jobs] == [f"tiny-c{c}-mutual-teacher-s0-rest0.5" for c in (0, 2)]
     with pytest.raises(PE.UsageError, match="no clusters.npz: run `python cluster_ae.py` first, or collect from the "
                                             "single expert with --experts single"):
         D.main(tiny_args(tiny_data.root, tmp_path))
