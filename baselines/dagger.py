@@ -335,9 +335,11 @@ def _check_config(out_dir: pathlib.Path, args: Args, settings: dict) -> None:
     new = json.loads(json.dumps({"args": dataclasses.asdict(args), "settings": settings}))
     if path.exists():
         old = json.loads(path.read_text())
+        defaults = json.loads(json.dumps(dataclasses.asdict(Args())))  # a flag the run predates: its default
         for section in ("settings", "args"):
             for key in sorted(set(old[section]) | set(new[section])):
-                if key not in FREE_ARGS and old[section].get(key) != new[section].get(key):
+                before = old[section].get(key, defaults.get(key) if section == "args" else None)
+                if key not in FREE_ARGS and before != new[section].get(key):
                     raise UsageError(f"{out_dir} was run with {key} = {old[section].get(key)!r}, this run has "
                                      f"{new[section].get(key)!r}; pass the same options or another --out-dir")
     out_dir.mkdir(parents=True, exist_ok=True)
