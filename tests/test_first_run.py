@@ -47,3 +47,12 @@ def test_shipped_expert_belongs_to_the_shipped_data(tmp_path):
     experts.check_same_run(tmp_path / "config.json", args)
     assert PE.count_updates(args) <= meta["update"]
     assert (args.num_steps, args.num_epochs) == (config["args"]["num_steps"], config["args"]["num_epochs"])
+
+
+def test_every_top_level_module_is_installed():
+    """pyproject.toml's py-modules name every module at the top level, so a non-editable install has them all
+    (experts.py and students.py were once missing)."""
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert sorted(config["py-modules"]) == sorted(p.stem for p in ROOT.glob("*.py"))

@@ -1,0 +1,717 @@
+"""A trained PPO expert as the later stages use it: its networks and observation normaliser, its run directory's
+name, its checkpoint and compact record (record.npz), and acting with it. ppo_expert.py trains experts;
+demos.py, DAgger, videos.py and the tables harness read them through this module, never through the trainer.
+
+    expert = experts.load_expert("runs/experts/default-c3-mutual-teacher-s0")
+    action = experts.expert_action(expert, state.obs)     # the deterministic policy, (..., 26)
+
+An expert run directory (ppo_expert.py's --out-dir) holds config.json (every argument), checkpoints/ (orbax: the
+whole TrainState below and a JSON part), record.npz (the compact record a run continues from on another machine),
+metrics.jsonl and eval.json. The last part of this module is the bookkeeping of ppo_expert.py's main around its
+compiled update: which experts a command trains and where (expert_runs), what they start from (start: resume a
+checkpoint, continue a record, fine-tune, or fresh, every check before anything compiles) and the loop of compiled
+chunks that logs and checkpoints between them (train_runs); the algorithm itself is ppo_expert.py's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+from flax import struct
+from tensorboardX import SummaryWriter
+from tqdm import tqdm
+
+import env as E
+from assets import dataset
+from assets.tasks import GoalPool
+from common import (
+    CLUSTERS_FILE,
+    GoalSelection,
+    UsageError,
+    as_flag,
+    eval_report,
+    latest_checkpoint,
+    read_clusters,
+    restore_checkpoint,
+    save_checkpoint,
+    select_goals,
+    shared,
+)
+
+if TYPE_CHECKING:  # the trainer's types, for annotations only: ppo_expert.py imports this module
+    from ppo_expert import Args, Runner, Trainer
+
+NORM_CLIP = 5.0  # normalised observations are clipped to +-5 (rl_games)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# NETWORKS (the authors' separate actor and critic MLPs, ELU)
+
+
+class MLP(nn.Module):
+    hidden_sizes: Sequence[int]
+    out_dim: int
+    out_scale: float
+
+    @nn.compact
+    def __call__(self, x):
+        for h in self.hidden_sizes:
+            x = nn.elu(nn.Dense(h, kernel_init=nn.initializers.orthogonal(math.sqrt(2)))(x))
+        return nn.Dense(self.out_dim, kernel_init=nn.initializers.orthogonal(self.out_scale))(x)
+
+
+class Actor(nn.Module):
+    """Gaussian policy: an MLP for the mean, a learnt state-independent log-std."""
+
+    action_dim: int
+    hidden_sizes: Sequence[int]
+    init_std: float
+    bounded_mean: bool = False  # ours (Args.bounded_mean): tanh on the mean; no parameter changes
+
+    @nn.compact
+    def __call__(self, obs):
+        # a small last layer: the first actions are exploration noise around zero, not a random direction
+        mean = MLP(self.hidden_sizes, self.action_dim, out_scale=0.01)(obs)
+        if self.bounded_mean:
+            mean = jnp.tanh(mean)
+        log_std = self.param("log_std", nn.initializers.constant(math.log(self.init_std)), (self.action_dim,))
+        return mean, log_std
+
+
+class Critic(nn.Module):
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs):
+        return MLP(self.hidden_sizes, 1, out_scale=1.0)(obs)[..., 0]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# OBSERVATION NORMALISER AND TRAIN STATE
+
+
+@struct.dataclass
+class RunningMeanStd:
+    """Running mean and variance of the observations (Welford / Chan et al.'s parallel update)."""
+
+    mean: jax.Array  # (D,)
+    var: jax.Array  # (D,)
+    count: jax.Array  # ()
+
+    @classmethod
+    def create(cls, dim: int) -> RunningMeanStd:
+        # a tiny prior count, as rl_games: the first batch replaces the prior almost entirely. Explicitly
+        # float32, not weakly typed: a chunk's outputs must have its inputs' types, or a later call with them
+        # (or with a restored state) would need another compiled program
+        return cls(jnp.zeros(dim), jnp.ones(dim), jnp.asarray(1e-4, jnp.float32))
+
+
+def standardize(norm: RunningMeanStd, x):
+    """x in units of norm's std around its mean, unclipped (the value targets of --normalize-value)."""
+    return (x - norm.mean) / jnp.sqrt(norm.var + 1e-8)
+
+
+def normalize(norm: RunningMeanStd, x):
+    """An observation as the networks read it: standardised, clipped to +-NORM_CLIP."""
+    return jnp.clip(standardize(norm, x), -NORM_CLIP, NORM_CLIP)
+
+
+def destandardize(norm: RunningMeanStd, x):
+    return x * jnp.sqrt(norm.var + 1e-8) + norm.mean
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a checkpoint holds (env steps go in its JSON part, as a Python int: int32 would overflow)."""
+
+    params: dict  # {"actor": ..., "critic": ...}
+    opt_state: optax.OptState
+    obs_norm: RunningMeanStd
+    value_norm: RunningMeanStd  # () statistics of the value targets (--normalize-value; else mean 0, var 1)
+    lr: jax.Array  # () the adaptive learning rate
+    update: jax.Array  # () int32 PPO updates done
+    key: jax.Array  # PRNG key, the same on every device
+
+
+# ----------------------------------------------------------------------------------------------------------
+# RUN DIRECTORIES
+
+
+EXPERTS_DIR = pathlib.Path("runs") / "experts"  # where ppo_expert.py writes runs and the later stages look
+
+
+def run_name(data_name: str, cluster: str = "all", seed: int = 0, *, goals: str = "", reward: str = "mutual",
+             obs: str = "teacher", objects: int = 0, fine_tuned: bool = False,
+             nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob,
+             rest_start_prob: float = 0.0) -> str:
+    """The name of an expert's run directory (ppo_expert.py's default --out-dir under EXPERTS_DIR), by which
+    demos.py and the tables find it: {data}-c{cluster}-{reward}-{obs}-s{seed}, e.g. default-c3-mutual-teacher-s0;
+    a cluster list is written c1-4-7, --goals 3,5 gives g3-5 in place of the cluster, --objects N appends -o{N},
+    --init-from -ft, a --nominal-orientation-prob other than the env's -nom{p}, --rest-start-prob -rest{p}."""
+    which = f"g{goals.replace(',', '-')}" if goals else f"c{cluster.replace(',', '-')}"
+    name = f"{data_name}-{which}-{reward}-{obs}-s{seed}"
+    name += f"-o{objects}" if objects else ""
+    name += "-ft" if fine_tuned else ""
+    name += f"-nom{nominal_orientation_prob:g}" if nominal_orientation_prob != E.EnvConfig.nominal_orientation_prob \
+        else ""
+    return name + (f"-rest{rest_start_prob:g}" if rest_start_prob else "")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# COMPACT RECORDS: what continuing a run on another machine needs, small enough to keep in the repository
+
+
+RECORD_FILE = "record.npz"
+
+
+def save_record(out_dir: pathlib.Path, train: TrainState, meta: dict, data_digest: str) -> None:
+    """`record.npz` beside the checkpoints: the actor's and critic's parameters (float16: about 1.3 MB for the
+    default network), the observation normaliser, the learning rate and the counts, and the data set's digest.
+    A run directory holding it (and config.json) but no checkpoints continues from it; Adam's moments start
+    afresh. Written atomically, replaced at every checkpoint."""
+    leaves = jax.tree_util.tree_leaves_with_path(train.params)
+    arrays = {f"params{jax.tree_util.keystr(p)}": np.asarray(x, np.float16) for p, x in leaves}
+    arrays.update({"obs_mean": np.asarray(train.obs_norm.mean, np.float32),
+                   "obs_var": np.asarray(train.obs_norm.var, np.float32),
+                   "obs_count": np.asarray(train.obs_norm.count, np.float32), "lr": np.asarray(train.lr, np.float32),
+                   **{f"value_{k}": np.asarray(getattr(train.value_norm, k), np.float32)
+                      for k in ("mean", "var", "count")},
+                   "meta": np.asarray(json.dumps({**meta, "data_digest": data_digest}))})
+    dataset.write_npz(out_dir / RECORD_FILE, arrays)
+
+
+def read_record(path: pathlib.Path) -> tuple[dict, dict]:
+    """A compact record's arrays and its meta (the checkpoint meta and the data digest), refused in one sentence
+    when it cannot be read."""
+    try:
+        with np.load(path) as f:
+            arrays = {k: f[k] for k in f.files}
+        meta = json.loads(str(arrays["meta"]))
+        if missing := {"update", "obs", "obs_dim", "action_dim", "hidden_sizes"} - meta.keys():
+            raise KeyError(", ".join(sorted(missing)))
+    except (OSError, ValueError, KeyError) as e:
+        raise UsageError(f"{path} is not a readable compact record ({e}); delete it, or copy it again") from None
+    return arrays, meta
+
+
+def load_record(path: pathlib.Path, like: TrainState, data_digest: str | None,
+                record: tuple[dict, dict] | None = None) -> tuple[TrainState, dict]:
+    """The train state of a compact record (save_record), in `like`'s structure, with `like`'s optimizer
+    state (a fresh one), and the record's meta; refused if it was made on another data set (data_digest None:
+    the caller checks the data set). `record`: the file as read_record already read it."""
+    arrays, meta = read_record(path) if record is None else record
+    if data_digest is not None and meta.get("data_digest") != data_digest:
+        raise UsageError(f"{path} was trained on another data set (digest {str(meta.get('data_digest'))[:12]}, this "
+                         f"one {data_digest[:12]}); pass the --data it was made with, or another --out-dir")
+    leaves = jax.tree_util.tree_leaves_with_path(like.params)
+    names = [f"params{jax.tree_util.keystr(p)}" for p, _ in leaves]
+    if any(k not in arrays or arrays[k].shape != x.shape for k, (_, x) in zip(names, leaves, strict=True)):
+        raise UsageError(f"{path} holds another network than this run's (--hidden-sizes, --obs); pass the "
+                         "arguments it was trained with")
+    values = [jnp.asarray(arrays[k], x.dtype) for k, (_, x) in zip(names, leaves, strict=True)]
+    params = jax.tree_util.tree_unflatten(jax.tree.structure(like.params), values)
+    obs_norm = RunningMeanStd(jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_var"]),
+                              jnp.asarray(arrays["obs_count"]))
+    value_norm = like.value_norm  # records from before --normalize-value: the identity it leaves unused
+    if "value_mean" in arrays:
+        value_norm = RunningMeanStd(*(jnp.asarray(arrays[f"value_{k}"]) for k in ("mean", "var", "count")))
+    state = like.replace(params=params, obs_norm=obs_norm, value_norm=value_norm, lr=jnp.asarray(arrays["lr"]),
+                         update=jnp.asarray(meta["update"], jnp.int32))
+    return jax.device_put(state, jax.tree.map(lambda x: x.sharding, like)), meta
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A TRAINED EXPERT AS A POLICY (demos.py, DAgger, videos): the actor and its normaliser, no env, no Trainer
+
+
+class Expert(NamedTuple):
+    """What acting with a trained expert needs."""
+
+    actor_params: dict  # the Actor's variables
+    obs_norm: RunningMeanStd  # the observation statistics it was trained with
+    args: dict  # the run's config.json "args" (hidden_sizes, init_std, cluster, obs, ...)
+    obs: str  # the observation key the policy reads: "teacher" or "student"
+    step: int  # the checkpoint's update count
+
+
+def expert_state_like(obs_dim: int, action_dim: int, hidden_sizes: Sequence[int], init_std: float = 0.8,
+                      key: jax.Array | None = None) -> TrainState:
+    """A TrainState with make_train's structure and shapes, built without an env: the target a checkpoint is
+    restored into (orbax's StandardRestore needs the saved tree's structure), or an untrained expert."""
+    key = jax.random.PRNGKey(0) if key is None else key
+    k_actor, k_critic, k_train = jax.random.split(key, 3)
+    dummy = jnp.zeros(obs_dim)
+    params = {"actor": Actor(action_dim, tuple(hidden_sizes), init_std).init(k_actor, dummy),
+              "critic": Critic(tuple(hidden_sizes)).init(k_critic, dummy)}
+    tx = optax.chain(optax.clip_by_global_norm(1.0), optax.scale_by_adam())  # make_train's optimizer structure
+    return TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
+                      value_norm=RunningMeanStd.create(()), lr=jnp.asarray(3e-4, jnp.float32),
+                      update=jnp.zeros((), jnp.int32), key=k_train)
+
+
+def has_weights(run_dir) -> bool:
+    """Whether an expert run directory holds a checkpoint or a compact record (what load_expert reads)."""
+    run_dir = pathlib.Path(run_dir)
+    return latest_checkpoint(run_dir / "checkpoints") is not None or (run_dir / RECORD_FILE).exists()
+
+
+def load_expert(run_dir) -> Expert:
+    """The policy of an expert run directory (ppo_expert.py's --out-dir), from its latest checkpoint, or from
+    its compact record where it has no checkpoint (a run brought from another machine)."""
+    run_dir = pathlib.Path(run_dir)
+    config_path, ckpt_dir = run_dir / "config.json", run_dir / "checkpoints"
+    if not config_path.exists():
+        raise UsageError(f"{run_dir} is not an expert run (no config.json); train one with python ppo_expert.py")
+    args = json.loads(config_path.read_text())["args"]
+    found = latest_checkpoint(ckpt_dir)
+    if found is None and (run_dir / RECORD_FILE).exists():
+        record = read_record(run_dir / RECORD_FILE)
+        meta = record[1]
+        like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
+        # the caller checks the data set (config.json)
+        state, _ = load_record(run_dir / RECORD_FILE, like, None, record)
+        step = meta["update"]
+    elif found is None:
+        raise UsageError(f"{run_dir} holds no checkpoint yet; train it with python ppo_expert.py --out-dir {run_dir}")
+    else:
+        step, meta = found
+        like = expert_state_like(meta["obs_dim"], meta["action_dim"], meta["hidden_sizes"], args["init_std"])
+        state = restore_checkpoint(ckpt_dir, step, like)
+    return Expert(actor_params=state.params["actor"], obs_norm=state.obs_norm, args=args, obs=meta["obs"],
+                  step=int(step))
+
+
+def expert_action(expert: Expert, obs) -> jax.Array:
+    """The expert's deterministic action (the Gaussian's mean, as `evaluate` runs it; the env clips it).
+
+    Args:
+      expert: from load_expert (its arrays may be tracers: replace them inside a jitted function).
+      obs: the env's observation dict, or the array the expert reads; (..., D).
+    Returns:
+      (..., A) actions.
+    """
+    x = obs[expert.obs] if isinstance(obs, dict) else obs
+    action_dim = expert.actor_params["params"]["log_std"].shape[-1]
+    actor = Actor(action_dim, tuple(expert.args["hidden_sizes"]), expert.args["init_std"],
+                  expert.args.get("bounded_mean", False))  # runs from before --bounded-mean: unbounded
+    mean, _ = actor.apply(expert.actor_params, normalize(expert.obs_norm, x))
+    return mean
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TRAINING RUNS (ppo_expert.py's main): what defines a run, the checks before it resumes, its logs
+
+GOAL_SLOTS = 16  # metrics.jsonl splits episodes and successes by goal for goal pools of at most this many goals
+
+
+def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
+    """runs/experts/{experts.run_name}: the directory the later stages find this run's expert in."""
+    return EXPERTS_DIR / run_name(data_name, args.cluster, args.seed, goals=args.goals, reward=args.reward,
+                                  obs=args.obs, objects=args.objects, fine_tuned=bool(args.init_from),
+                                  nominal_orientation_prob=args.nominal_orientation_prob,
+                                  rest_start_prob=args.rest_start_prob)
+
+
+def check_finite_loss(metrics: dict, update: int, managers: Sequence[ocp.CheckpointManager]) -> None:
+    """Stops a run whose PPO loss went non-finite (diverged), before that chunk is logged or checkpointed (the
+    checkpoints being written are finished first)."""
+    loss = np.asarray(metrics["loss/total"])
+    if not np.all(np.isfinite(loss)):
+        for m in managers:
+            m.wait_until_finished()
+        raise UsageError(f"the PPO loss became non-finite after update {update}; the run diverged and its last "
+                         "checkpoint is kept: lower --learning-rate or --max-grad-norm")
+
+
+def checkpoint_meta(args: Args, trainer: Trainer, update: int, env_steps: int) -> dict:
+    """A checkpoint's JSON part: the counts and what a restore checks."""
+    return {"update": update, "env_steps": env_steps, "obs": args.obs, "obs_dim": trainer.obs_dim,
+            "action_dim": trainer.action_dim, "hidden_sizes": list(args.hidden_sizes), "cluster": args.cluster,
+            "run": run_defining(args)}
+
+
+def run_defining(args: Args) -> dict:
+    """The RUN_DEFINING arguments as JSON values (what a checkpoint records and a resume checks)."""
+    return json.loads(json.dumps({k: getattr(args, k) for k in RUN_DEFINING}))
+
+
+# a flag whose default changed after runs were kept: a config without its key ran with this value (the
+# behaviour before the flag existed), not with today's default
+FORMER_DEFAULTS = {"normalize_value": False}
+
+
+def recorded_args(before: dict) -> dict:
+    """A config's or a checkpoint's recorded arguments, with FORMER_DEFAULTS for the keys it predates (an
+    empty record, from before arguments were recorded, stays empty)."""
+    return {**FORMER_DEFAULTS, **before} if before else before
+
+
+def changed_run_args(before: dict, args: Args) -> list[str]:
+    """The RUN_DEFINING arguments whose recorded JSON values (`before`: a config's or a checkpoint's) differ from
+    `args`'; a fine-tuned run continues without its --init-from (its own checkpoint or record holds what it
+    learnt), so a missing --init-from is no change. A key the record lacks is no change, except for a flag
+    whose default has changed since (FORMER_DEFAULTS)."""
+    now, before = run_defining(args), recorded_args(before)
+    return [k for k in RUN_DEFINING if k in before and before[k] != now[k]
+            and not (k == "init_from" and now[k] is None)]
+
+
+def check_checkpoint_run(meta: dict, where, args: Args) -> None:
+    """Refuses to resume a checkpoint trained with other run-defining arguments (the reward, the goals, ...)
+    than `args`; checkpoints from before they were recorded pass (config.json is checked for them)."""
+    before, now = recorded_args(meta.get("run", {})), run_defining(args)
+    changed = changed_run_args(before, args)
+    if changed:
+        k = changed[0]
+        raise UsageError(f"{where} was trained with {as_flag(k, before[k])}, not {as_flag(k, now[k])}; pass the "
+                         "same arguments to resume it, or another --out-dir")
+
+
+def check_compatible(meta: dict, where, trainer: Trainer, args: Args) -> None:
+    if meta["obs_dim"] != trainer.obs_dim:
+        raise UsageError(f"{where} was trained on {meta['obs_dim']}-D observations ({meta['obs']}) but this "
+                         f"run's policy sees {trainer.obs_dim}-D ({args.obs}); use an expert trained with "
+                         f"--obs {args.obs}")
+    if list(meta["hidden_sizes"]) != list(args.hidden_sizes) or meta["action_dim"] != trainer.action_dim:
+        raise UsageError(f"{where} has hidden sizes {meta['hidden_sizes']} and {meta['action_dim']} actions, this "
+                         f"run {list(args.hidden_sizes)} and {trainer.action_dim}; pass matching --hidden-sizes")
+
+
+# the arguments that define what a run learns: a rerun into the same directory must repeat them to resume it
+RUN_DEFINING = ("data", "cluster", "goals", "objects", "objects_seed", "reward", "obs", "init_from", "seed",
+                "episode_length", "hidden_sizes", "nominal_orientation_prob", "normalize_value", "action_rate_coef",
+                "bounded_mean", "finger_action_scale", "robot_table")
+
+
+def check_same_run(config_path: pathlib.Path, args: Args) -> None:
+    """Refuses to resume a run directory with arguments that would make it another run."""
+    if not config_path.exists():
+        return
+    before = recorded_args(json.loads(config_path.read_text())["args"])
+    now = dataclasses.asdict(args)
+    changed = changed_run_args(before, args)
+    if changed:
+        k = changed[0]
+        raise UsageError(f"{config_path.parent} is a run with {as_flag(k, before[k])}, not {as_flag(k, now[k])}; "
+                         "pass the same arguments to resume it, or another --out-dir")
+
+
+def scalars(metrics: dict, i: int, pool_goals=None) -> dict:
+    """Update i's metrics as JSON numbers (NaN, e.g. a success rate with no finished episode, as null). The
+    per-slot goal metrics become "goal/<id>/episodes", "goal/<id>/success_rate" and "goal/<id>/final/<dist>"
+    (mean distances at the ends of that goal's episodes) for each of `pool_goals` (the pool's goal ids, in
+    slot order) if there are at most GOAL_SLOTS of them, and are left out otherwise."""
+    out = {}
+    for name, x in metrics.items():
+        if name.startswith("goal/"):
+            continue
+        v = np.asarray(x[i]).item()
+        out[name] = None if isinstance(v, float) and not math.isfinite(v) else v
+    if pool_goals is not None and 0 < len(pool_goals) <= GOAL_SLOTS and "goal/episodes" in metrics:
+        for k, goal in enumerate(pool_goals):
+            n, won = float(metrics["goal/episodes"][i][k]), float(metrics["goal/successes"][i][k])
+            out[f"goal/{int(goal)}/episodes"] = n
+            out[f"goal/{int(goal)}/success_rate"] = won / n if n else None
+            for name in metrics:
+                if name.startswith("goal/final/"):
+                    v = float(metrics[name][i][k])
+                    out[f"goal/{int(goal)}/{name[5:]}"] = v if n and math.isfinite(v) else None
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A RUN DIRECTORY'S FILES: config.json, metrics.jsonl, checkpoints, eval.json; --init-from
+
+
+def write_config(out_dir: pathlib.Path, args: Args, data: dataset.Dataset, digest: str, goals: GoalSelection,
+                 trainer: Trainer, **extra) -> None:
+    """A run directory's config.json: every argument, the data set (path and content digest), the goals and
+    objects trained on, the devices."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dataset.write_json(out_dir / "config.json", {
+        "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()), "data_digest": digest,
+        "train_goals": goals.train.tolist(), "test_goals": goals.test.tolist(),
+        "objects": [data.objects[o].name for o in goals.objects], "devices": [str(d) for d in jax.devices()],
+        "steps_per_update": trainer.steps_per_update, **extra})
+
+
+def log_chunk(metrics: dict, env_steps: int, steps_per_update: int, sps: float, pool_goals,
+              metrics_path: pathlib.Path | None = None, writer=None) -> tuple[int, float | None]:
+    """One chunk's metrics (K,) as K metrics.jsonl rows and TensorBoard scalars (when a path and writer are
+    given); returns the env steps after it and the success rate of the episodes that ended in it (None if
+    none ended)."""
+    rows = []
+    for i in range(len(metrics["update"])):
+        env_steps += steps_per_update
+        rows.append({"global_step": env_steps, **scalars(metrics, i, pool_goals), "sps": sps})
+    if metrics_path is not None:
+        with open(metrics_path, "a") as f:
+            f.write("".join(json.dumps(row) + "\n" for row in rows))
+        for row in rows:
+            for name, v in row.items():
+                if v is not None and name not in ("global_step", "update"):
+                    writer.add_scalar(name, v, row["global_step"])
+    episodes = float(np.sum(metrics["episodes"]))
+    success = float(np.nansum(metrics["success_rate"] * metrics["episodes"])) / episodes if episodes else None
+    return env_steps, success
+
+
+def checkpoint_due(args: Args, previous: int, update: int, num_updates: int, out_of_time: bool) -> bool:
+    """Whether the chunk that took the run from `previous` to `update` updates ends with a checkpoint."""
+    return (update // args.checkpoint_every > previous // args.checkpoint_every or update >= num_updates
+            or out_of_time)
+
+
+def expert_report(data: dataset.Dataset, goals: GoalSelection, update: int, env_steps: int, args: Args,
+                  success: np.ndarray, dist: np.ndarray) -> dict:
+    """eval.json of one expert: success and distances on its training goals, then its test goals (the rows of
+    `success` and `dist`, in that order)."""
+    n = len(goals.train)
+    return {"update": update, "env_steps": env_steps, "episodes_per_goal": args.eval_episodes,
+            "train": eval_report(data, goals.train, success[:n], dist[:n]),
+            "test": eval_report(data, goals.test, success[n:], dist[n:]) if len(goals.test) else None}
+
+
+def initial_expert(args: Args, trainer: Trainer, digest: str) -> Callable[[TrainState], TrainState]:
+    """--init-from: the other expert's parameters and normalisers (from its newest checkpoint, else its compact
+    record), checked against this run's network before anything compiles; returns what puts them into a fresh
+    train state (its optimizer, learning rate and counts kept). A stacked state (--cluster each) gets them in
+    every expert: the paper's MoEF, cluster experts fine-tuned from one expert trained on all the goals."""
+    path = pathlib.Path(args.init_from)
+    config_path = path / "config.json" if (path / "config.json").exists() else path.parent / "config.json"
+    if config_path.exists():  # a critic trained on raw returns predicts other units than standardised ones
+        theirs = recorded_args(json.loads(config_path.read_text()).get("args", {})).get("normalize_value")
+        if theirs is not None and theirs != args.normalize_value:
+            flag, ours = ("--normalize-value", "--no-normalize-value")[::1 if theirs else -1]
+            raise UsageError(f"--init-from {args.init_from} was trained with {flag} and this run has {ours}: its "
+                             f"critic predicts values in other units; pass {flag} to fine-tune from it")
+    ckpt_dir = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    found = latest_checkpoint(ckpt_dir)
+    if found is not None:
+        check_compatible(found[1], ckpt_dir, trainer, args)
+    elif not (path / RECORD_FILE).exists():
+        raise UsageError(f"--init-from {args.init_from}: no checkpoint or {RECORD_FILE} there; give an expert's "
+                         "run directory")
+    like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
+    if found is None:
+        record = read_record(path / RECORD_FILE)
+        check_compatible(record[1], path / RECORD_FILE, trainer, args)
+        other, _ = load_record(path / RECORD_FILE, like, digest, record)
+        where = f"{path / RECORD_FILE} (update {record[1]['update']})"
+    else:
+        other = restore_checkpoint(ckpt_dir, found[0], like)
+        where = f"{ckpt_dir} (update {found[0]})"
+
+    def put(train: TrainState) -> TrainState:
+        many = train.lr.size > 1  # (X,) learning rates: one per stacked expert
+        def like_train(o, t):  # the fresh state's shape (X copies when stacked), dtype and sharding
+            return jax.device_put(jnp.broadcast_to(jnp.asarray(o, t.dtype), t.shape), t.sharding)
+        print(f"fine-tuning from {where}" + (f", every one of the {train.lr.size} experts" if many else ""))
+        return train.replace(**{k: jax.tree.map(like_train, getattr(other, k), getattr(train, k))
+                                for k in ("params", "obs_norm", "value_norm")})
+    return put
+
+
+# ----------------------------------------------------------------------------------------------------------
+# THE EXPERTS OF A RUN: one (--cluster 3, 1,4,7, all, --goals), or every cluster's in one program (--cluster each)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertRun:
+    args: Args  # the expert's own arguments (of --cluster each: --cluster its id, --seed its seed)
+    goals: GoalSelection
+    out_dir: pathlib.Path
+
+
+def expert_runs(args: Args, data: dataset.Dataset, data_name: str) -> list[ExpertRun]:
+    """The experts a command trains: the one of --cluster / --goals (in --out-dir); or, for `--cluster each`
+    (every cluster with training goals) or `each:1,4,7` (those), one per cluster times --stack-seeds seeds from
+    --seed, each in the run directory a single-expert run of it would use (under --out-dir, when given)."""
+    if not args.cluster.startswith("each"):
+        goals = select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
+        out = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, data_name)
+        return [ExpertRun(args, goals, out)]
+    labels = read_clusters(data)
+    if labels is None:
+        raise UsageError(f"{data.root} has no {CLUSTERS_FILE}: run `python cluster_ae.py` first")
+    if args.goals or args.objects:
+        raise UsageError("--cluster each trains every cluster's expert on all its goals: leave out --goals and "
+                         "--objects")
+    which, split = args.cluster[len("each"):], data.goal_split()
+    malformed = UsageError(f"--cluster {args.cluster!r}: write each, or each: and comma-separated cluster ids "
+                           "(each:1,4,7)")
+    if which == "":
+        clusters = [int(c) for c in np.unique(labels) if np.any((labels == c) & (split == "train"))]
+    elif which.startswith(":"):
+        try:
+            clusters = sorted({int(c) for c in which[1:].split(",")})
+        except ValueError:
+            raise malformed from None
+    else:
+        raise malformed
+    runs = []
+    for c in clusters:
+        for seed in range(args.seed, args.seed + args.stack_seeds):
+            one = dataclasses.replace(args, cluster=str(c), seed=seed, out_dir=None, stack_seeds=1)
+            goals = select_goals(data, one.cluster)  # refuses unknown clusters and clusters without training goals
+            out = default_out_dir(one, data_name)
+            out = pathlib.Path(args.out_dir) / out.name if args.out_dir else out
+            runs.append(ExpertRun(dataclasses.replace(one, out_dir=str(out)), goals, out))
+    return runs
+
+
+def runs_pool(runs: list[ExpertRun], num_goals: int) -> GoalPool:
+    """One goal pool per expert over one shared ids array: expert x draws ids[start[x]:start[x] + count[x]]."""
+    ids = np.concatenate([r.goals.train for r in runs]).astype(np.int32)
+    counts = np.array([len(r.goals.train) for r in runs], np.int32)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
+    padded = np.resize(ids, -(-len(ids) // num_goals) * num_goals)  # a multiple of the task set's size
+    return GoalPool(ids=jnp.asarray(padded), count=jnp.asarray(counts), start=jnp.asarray(starts))
+
+
+def start(args: Args, runs: list[ExpertRun], trainer: Trainer, env: E.PregraspEnv, num_goals: int,
+          digest: str) -> tuple[Runner, int, int]:
+    """The runner (X experts stacked), update and env steps a run starts from: each expert RESUMED from its last
+    checkpoint (the whole train state) or CONTINUED from its compact record (parameters, normalisers, learning
+    rate, counts; Adam anew), all at the same update; else FINE-TUNED from --init-from (parameters and
+    normalisers), or fresh. Every check before anything compiles."""
+    found = []
+    for r in runs:
+        ckpt = latest_checkpoint(r.out_dir / "checkpoints")
+        # a compact record brought from another machine (save_record) continues the run it belongs to, whatever
+        # that run was fine-tuned from
+        if ckpt is not None or (r.out_dir / RECORD_FILE).exists():
+            check_same_run(r.out_dir / "config.json", r.args)
+        if ckpt is not None:
+            check_compatible(ckpt[1], r.out_dir / "checkpoints", trainer, r.args)
+            check_checkpoint_run(ckpt[1], r.out_dir / "checkpoints", r.args)
+        found.append(ckpt)
+    like = expert_state_like(trainer.obs_dim, trainer.action_dim, args.hidden_sizes, args.init_std)
+    starts, records = [], {}
+    for x, (r, ckpt) in enumerate(zip(runs, found, strict=True)):
+        if ckpt is not None:
+            starts.append(("checkpoint", int(ckpt[1]["update"]), int(ckpt[1]["env_steps"])))
+        elif (r.out_dir / RECORD_FILE).exists():
+            records[x] = load_record(r.out_dir / RECORD_FILE, like, digest)  # read once, used below
+            starts.append(("record", int(records[x][1]["update"]), int(records[x][1]["env_steps"])))
+        else:
+            starts.append(("new", 0, 0))
+    if len({s[1:] for s in starts}) > 1:
+        at = ", ".join(f"{r.out_dir.name} at update {s[1]}" for r, s in zip(runs, starts, strict=True))
+        raise UsageError(f"the experts of one --cluster each run train in lockstep, but {at}; continue them one "
+                         "by one (--cluster ID) to the same update, or delete the odd ones")
+    update, env_steps = starts[0][1], starts[0][2]
+    finetune = initial_expert(args, trainer, digest) if args.init_from and update == 0 else None
+
+    if args.cluster.startswith("each"):  # each expert's key from its seed, folded with its cluster
+        keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(r.args.seed), int(r.args.cluster)) for r in runs])
+    else:
+        keys = jax.random.PRNGKey(args.seed)[None]
+    runner = trainer.init(keys, runs_pool(runs, num_goals), env.settings)
+    if finetune is not None:
+        runner = runner.replace(train=finetune(runner.train))
+    if update == 0:
+        return runner, 0, 0
+    states = []
+    one = jax.tree.map(lambda v: v[0], runner.train)  # one expert's structure, shapes and shardings
+    for x, (r, ckpt) in enumerate(zip(runs, found, strict=True)):
+        if ckpt is not None:
+            state, meta = restore_checkpoint(r.out_dir / "checkpoints", ckpt[0], one, with_meta=True)
+            if int(meta["update"]) != update:  # an unreadable newest checkpoint: fell back to an older one
+                if len(runs) == 1:
+                    update, env_steps = int(meta["update"]), int(meta["env_steps"])
+                else:
+                    raise UsageError(f"{r.out_dir}'s newest readable checkpoint is at update {meta['update']}, the "
+                                     f"other experts' at {update}; continue it alone (--cluster {r.args.cluster}) "
+                                     "to that update first")
+            states.append(state)
+        else:
+            states.append(records[x][0])
+    kinds = sorted({s[0] for s in starts})
+    if len(runs) > 1:
+        print(f"resuming {len(runs)} experts from update {update} ({', '.join(kinds)})")
+    elif kinds == ["record"]:
+        print(f"continuing from the compact record {runs[0].out_dir / RECORD_FILE} (update {update}, {env_steps} env "
+              "steps)")
+    else:
+        print(f"resuming from update {update} ({env_steps} env steps)")
+    return runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states)), update, env_steps
+
+
+def train_runs(args: Args, runs: list[ExpertRun], trainer: Trainer, runner: Runner, key: tuple, update: int,
+               env_steps: int, num_updates: int, digest: str, logs: bool) -> tuple[Runner, int, int]:
+    """TRAIN the experts to the run's last update or --time-limit: chunks of --updates-per-call updates, each one
+    call of the compiled chunk; between calls each expert's metrics (metrics.jsonl, TensorBoard), and when due its
+    checkpoint and compact record, in its own run directory, to `num_updates` (ppo_expert.count_updates: the
+    shared trainer's num_updates may be another run's). Returns the runner, update and env steps reached."""
+    X = len(runs)
+    managers = [ocp.CheckpointManager((r.out_dir / "checkpoints").resolve(),  # atomic, asynchronous
+                                      options=ocp.CheckpointManagerOptions(max_to_keep=args.max_to_keep))
+                for r in runs]
+    num_chunks = -(-(num_updates - update) // args.updates_per_call)
+    t_start = time.time()
+    if num_chunks > 0:
+        t0 = time.time()
+        print(f"compiling the update chunk{f' of {X} experts' if X > 1 else ''} (about a minute on a CPU; seconds "
+              "from the compilation cache)", flush=True)
+        chunk, reused = shared(("chunk",) + key, lambda: trainer.update_chunk.lower(runner).compile())
+        print("the update chunk is an earlier run's (same program)" if reused
+              else f"compiled the update chunk in {time.time() - t0:.0f} s")
+        writers = [SummaryWriter(str(r.out_dir)) if logs else None for r in runs]
+        total_per_update = X * trainer.steps_per_update
+        bar = tqdm(total=num_updates * total_per_update, initial=X * env_steps, unit="step", unit_scale=True,
+                   dynamic_ncols=True, disable=not (args.progress and logs))
+        for _ in range(num_chunks):
+            t0 = time.time()
+            runner, metrics = chunk(runner)
+            # the metrics are replicated: this process's copy (waits for the chunk); (K, X, ...)
+            metrics = jax.tree.map(lambda x: np.asarray(x.addressable_data(0)), metrics)
+            check_finite_loss(metrics, update, managers)
+            sps = args.updates_per_call * total_per_update / (time.time() - t0)
+            rates = []
+            for x, r in enumerate(runs):
+                mine = jax.tree.map(lambda v, x=x: v[:, x], metrics)
+                steps, rate = log_chunk(mine, env_steps, trainer.steps_per_update, sps, r.goals.train,
+                                        r.out_dir / "metrics.jsonl" if logs else None, writers[x])
+                rates.append(rate)
+            env_steps = steps
+            previous, update = update, int(metrics["update"][-1, 0])
+            seen = [r for r in rates if r is not None]
+            success = f"{np.mean(seen):.3f}" if seen else "-"
+            bar.update(args.updates_per_call * total_per_update)
+            bar.set_postfix(sps=f"{sps:.3g}", success=success,
+                            **({"learning": f"{sum(bool(r) for r in rates)}/{X}"} if X > 1 else {}))
+            out_of_time = args.time_limit > 0 and time.time() - t_start > args.time_limit
+            if checkpoint_due(args, previous, update, num_updates, out_of_time):
+                if not args.progress and logs:
+                    print(f"update {update}: {X * env_steps} env steps, {sps:.3g}/s, {time.time() - t_start:.0f} s; "
+                          f"training success {success}" + (f" (mean over the experts), {sum(bool(r) for r in rates)} "
+                                                           f"of {X} experts succeed" if X > 1 else ""), flush=True)
+                for x, r in enumerate(runs):
+                    one = jax.tree.map(lambda v, x=x: v[x], runner.train)
+                    meta = checkpoint_meta(r.args, trainer, update, env_steps)
+                    save_checkpoint(managers[x], one, meta)
+                    if logs:
+                        save_record(r.out_dir, one, meta, digest)
+            if out_of_time:
+                break
+        bar.close()
+        for w in writers:
+            if w is not None:
+                w.close()
+    for m in managers:
+        m.wait_until_finished()
+        m.close()
+    return runner, update, env_steps

@@ -1,0 +1,1040 @@
+"""PPO experts: one teacher policy per cluster of grasp goals (Wu et al., RA-L 2024, Sec. III-C, IV-B).
+
+    python ppo_expert.py --cluster 3                  # the expert of cluster 3 of the default data set
+    python ppo_expert.py --cluster 1,4,7              # one expert on the union of clusters 1, 4 and 7
+    python ppo_expert.py --cluster all                # the single expert (SE) over every training goal
+    python ppo_expert.py --cluster all --obs student --objects 9   # PPO-OS (Table II) on 9 objects
+    python ppo_expert.py --cluster 3 --init-from runs/experts/default-call-mutual-teacher-s0  # MoEF
+    python ppo_expert.py --cluster 3 --reward sum     # PPO-Sum (Table I)
+    python ppo_expert.py --cluster each --num-envs 2048   # every cluster's expert at once, in one program
+
+Hyperparameters are the Args defaults below, each with its source (the authors'
+cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml and src/algorithms/ppo/, the paper's Sec. IV-C).
+Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory (assets/dataset.py
+save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
+
+Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, e.g.
+`runs/experts/default-c3-mutual-teacher-s0`, as experts.run_name writes it; later stages find experts by this
+name and read them through experts.py, which also holds the networks and TrainState):
+
+    config.json     every argument, the goals and objects trained on, the devices
+    checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
+                    RNG; env steps in the JSON part), every --checkpoint-every updates and at the end
+    metrics.jsonl   one JSON line per PPO update (with goal/<id>/success_rate, goal/<id>/episodes and the
+                    mean distances at the episodes' ends, goal/<id>/final/{pos,ori,joint}, for each training
+                    goal when there are at most GOAL_SLOTS); TensorBoard events beside it
+    record.npz      the compact record (float16 networks, normalisers, counts) a run continues from elsewhere
+    eval.json       success of the deterministic policy per goal and per category, train and test goals
+
+Running again with the same --out-dir resumes from its last checkpoint (envs are reset afresh).
+
+Structure. `make_train(args, env)` builds the pure functions; the jitted unit is `update_chunk`, a `lax.scan`
+over K = --updates-per-call PPO updates (rollout scan, GAE, epochs x minibatches scans), so MJX runs for K
+updates without a host round trip; `main` loops over chunks for logging and checkpoints. `train(key)` is the
+same update scanned over the whole run, one program (PureJaxRL's form; the tests use it). Runs in one process
+(the tables harness, the tests) trace these programs once: `shared` keeps them by `program_key`. What a run
+directory holds and how a run resumes, logs and checkpoints between chunks is experts.py's (expert_runs, start,
+train_runs): this file is the algorithm, Args to main.
+
+Stacked experts (`--cluster each`). make_train(num_experts=X) stacks X experts' train states (vmap over the
+update); each owns --num-envs env slots drawing goals from its own pool, and all slots step as one batch, so the
+experts of a data set share one compiled program and the batch the simulator is fastest at. `main` trains every
+run this way, one expert being X = 1 (expert_runs, start, train_runs, evaluate_runs), and writes each expert's run
+directory as a single-expert run writes it; the experts move in lockstep (the same update count). Every
+checkpoint also writes a compact record (record.npz, float16 networks) that a run continues from elsewhere.
+
+Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
+steps its own envs and draws its own minibatches; gradients, the KL that drives the learning rate, the
+advantage and observation statistics are averaged with `lax.pmean`, so the parameters stay identical on
+every device. Several hosts: start the same command on every host with `--distributed` (it calls
+`jax.distributed.initialize()`, which reads the coordinator from the cluster environment, e.g. SLURM, or
+from JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID); the mesh then spans every host's
+devices, --num-envs is the total, and only process 0 writes logs (checkpoints are written collectively).
+Multi-host runs are untested here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import tyro
+from flax import struct
+from jax.experimental import multihost_utils
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
+from tqdm import tqdm
+
+import common
+import env as E
+from assets import dataset
+from assets.tasks import GoalPool, TaskSet, tasks_from_dataset
+from common import (
+    UsageError,
+    check_impl,
+    check_nominal_prob,
+    check_numbers,
+    load_data,
+    shared,
+)
+from experts import (
+    GOAL_SLOTS,
+    Actor,
+    Critic,
+    ExpertRun,
+    RunningMeanStd,
+    TrainState,
+    destandardize,
+    expert_report,
+    expert_runs,
+    normalize,
+    standardize,
+    start,
+    train_runs,
+    write_config,
+)
+
+try:  # jax.shard_map (jax 0.6.2, the CPU pin, and later)
+    from jax import shard_map as _shard_map
+
+    _UNCHECKED = {"check_vma": False}
+except ImportError:  # older jax
+    from jax.experimental.shard_map import shard_map as _shard_map
+
+    _UNCHECKED = {"check_rep": False}
+
+
+@dataclasses.dataclass
+class Args:
+    # WHAT TO TRAIN
+    data: str = "default"
+    """Data set: a preset name (tiny, default, paper; built if missing) or a data-set directory."""
+    cluster: str = "all"
+    """Goal cluster(s) to train on: an id (3), a comma-separated list (1,4,7: one expert on their union),
+    'all' (the single expert, SE), or 'each' (one expert per cluster, all in one compiled program, each in its
+    own run directory; 'each:1,4,7' for those clusters). Ids refer to clusters.npz in the data set (python
+    cluster_ae.py). --num-envs is then each expert's."""
+    goals: str = ""
+    """Train on these goal ids only (comma-separated, e.g. 12 or 12,13), instead of --cluster: single-goal and
+    single-object runs (results/RESULTS.md, finding 1). Their own test goals are none."""
+    objects: int = 0
+    """Train on a random subset of this many training objects, each with all its training goals in the
+    cluster(s) (PPO-OS, Table II: 1, 9, 100 objects); 0: every object."""
+    objects_seed: int = 0
+    """Seed of the --objects subset (separate from --seed, so that seeds share one subset)."""
+    reward: Literal["mutual", "sum", "authors"] = "mutual"
+    """Reward: mutual (ours, Sec. III-B), sum (PPO-Sum) or authors (the early code's variant)."""
+    obs: Literal["teacher", "student"] = "teacher"
+    """What policy and critic see: the 228-D privileged teacher vector (the paper's 208 and the hand targets), or
+    the 89-D student vector (the paper's 69 and the hand targets: PPO-OS)."""
+    stack_seeds: int = 1
+    """With --cluster each: train this many seeds of every cluster's expert (--seed, --seed + 1, ...) in the
+    same program."""
+    init_from: str | None = None
+    """Fine-tune from another expert: its run directory or checkpoints directory (params and observation
+    normaliser are taken, optimizer and step count start afresh; MoEF fine-tunes from the single expert)."""
+
+    # RUN
+    seed: int = 0
+    """Seed of parameters, envs and minibatches."""
+    out_dir: str | None = None
+    """Output directory (default: runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}); rerunning with
+    the same directory resumes from its last checkpoint."""
+    total_timesteps: int = 5_760_000_000
+    """Env steps to train for (the paper trains until convergence and caps PPO-OS at 5.76e9 steps, Table II).
+    Whole chunks of --updates-per-call updates are run, so a run may overshoot by less than one chunk."""
+    num_envs: int = 12000
+    """Parallel envs in total, split evenly over the devices (paper: 12000 per expert)."""
+    updates_per_call: int = 10
+    """PPO updates per jitted call (one lax.scan); logging and checkpoints happen between calls. On a CPU each
+    call runs one update (XLA:CPU miscompiles longer chunks: docs/known_problems.md)."""
+    checkpoint_every: int = 100
+    """Save a checkpoint every this many updates (checked after each call) and at the end."""
+    max_to_keep: int = 3
+    """Checkpoints kept on disk."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX backend: jax (everywhere) or warp (MuJoCo Warp, NVIDIA GPUs)."""
+    episode_length: int = 300
+    """Maximum control steps per episode (Sec. V-A: 300)."""
+    nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob
+    """Share of resets with the object upright, in training and evaluation (the authors' code: 0.2; 1 trains on
+    upright starts only, where benchmarks/scripted_pregrasp.py shows which goals a policy can reach without
+    reorienting the object)."""
+    rest_start_prob: float = 0.0
+    """Ours, a start curriculum (0: the paper's resets): this share of training resets drops the object in a
+    resting pose from which the goal is reachable on the table (assets/reachability.py), at a random yaw;
+    evaluation always uses the paper's resets."""
+    rest_start_updates: int = 0
+    """Anneal --rest-start-prob linearly to 0 over this many updates (0: keep it)."""
+    stagger_starts: bool = True
+    """Start each env's first episode at a random step of the time limit, so that the envs do not all time out
+    together every episode_length steps (as Isaac Gym's legged_gym does; the paper does not say)."""
+    time_limit: float = 0.0
+    """Stop after this many seconds of training, with a checkpoint, and skip evaluation; run the same command
+    again to continue (for time-limited jobs). 0: no limit."""
+    eval_at_stop: bool = False
+    """With --time-limit: evaluate when the limit stops the run too (eval.json records the update reached), so
+    that a run continued over several GPU slots is measured at the end of each."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    distributed: bool = False
+    """Call jax.distributed.initialize() first: one process per host, all hosts' devices in one mesh."""
+
+    # PPO (the authors' code: cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml, src/algorithms/ppo/)
+    num_steps: int = 12
+    """Env steps per env per update (the authors' `nsteps: 12`; this project used 8 until 2026-12-24, and the
+    runs kept under results/ before then name theirs in their config.json)."""
+    num_epochs: int = 2
+    """Passes over each rollout (the authors' `noptepochs: 2`; their comment names 5 as the alternative, which
+    this project used until 2026-12-24)."""
+    num_minibatches: int = 4
+    """Minibatches per epoch."""
+    learning_rate: float = 3e-4
+    """Initial Adam learning rate; the adaptive-KL schedule moves it."""
+    target_kl: float = 0.016
+    """Target KL of the adaptive schedule (lr / 1.5 above twice this, x 1.5 below half of it)."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_eps: float = 0.2
+    """PPO ratio clip (and value clip, with --clip-value-loss)."""
+    vf_coef: float = 2.0
+    """Value-loss coefficient."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient (the notes name none; the state-independent std is learnt freely)."""
+    max_grad_norm: float = 1.0
+    """Gradients are clipped to this global norm (of actor and critic together, as the authors' PPO)."""
+    clip_separately: bool = False
+    """Ours: clip the actor's and the critic's gradients to --max-grad-norm each, so that a large value error
+    does not shrink the actor's step (off: the authors' one joint norm; both scales are logged)."""
+    normalize_value: bool = True
+    """Ours, on by default (rl_games' `normalize_value`, which the authors' config leaves off): the critic
+    regresses the value targets standardised by their running mean and std (per expert, updated from each
+    rollout's targets before its epochs), and its output is de-standardised where GAE reads it. The returns
+    here are O(100-1000) with the +800 success bonus; on four clusters it beat the raw targets on two seeds
+    each (results/RESULTS.md 7e). --no-normalize-value: the critic regresses them as they are (the paper's)."""
+    clip_value_loss: bool = False
+    """Clip the value update to +-clip_eps around the rollout's value. Off as in the authors' PPO
+    (use_clipped_value_loss defaults to False there): returns here are unnormalised, O(100-1000), and a
+    clip of 0.2 reward units lets the critic move only 0.2 per update."""
+    hidden_sizes: tuple[int, ...] = (512, 256, 256)
+    """Hidden layers of the actor and of the critic (separate networks, ELU)."""
+    init_std: float = 0.8
+    """Initial std of the state-independent Gaussian policy."""
+
+    # SMOOTHER TEACHERS (ours, each off by default: the paper's teacher), for students that imitate it
+    action_rate_coef: float = 0.0
+    """Ours: the reward adds -C ||a_t - a_{t-1}||^2 over all 26 executed action dimensions (env.EnvConfig;
+    logged as env/reward/action_rate, the unweighted change as env/action/change). 0: the paper's reward."""
+    bounded_mean: bool = False
+    """Ours: the policy's mean is tanh of the network's output, inside the action box [-1, 1], so that the
+    deterministic policy (evaluation, demonstrations) cannot sit beyond the clip. Off: the paper's linear mean."""
+    finger_action_scale: float = E.EnvConfig.finger_action_scale
+    """rad/s at full hand action (env.EnvConfig): the authors' 20 moves a hand target by 0.667 rad per step;
+    lower (ours) moves the 20 hand targets less per step. Demonstrations and students run the expert's."""
+    robot_table: Literal["plane", "box"] = "plane"
+    """What the arm and hand collide with (env.EnvConfig): the table-top plane (ours, cheaper contacts; the hand
+    cannot reach below the top beyond the table's edge) or the table's box (the authors' scene: 78% instead of 57%
+    of the default training goals reachable without a lift, results/RESULTS.md 7f). Demonstrations and students
+    run the expert's."""
+
+    # EVALUATION
+    eval_episodes: int = 10
+    """Episodes of the deterministic policy per goal after training (0: no evaluation)."""
+    eval_envs: int = 0
+    """Parallel envs for evaluation (0: --num-envs); fewer slots than this are padded, so that every expert's
+    evaluation runs the same compiled program."""
+
+
+# The adaptive-KL learning-rate schedule of rl_games and legged_gym (rsl_rl), as the authors' code uses it.
+LR_FACTOR = 1.5
+LR_MIN, LR_MAX = 1e-5, 1e-2
+AXIS = "data"  # the mesh axis the envs are split along
+
+
+# ----------------------------------------------------------------------------------------------------------
+# STATE CONTAINERS (the networks, the observation normaliser and TrainState, what a checkpoint holds, are
+# experts.py's: MLP, Actor, Critic, RunningMeanStd, TrainState)
+
+
+@struct.dataclass
+class EpisodeStats:
+    """Return and length of each env's running episode, for logging."""
+
+    ret: jax.Array  # (N,)
+    length: jax.Array  # (N,)
+
+
+@struct.dataclass
+class Runner:
+    """The state a chunk of updates carries: the train state and the goal pool (replicated), and the envs
+    (split over devices). The pool is data, not a constant of the compiled chunk, so every cluster's expert
+    of one data set runs the same compiled program (and the persistent compilation cache serves it)."""
+
+    train: TrainState
+    env_state: E.State
+    episode: EpisodeStats
+    pool: GoalPool
+
+
+class Transition(NamedTuple):
+    """One env step of a rollout; (T, N, ...) once scanned."""
+
+    obs: jax.Array  # (N, D) raw: normalised with the rollout's statistics when the update reads it
+    action: jax.Array  # (N, A) the unclipped Gaussian sample (the env clips)
+    log_prob: jax.Array  # (N,)
+    value: jax.Array  # (N,)
+    reward: jax.Array  # (N,)
+    done: jax.Array  # (N,) 1 where the episode ended (success, fall, time-out); the env has reset
+    truncation: jax.Array  # (N,) 1 where it ended by time-out only (implies done)
+    bootstrap_value: jax.Array  # (N,) V(final_obs): what a time-out bootstraps from
+    mean: jax.Array  # (N, A) the policy's mean, for the KL of the learning-rate schedule
+
+
+class Minibatch(NamedTuple):
+    obs: jax.Array  # (B, D) normalised
+    action: jax.Array  # (B, A)
+    log_prob: jax.Array  # (B,)
+    value: jax.Array  # (B,)
+    mean: jax.Array  # (B, A)
+    advantage: jax.Array  # (B,) normalised over the whole rollout
+    target: jax.Array  # (B,) the critic's regression target (advantage + value; standardised with
+    # --normalize-value, as the critic's output and `value` then are)
+
+
+class LossTerms(NamedTuple):
+    policy: jax.Array
+    value: jax.Array
+    clip_frac: jax.Array
+
+
+class LossInfo(NamedTuple):
+    total: jax.Array
+    policy: jax.Array
+    value: jax.Array
+    entropy: jax.Array
+    clip_frac: jax.Array
+    kl: jax.Array
+
+
+class Trainer(NamedTuple):
+    """What make_train returns."""
+
+    init: Callable[..., Runner]  # (key, pool=env.goal_pool, settings=env.settings) -> Runner; jitted
+    update_chunk: Callable[[Runner], tuple[Runner, dict]]  # K updates; metrics stacked (K,); jitted
+    train: Callable[..., tuple[Runner, dict]]  # (key, pool, settings as init's): init and every update; jitted
+    num_updates: int  # updates the whole run takes (count_updates)
+    steps_per_update: int  # env steps per update, all devices (num_envs * num_steps)
+    obs_dim: int
+    action_dim: int
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PURE FUNCTIONS
+
+
+def gaussian_log_prob(x, mean, log_std):
+    """log N(x; mean, diag(exp(log_std)^2)), summed over the last axis."""
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
+
+
+def gaussian_entropy(log_std):
+    return jnp.sum(log_std + 0.5 * math.log(2 * math.pi * math.e), axis=-1)
+
+
+def gaussian_kl(mean_p, log_std_p, mean_q, log_std_q):
+    """KL(p || q) of diagonal Gaussians, summed over the last axis (p: the rollout policy, q: the current)."""
+    var_p, var_q = jnp.exp(2 * log_std_p), jnp.exp(2 * log_std_q)
+    return jnp.sum(log_std_q - log_std_p + (var_p + (mean_p - mean_q) ** 2) / (2 * var_q) - 0.5, axis=-1)
+
+
+def compute_gae(reward, value, done, truncation, bootstrap_value, last_value, gamma: float, gae_lambda: float):
+    """Generalised advantage estimation with time-out bootstrapping.
+
+    After a done step the next observation belongs to a new episode, so nothing is bootstrapped from it.
+    An episode cut by the time limit still had a future, worth V(final_obs) (`bootstrap_value`); one that
+    ended by success or a fall had none.
+
+    Args:
+      reward, value, done, truncation, bootstrap_value: (T, N); done and truncation 0/1, truncation implies
+        done.
+      last_value: (N,) the value of the observation after the last step.
+    Returns:
+      advantage (T, N) and the critic's target advantage + value (T, N).
+    """
+    next_value = jnp.concatenate([value[1:], last_value[None]], axis=0)
+    delta = reward + gamma * ((1.0 - done) * next_value + truncation * bootstrap_value) - value
+
+    def backward(adv_next, step):
+        delta_t, done_t = step
+        adv = delta_t + gamma * gae_lambda * (1.0 - done_t) * adv_next
+        return adv, adv
+
+    _, advantage = jax.lax.scan(backward, jnp.zeros_like(last_value), (delta, done), reverse=True)
+    return advantage, advantage + value
+
+
+def ppo_loss_terms(log_prob, old_log_prob, advantage, value, old_value, target, clip_eps: float,
+                   clip_value: bool = True) -> LossTerms:
+    """The clipped surrogate and the (clipped) squared value error, as in rsl_rl.
+
+    policy = -mean(min(r A, clip(r, 1 - eps, 1 + eps) A)), r = exp(log_prob - old_log_prob);
+    value = mean(max((v - R)^2, (v_clip - R)^2)), v_clip = old_v + clip(v - old_v, -eps, eps).
+    """
+    ratio = jnp.exp(log_prob - old_log_prob)
+    surrogate = jnp.minimum(ratio * advantage, jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps) * advantage)
+    value_err = (value - target) ** 2
+    if clip_value:
+        clipped = old_value + jnp.clip(value - old_value, -clip_eps, clip_eps)
+        value_err = jnp.maximum(value_err, (clipped - target) ** 2)
+    clip_frac = jnp.mean((jnp.abs(ratio - 1) > clip_eps).astype(jnp.float32))
+    return LossTerms(policy=-jnp.mean(surrogate), value=jnp.mean(value_err), clip_frac=clip_frac)
+
+
+def adapt_learning_rate(lr, kl, target_kl: float):
+    """rl_games / legged_gym's adaptive schedule: lr / 1.5 if kl > 2 target, lr * 1.5 if 0 < kl < target / 2,
+    kept within [1e-5, 1e-2]. A KL of exactly 0 (the first minibatch of an update, taken before any step) leaves
+    the rate alone, as in the authors' PPO."""
+    lr = jnp.where(kl > 2 * target_kl, lr / LR_FACTOR,
+                   jnp.where((kl < target_kl / 2) & (kl > 0), lr * LR_FACTOR, lr))
+    return jnp.clip(lr, LR_MIN, LR_MAX)
+
+
+def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> RunningMeanStd:
+    """`norm` with the rows of x (B, D) added; with `axis_name`, the rows of every device (equal B each)."""
+    batch_mean, batch_var = jnp.mean(x, axis=0), jnp.var(x, axis=0)
+    batch_count = jnp.asarray(x.shape[0], jnp.float32)
+    if axis_name is not None:
+        mean = jax.lax.pmean(batch_mean, axis_name)
+        batch_var = jax.lax.pmean(batch_var + (batch_mean - mean) ** 2, axis_name)
+        batch_mean, batch_count = mean, batch_count * jax.lax.psum(1, axis_name)
+    total = norm.count + batch_count
+    delta = batch_mean - norm.mean
+    m2 = norm.var * norm.count + batch_var * batch_count + delta**2 * norm.count * batch_count / total
+    return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
+
+
+
+
+def shard_map(f, mesh: Mesh, in_specs, out_specs):
+    """jax's shard_map without its replication check. The train state stays identical on every device
+    because the update averages every gradient and statistic with pmean; the check would in addition have
+    every zero-initialised scan carry (episode counters, GAE's start) marked device-varying by hand."""
+    return _shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, **_UNCHECKED)
+
+
+def data_mesh(devices=None) -> Mesh:
+    """A 1-D mesh over all devices (of all hosts, after jax.distributed.initialize())."""
+    return Mesh(np.array(jax.devices() if devices is None else devices), (AXIS,))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# TRAINING
+
+
+def count_updates(args: Args) -> int:
+    """PPO updates a run of args.total_timesteps takes: ceil(total_timesteps / (num_envs * num_steps)), at least 1."""
+    return max(1, -(-args.total_timesteps // (args.num_envs * args.num_steps)))
+
+
+def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | None = None) -> Trainer:
+    """The PPO training functions for `env`, data parallel over `mesh` (default: every device).
+
+    Args:
+      args: the run's settings (Args).
+      env: an env with `reset(key, params=None, goal=None) -> State` and `step(state, action) -> State` for one
+        env and its `params` (env.EnvParams: goal pool and settings, carried by the state), auto-resetting, with
+        `metrics["success"]`, `info["truncation"]` and `info["final_obs"]` (env.PregraspEnv, or the tests'
+        ToyEnv); `env.action_dim` if it has one, else env.ACTION_DIM.
+      mesh: a 1-D mesh with axis "data".
+      num_experts: None: one expert, its train state and goal pool as they are. X: X experts trained side by
+        side in one program (`--cluster each`): every leaf of the train state gets a leading (X,) axis, `init`
+        takes (X,) keys and a pool whose count and start are (X,) over one shared ids array, args.num_envs is
+        each expert's, and env slot i of a device belongs to expert i // (args.num_envs / devices). Metrics
+        get an (X,) axis after the updates' one. One expert is the case X = 1 of the same code.
+    """
+    mesh = data_mesh() if mesh is None else mesh
+    num_devices = mesh.size
+    if args.num_envs % num_devices:
+        lower = max(num_devices, args.num_envs // num_devices * num_devices)
+        raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {num_devices} devices; "
+                         f"use a multiple of {num_devices} (e.g. {lower})")
+    X = 1 if num_experts is None else num_experts
+    n = args.num_envs // num_devices  # one expert's envs on one device
+    N = X * n  # all the envs of one device
+    batch_per_device = n * args.num_steps  # one expert's rollout on one device
+    if batch_per_device % args.num_minibatches:
+        raise UsageError(f"each device's rollout of {batch_per_device} steps ({n} envs x "
+                         f"{args.num_steps} steps) does not split into {args.num_minibatches} minibatches")
+    steps_per_update = args.num_envs * args.num_steps  # one expert's, all devices
+    num_updates = count_updates(args)
+    action_dim = getattr(env, "action_dim", E.ACTION_DIM)
+    obs_dim = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[args.obs].shape[-1]
+    actor = Actor(action_dim, tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
+    critic = Critic(tuple(args.hidden_sizes))
+    # Adam's step direction; the adaptive learning rate, kept in the train state, scales it. Gradients are
+    # clipped in minibatch_step (one global norm, or each network's with --clip-separately); the chain keeps
+    # a clip stage so that the optimizer state has the same structure either way
+    tx = optax.chain(optax.identity(), optax.scale_by_adam())
+    settings = env.params.settings  # env.Settings (None for the ToyEnv): data, not baked into the programs
+    expert_of_env = np.arange(N) // n  # (N,) which expert each env slot of a device belongs to
+    pool_axes = GoalPool(ids=None, count=0, start=0)  # the per-env pools env_pools makes share the ids
+
+    def env_pools(pool: GoalPool) -> GoalPool:
+        """The stacked pool (count, start: (X,)) as one pool per env slot (count, start: (N,))."""
+        return GoalPool(ids=pool.ids, count=pool.count[expert_of_env], start=pool.start[expert_of_env])
+
+    def by_expert(x):  # (N, ...) -> (X, n, ...)
+        return x.reshape(X, n, *x.shape[1:])
+
+    def rest_start_prob(update):
+        """The start curriculum's share of reachable resting starts at this update (Args.rest_start_prob)."""
+        if args.rest_start_updates <= 0:
+            return jnp.asarray(args.rest_start_prob, jnp.float32)
+        return args.rest_start_prob * jnp.clip(1.0 - update / args.rest_start_updates, 0.0, 1.0)
+
+    def with_rest_start_prob(env_state, p):
+        info = env_state.info
+        s = info["params"].settings
+        if not isinstance(s, E.Settings):
+            return env_state
+        return env_state.replace(info={**info, "params": info["params"]._replace(settings=s._replace(
+            rest_start_prob=jnp.full_like(s.rest_start_prob, p)))})
+
+    def init_local(keys, pool: GoalPool, settings) -> Runner:
+        """X experts' train states and their envs on this device; keys (X,)."""
+        device = jax.lax.axis_index(AXIS)
+
+        def init_expert(key):
+            k_actor, k_critic, k_env, k_train = jax.random.split(key, 4)
+            dummy = jnp.zeros(obs_dim)
+            params = {"actor": actor.init(k_actor, dummy), "critic": critic.init(k_critic, dummy)}
+            train = TrainState(params=params, opt_state=tx.init(params), obs_norm=RunningMeanStd.create(obs_dim),
+                               value_norm=RunningMeanStd.create(()), lr=jnp.asarray(args.learning_rate, jnp.float32),
+                               update=jnp.zeros((), jnp.int32), key=k_train)
+            env_keys = jax.random.split(jax.random.fold_in(k_env, device), n)
+            start = jax.random.randint(jax.random.fold_in(k_env, num_devices + device), (n,), 0,
+                                       env.config.episode_length)
+            return train, env_keys, start
+
+        train, env_keys, start = jax.vmap(init_expert)(keys)
+        env_state = jax.vmap(lambda k, p: env.reset(k, E.EnvParams(p, settings)), in_axes=(0, pool_axes))(
+            env_keys.reshape(N, *env_keys.shape[2:]), env_pools(pool))
+        if args.stagger_starts:  # first episodes of random lengths: the envs' time-outs spread over the limit
+            env_state = env_state.replace(info={**env_state.info, "step": start.reshape(N).astype(jnp.int32)})
+        zeros = jnp.zeros(N)
+        return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool)
+
+    def clip_grads(grads):
+        """Gradients clipped to args.max_grad_norm: jointly (the authors' PPO) or each network alone."""
+        norms = {k: optax.global_norm(g) for k, g in grads.items()}
+        joint = jnp.sqrt(sum(v**2 for v in norms.values()))
+        scale = {k: jnp.minimum(1.0, args.max_grad_norm / jnp.maximum(v if args.clip_separately else joint, 1e-12))
+                 for k, v in norms.items()}
+        return {k: jax.tree.map(lambda g, s=scale[k]: g * s, grads[k]) for k in grads}, norms, scale
+
+    def loss_fn(params, mb: Minibatch, old_log_std):
+        mean, log_std = actor.apply(params["actor"], mb.obs)
+        value = critic.apply(params["critic"], mb.obs)
+        terms = ppo_loss_terms(gaussian_log_prob(mb.action, mean, log_std), mb.log_prob, mb.advantage, value,
+                               mb.value, mb.target, args.clip_eps, args.clip_value_loss)
+        entropy = gaussian_entropy(log_std)
+        total = terms.policy + args.vf_coef * terms.value - args.ent_coef * entropy
+        kl = jnp.mean(gaussian_kl(mb.mean, old_log_std, mean, log_std))
+        return total, LossInfo(total, terms.policy, terms.value, entropy, terms.clip_frac, kl)
+
+    def learn(train: TrainState, traj: Transition, advantage, target, log: dict, k_epochs, key):
+        """One expert's PPO update from its rollout (T, n, ...) on this device; collectives over AXIS keep its
+        train state replicated."""
+        adv_mean = jax.lax.pmean(jnp.mean(advantage), AXIS)
+        adv_std = jnp.sqrt(jax.lax.pmean(jnp.mean((advantage - adv_mean) ** 2), AXIS))
+        advantage = (advantage - adv_mean) / (adv_std + 1e-8)
+        value = traj.value
+        if args.normalize_value:  # the targets' statistics move first; the critic then regresses in their units
+            train = train.replace(value_norm=update_normalizer(train.value_norm, target.reshape(-1), AXIS))
+            value, target = standardize(train.value_norm, value), standardize(train.value_norm, target)
+        # the update sees the observations as the rollout's policy did (same statistics), so the ratios
+        # start at exactly 1 and the first minibatch's KL measures the policy change alone
+        batch = Minibatch(obs=normalize(train.obs_norm, traj.obs), action=traj.action, log_prob=traj.log_prob,
+                          value=value, mean=traj.mean, advantage=advantage, target=target)
+        batch = jax.tree.map(lambda x: x.reshape(batch_per_device, *x.shape[2:]), batch)  # (T, n, ..) -> (T n, ..)
+
+        # UPDATE NETWORK
+        old_log_std = train.params["actor"]["params"]["log_std"]
+
+        def minibatch_step(train: TrainState, mb: Minibatch):
+            grads, info = jax.grad(loss_fn, has_aux=True)(train.params, mb, old_log_std)
+            grads, info = jax.lax.pmean((grads, info), AXIS)
+            lr = adapt_learning_rate(train.lr, info.kl, args.target_kl)
+            # one global norm clips actor and critic together (as the authors' PPO): a large value error
+            # shrinks the actor's step too, so both norms and both scales are logged
+            grads, norms, scale = clip_grads(grads)
+            updates, opt_state = tx.update(grads, train.opt_state)
+            params = optax.apply_updates(train.params, jax.tree.map(lambda u: -lr * u, updates))
+            return train.replace(params=params, opt_state=opt_state, lr=lr), (info, norms, scale)
+
+        def epoch(train: TrainState, k):
+            perm = jax.random.permutation(k, batch_per_device)
+            minibatches = jax.tree.map(lambda x: x[perm].reshape(args.num_minibatches, -1, *x.shape[1:]), batch)
+            return jax.lax.scan(minibatch_step, train, minibatches)
+
+        train, (info, norms, scale) = jax.lax.scan(  # each (E, M)
+            epoch, train, jax.random.split(k_epochs, args.num_epochs))
+
+        # UPDATE OBSERVATION NORMALISER (for the next rollout)
+        obs_norm = update_normalizer(train.obs_norm, traj.obs.reshape(batch_per_device, -1), AXIS)
+        train = train.replace(obs_norm=obs_norm, update=train.update + 1, key=key)
+
+        # METRICS (replicated: summed or averaged over devices). Episode statistics are over the episodes that
+        # ended in this rollout; until the first time-outs (episode_length steps in) those are only the
+        # short ones, successes and falls, so the early success rate reads high
+        episodes = jax.lax.psum(jnp.sum(log["done"]), AXIS)
+
+        def finite_mean(x):  # envs whose physics went non-finite (counted in env/nan_reset) are left out
+            finite = jnp.isfinite(x)
+            total = jax.lax.psum(jnp.sum(jnp.where(finite, x, 0.0)), AXIS)
+            return total / jnp.maximum(jax.lax.psum(jnp.sum(finite), AXIS), 1)
+
+        def per_episode(x):  # NaN if no episode ended
+            return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), AXIS) / jnp.maximum(episodes, 1), jnp.nan)
+
+        def per_goal(log):
+            sums = {k: jax.lax.psum(jnp.sum(x, 0), AXIS) for k, x in log.items() if k.startswith("goal/")}
+            kept = sums.pop("goal/kept")
+            return {k: x / jnp.maximum(kept, 1) if k.startswith("goal/final/") else x for k, x in sums.items()}
+
+        metrics = {"update": train.update, "episodes": episodes, "success_rate": per_episode(log["success"]),
+                   # per pool slot (GOAL_SLOTS,): episodes that ended, those that succeeded, and the mean
+                   # distances at their ends
+                   **per_goal(log),
+                   "episode_return": per_episode(log["return"]), "episode_length": per_episode(log["length"]),
+                   **{name: finite_mean(x) for name, x in log.items() if name.startswith("env/")},
+                   "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
+                   "loss/policy": jnp.mean(info.policy), "loss/value": jnp.mean(info.value),
+                   "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
+                   "grad_norm/actor": jnp.mean(norms["actor"]), "grad_norm/critic": jnp.mean(norms["critic"]),
+                   "grad_clip_scale": jnp.mean(scale["actor"]), "grad_clip_scale/critic": jnp.mean(scale["critic"]),
+                   "policy_std": jnp.mean(jnp.exp(train.params["actor"]["params"]["log_std"])),
+                   "value_norm/mean": train.value_norm.mean, "value_norm/std": jnp.sqrt(train.value_norm.var)}
+        return train, metrics
+
+    def update_local(runner: Runner, _) -> tuple[Runner, dict]:
+        """One PPO update of every expert on this device's envs."""
+        train = runner.train
+        device = jax.lax.axis_index(AXIS)
+
+        def expert_keys(k):  # each device draws its own action noise and minibatches; the carried key stays
+            key, k_rollout, k_epochs = jax.random.split(k, 3)  # the same everywhere
+            k_rollout, k_epochs = jax.random.fold_in(k_rollout, device), jax.random.fold_in(k_epochs, device)
+            return key, jax.random.split(k_rollout, args.num_steps), k_epochs
+
+        key, step_keys, k_epochs = jax.vmap(expert_keys)(train.key)  # step_keys (X, T, 2)
+        pool = runner.pool  # which goals each expert's GOAL_SLOTS metric slots are: its pool's first ones
+        slots = min(GOAL_SLOTS, pool.ids.shape[0])
+        slot_idx = pool.start[:, None] + jnp.arange(slots)[None]
+        slot_ids = pool.ids[jnp.minimum(slot_idx, pool.ids.shape[0] - 1)]  # (X, S)
+        slot_ok = jnp.arange(slots)[None] < pool.count[:, None]
+        normalize_x, actor_x = jax.vmap(normalize), jax.vmap(actor.apply)
+
+        def critic_x(params, obs):  # (X, n) values in return units
+            v = jax.vmap(critic.apply)(params, obs)
+            if args.normalize_value:
+                v = jax.vmap(destandardize)(train.value_norm, v)
+            return v
+
+        env_state = runner.env_state
+        p_rest = rest_start_prob(train.update[0])  # the experts update in lockstep
+        if args.rest_start_prob > 0:
+            env_state = with_rest_start_prob(env_state, p_rest)
+
+        # COLLECT TRAJECTORIES
+        def env_step(carry, k):  # k: (X, 2)
+            env_state, episode = carry
+            goal = by_expert(env_state.info["goal"])  # the goal of the episode this step acts in
+            obs_raw = by_expert(env_state.obs[args.obs])  # (X, n, D)
+            obs = normalize_x(train.obs_norm, obs_raw)
+            mean, log_std = actor_x(train.params["actor"], obs)  # (X, n, A), (X, A)
+            noise = jax.vmap(lambda kk: jax.random.normal(kk, (n, action_dim)))(k)
+            action = mean + jnp.exp(log_std)[:, None] * noise
+            value = critic_x(train.params["critic"], obs)
+            env_state = jax.vmap(env.step)(env_state, action.reshape(N, -1))
+            final_obs = normalize_x(train.obs_norm, by_expert(env_state.info["final_obs"][args.obs]))
+            bootstrap_value = critic_x(train.params["critic"], final_obs)
+            done, reward = by_expert(env_state.done), by_expert(env_state.reward)
+            env_metrics = {name: by_expert(x) for name, x in env_state.metrics.items()}
+            ret, length = by_expert(episode.ret) + reward, by_expert(episode.length) + 1
+            # (X, n, S): which of its expert's pool's first slots each env's goal is; all zero past the count
+            slot = (goal[..., None] == slot_ids[:, None, :]) & slot_ok[:, None, :]
+            ended = done[..., None] * slot
+            # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
+            kept = ended * (1 - env_metrics.get("nan_reset", jnp.zeros_like(done)))[..., None]
+            # summed over each expert's envs here, so the rollout stacks (X, S) per step, not (X, n, S)
+            by_goal = {"goal/episodes": ended, "goal/successes": env_metrics["success"][..., None] * ended,
+                       "goal/kept": kept,
+                       **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_metrics[name][..., None], 0.0)
+                          for name in env_metrics if name.startswith("dist/")}}
+            log = {"done": done, "return": done * ret, "length": done * length,
+                   "success": done * env_metrics["success"],
+                   **{k: jnp.sum(x, 1) for k, x in by_goal.items()},
+                   **{f"env/{name}": x for name, x in env_metrics.items()}}
+            transition = Transition(obs=obs_raw, action=action,
+                                    log_prob=gaussian_log_prob(action, mean, log_std[:, None]), value=value,
+                                    reward=reward, done=done, truncation=by_expert(env_state.info["truncation"]),
+                                    bootstrap_value=bootstrap_value, mean=mean)
+            episode = EpisodeStats(ret=(ret * (1 - done)).reshape(N), length=(length * (1 - done)).reshape(N))
+            return (env_state, episode), (transition, log)
+
+        (env_state, episode), (traj, log) = jax.lax.scan(
+            env_step, (env_state, runner.episode), jnp.swapaxes(step_keys, 0, 1))  # traj: (T, X, n, ...)
+
+        # CALCULATE ADVANTAGE
+        last_value = critic_x(train.params["critic"], normalize_x(train.obs_norm, by_expert(env_state.obs[args.obs])))
+        advantage, target = compute_gae(traj.reward, traj.value, traj.done, traj.truncation, traj.bootstrap_value,
+                                        last_value, args.gamma, args.gae_lambda)
+
+        # UPDATE each expert on its own envs' rollout
+        experts_first = lambda x: jnp.moveaxis(x, 1, 0)  # noqa: E731  (T, X, ...) -> (X, T, ...)
+        train, metrics = jax.vmap(learn)(train, jax.tree.map(experts_first, traj), experts_first(advantage),
+                                         experts_first(target), jax.tree.map(experts_first, log), k_epochs, key)
+        metrics["rest_start_prob"] = jnp.broadcast_to(p_rest if args.rest_start_prob > 0 else 0.0, (X,))
+        return runner.replace(train=train, env_state=env_state, episode=episode), metrics
+
+    # the train state is replicated; envs and episode statistics are split along their leading axis
+    spec = Runner(train=P(), env_state=P(AXIS), episode=P(AXIS), pool=P())
+
+    def chunk_local(runner):
+        return jax.lax.scan(update_local, runner, None, length=args.updates_per_call)
+
+    def train_local(keys, pool, settings):
+        return jax.lax.scan(update_local, init_local(keys, pool, settings), None, length=num_updates)
+
+    if num_experts is not None:  # the stacked form as it is
+        init_s, chunk_s, train_s = init_local, chunk_local, train_local
+    else:  # one expert: its train state and pool without the experts' axis, its metrics (K,) not (K, 1)
+        stack = lambda tree: jax.tree.map(lambda x: x[None], tree)  # noqa: E731
+        unstack = lambda tree: jax.tree.map(lambda x: x[0], tree)  # noqa: E731
+
+        def stacked(runner: Runner) -> Runner:
+            return runner.replace(train=stack(runner.train), pool=runner.pool._replace(
+                count=runner.pool.count[None], start=runner.pool.start[None]))
+
+        def single(runner: Runner) -> Runner:
+            return runner.replace(train=unstack(runner.train), pool=runner.pool._replace(
+                count=runner.pool.count[0], start=runner.pool.start[0]))
+
+        def init_s(key, pool, settings):
+            return single(init_local(key[None], pool._replace(count=pool.count[None], start=pool.start[None]),
+                                     settings))
+
+        def chunk_s(runner):
+            runner, metrics = chunk_local(stacked(runner))
+            return single(runner), jax.tree.map(lambda x: x[:, 0], metrics)
+
+        def train_s(key, pool, settings):
+            runner, metrics = train_local(key[None], pool._replace(count=pool.count[None], start=pool.start[None]),
+                                          settings)
+            return single(runner), jax.tree.map(lambda x: x[:, 0], metrics)
+
+    init = jax.jit(shard_map(init_s, mesh, (P(), P(), P()), spec))
+    train = jax.jit(shard_map(train_s, mesh, (P(), P(), P()), (spec, P())))
+    return Trainer(
+        init=lambda key, pool=env.goal_pool, settings=settings: init(key, pool, settings),
+        update_chunk=jax.jit(shard_map(chunk_s, mesh, (spec,), (spec, P())), donate_argnums=0),
+        train=lambda key, pool=env.goal_pool, settings=settings: train(key, pool, settings),
+        num_updates=num_updates, steps_per_update=steps_per_update, obs_dim=obs_dim, action_dim=action_dim)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PROGRAMS SHARED WITHIN A PROCESS
+#
+# Tracing the scene's PPO update and evaluation step takes 10-20 s on a CPU for every run, even when the persistent
+# compilation cache then holds the executable. Runs in one process (the tables harness, the tests) share them: a
+# run whose program key equals an earlier run's reuses that run's jitted functions, whose env differs from its own
+# only in what the programs take as data (the goal pool, env.Settings).
+
+HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
+                         "stack_seeds", "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "eval_at_stop",
+                         "progress", "distributed", "eval_episodes", "total_timesteps", "action_rate_coef"})
+# Args fields that change no program main runs (reward, action_rate_coef: env.Settings; total_timesteps only the
+# length of the whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
+def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool = True) -> tuple:
+    """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key; the training
+    programs take the goal pool as data) and the mesh's devices."""
+    fields = tuple((k, v) for k, v in sorted(dataclasses.asdict(args).items()) if k not in HOST_FIELDS)
+    return fields, env.program_key(pool_as_data), tuple(d.id for d in mesh.devices.flat)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# EVALUATION
+
+
+class EvalCarry(NamedTuple):
+    state: E.State
+    finished: jax.Array  # (B,) bool: the slot's first episode has ended
+    success: jax.Array  # (B,) bool: ... and succeeded
+    distance: jax.Array  # (B, 3): ... with these position, orientation and finger-joint distances at its end
+
+
+def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
+             share: bool = False, distances: bool = False, experts=None,
+             progress: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
+
+    Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
+    goal and stepped env.config.episode_length times, which ends its first episode for certain; only that
+    episode counts. `env` should keep its goal at auto-reset (EnvConfig(resample_goal=False)).
+
+    The steps are dispatched from Python, one compiled step for any episode length: XLA:CPU compiled this
+    loop of MJX steps as one program about 3x slower than one step (226 s vs 63-78 s, 300 steps, on this
+    scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator. The policy
+    and the env step are two programs, so that every policy evaluated on one env (teacher or student
+    observations, any network) runs the same compiled env step.
+
+    With `experts` (one index per goal), `train` is a stacked train state (make_train's num_experts) and each
+    goal is run with its expert's policy: every policy acts on every env of the batch and each env takes its
+    own's action (an MLP costs little beside the physics).
+
+    With `share`, the compiled programs are those of an earlier evaluation in this process with the same env
+    (PregraspEnv.program_key) and batch (env.PregraspEnv envs only); the policy's also needs the same network.
+
+    Returns:
+      (len(goal_ids),) success rates, in goal_ids' order; with `distances` also the (len(goal_ids),
+      args.eval_episodes, 3) position, orientation and finger-joint distances at the end of each episode (NaN
+      for an env without the "dist/*" metrics).
+    """
+    mesh = data_mesh() if mesh is None else mesh
+    goal_ids = np.asarray(goal_ids, np.int32)
+    slots = np.repeat(goal_ids, args.eval_episodes)  # (G E,)
+    devices = mesh.size
+    # always this many envs, whatever the number of slots, so every expert's evaluation is one compiled program
+    batch = -(-(args.eval_envs or args.num_envs) // devices) * devices
+    padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
+    which = np.resize(np.repeat(np.asarray(experts if experts is not None else np.zeros(len(goal_ids)), np.int32),
+                                args.eval_episodes), len(padded))  # each slot's expert
+    actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
+
+    def reset_local(keys, goals, params) -> EvalCarry:
+        no = jnp.zeros(goals.shape, bool)
+        return EvalCarry(state=jax.vmap(lambda k, g: env.reset(k, params, goal=g))(keys, goals), finished=no,
+                         success=no, distance=jnp.full(goals.shape + (3,), jnp.nan, jnp.float32))
+
+    def policy_local(actor_params, obs_norm, obs):
+        return actor.apply(actor_params, normalize(obs_norm, obs))[0]  # the Gaussian's mean
+
+    def policies_local(actor_params, obs_norm, obs, which):  # stacked experts: (X, B, A), each env its own's
+        every = jax.vmap(policy_local, in_axes=(0, 0, None))(actor_params, obs_norm, obs)
+        return jnp.take_along_axis(every, which[None, :, None], axis=0)[0]
+
+    def step_local(carry: EvalCarry, action) -> EvalCarry:
+        state = jax.vmap(env.step)(carry.state, action)
+        ended = state.done > 0
+        first = ended & ~carry.finished  # only each slot's first episode counts
+        dist = jnp.stack([state.metrics.get(f"dist/{k}", jnp.full(ended.shape, jnp.nan))
+                          for k in ("pos", "ori", "joint")], -1)
+        return EvalCarry(state=state, finished=carry.finished | ended,
+                         success=jnp.where(first, state.metrics["success"] > 0, carry.success),
+                         distance=jnp.where(first[:, None], dist, carry.distance))
+
+    def build_env():
+        return (jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS))),
+                jax.jit(shard_map(step_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)), donate_argnums=0))
+
+    def build_policy():
+        if experts is not None:
+            stacked = jax.jit(shard_map(policies_local, mesh, (P(), P(), P(AXIS), P(AXIS)), P(AXIS)))
+            return lambda params, norm, obs, which: stacked(params, norm, obs, which)
+        single = jax.jit(shard_map(policy_local, mesh, (P(), P(), P(AXIS)), P(AXIS)))
+        return lambda params, norm, obs, which: single(params, norm, obs)
+
+    if share:
+        # with the env's goal pool: the step closes over it (unused while resample_goal is off)
+        where = (env.program_key(pool_as_data=False), batch, tuple(d.id for d in mesh.devices.flat))
+        (reset, step), _ = shared(("evaluate/env",) + where, build_env)
+        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std, args.bounded_mean,
+                            experts is not None) + where, build_policy)
+    else:
+        (reset, step), policy = build_env(), build_policy()
+    keys = jax.random.split(key, len(padded))
+    success, dist = [], []
+    bar = tqdm(total=len(padded) // batch * env.config.episode_length, desc="evaluating", unit="step",
+               dynamic_ncols=True, disable=not progress)
+    for i in range(0, len(padded), batch):
+        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), env.params)
+        expert = jnp.asarray(which[i:i + batch])
+        for t in range(env.config.episode_length):
+            carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs], expert))
+            if progress and t % 10 == 9:  # the bar waits for the step: only every 10th
+                jax.block_until_ready(carry.finished)
+                bar.update(10)
+        bar.update((i // batch + 1) * env.config.episode_length - bar.n)
+        success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
+        dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
+    bar.close()
+    shape = (len(goal_ids), args.eval_episodes)
+    rates = np.concatenate(success)[:len(slots)].reshape(shape).mean(axis=1)
+    return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
+
+
+def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
+    """Whether a run that trained to `update` evaluates: finished (or stopped with --eval-at-stop), with
+    --eval-episodes; says so when the time limit stopped it."""
+    if update < num_updates:
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
+              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
+        if not args.eval_at_stop:
+            return False
+    return args.eval_episodes > 0
+
+
+def evaluation_env(args: Args, tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv,
+                   training_envs: int) -> tuple[Args, E.PregraspEnv]:
+    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets; and args
+    with its batch (--eval-envs, else the training envs but at most EnvConfig's default warp_envs, 16384), for
+    which its Warp buffers are sized. MuJoCo Warp's collision scratch grows with the envs of a call and lives
+    outside JAX's memory pool, beside the training program's: an H100 ran out of memory evaluating 40960 envs after
+    training 40960 (2026-12-24)."""
+    args = dataclasses.replace(args, eval_envs=args.eval_envs or min(training_envs, E.EnvConfig.warp_envs))
+    config = dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0, warp_envs=args.eval_envs)
+    return args, E.PregraspEnv(tasks, config, mj_model=env.mj_model)
+
+
+def evaluate_runs(args: Args, data: dataset.Dataset, runs: list[ExpertRun], tasks: TaskSet, config: E.EnvConfig,
+                  env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
+                  logs: bool) -> list[dict]:
+    """EVALUATE every expert on its training goals and, if any, its test goals, in one batch, with the paper's
+    resets; each expert's report (eval.json)."""
+    X = len(runs)
+    eval_args, eval_env = evaluation_env(args, tasks, config, env, X * args.num_envs)
+    goal_ids = np.concatenate([np.concatenate([r.goals.train, r.goals.test]) for r in runs])
+    owner = np.concatenate([np.full(len(r.goals.train) + len(r.goals.test), x) for x, r in enumerate(runs)])
+    t0 = time.time()
+    print(f"evaluating {f'{X} experts ' if X > 1 else ''}on {len(goal_ids)} goals x {args.eval_episodes} episodes",
+          flush=True)
+    success, dist = evaluate(eval_args, eval_env, train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
+                             share=True, distances=True, experts=owner, progress=args.progress and logs)
+    reports = []
+    for x, r in enumerate(runs):
+        report = expert_report(data, r.goals, update, env_steps, args, success[owner == x], dist[owner == x])
+        if logs:
+            dataset.write_json(r.out_dir / "eval.json", report)
+        reports.append(report)
+        final = report["train"]["final_distance_median"]
+        print((f"c{r.args.cluster} s{r.args.seed}: " if X > 1 else "")
+              + f"success {report['train']['success']:.3f} on {len(r.goals.train)} training goals"
+              + (f", {report['test']['success']:.3f} on {len(r.goals.test)} test goals" if report["test"] else "")
+              + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
+              f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
+    train_n = sum(r["train"]["num_goals"] for r in reports)
+    mixture = sum(r["train"]["success"] * r["train"]["num_goals"] for r in reports) / train_n
+    print(f"evaluated in {time.time() - t0:.0f} s" + (f"; goal-weighted over the experts: {mixture:.3f} on "
+                                                      "training goals" if X > 1 else ""))
+    return reports
+
+
+# ----------------------------------------------------------------------------------------------------------
+# MAIN
+
+
+def check_args(args: Args) -> None:
+    """The flags main refuses before anything loads or is written."""
+    check_nominal_prob(args.nominal_orientation_prob)
+    check_impl(args.impl)
+    if not 0.0 <= args.rest_start_prob <= 1.0:
+        raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
+    check_numbers(args, counts=("num_envs", "num_steps", "num_epochs", "num_minibatches", "updates_per_call",
+                                "checkpoint_every", "max_to_keep", "episode_length", "total_timesteps",
+                                "stack_seeds", "hidden_sizes"),
+                  nonnegative=("eval_episodes", "eval_envs", "objects", "rest_start_updates"),
+                  positive=("learning_rate", "target_kl", "clip_eps", "max_grad_norm", "init_std"),
+                  finite=("vf_coef", "ent_coef", "time_limit", "action_rate_coef"),
+                  fractions=("gamma", "gae_lambda"))
+    if not 0 < args.finger_action_scale < math.inf:  # NaN too
+        raise UsageError(f"--finger-action-scale {args.finger_action_scale}: pass a speed above 0 in rad/s at full "
+                         f"action ({E.EnvConfig.finger_action_scale:g}, the authors', moves a target 0.667 rad a step)")
+
+
+def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[TaskSet, E.EnvConfig]:
+    """The task set (with the goals' reachable resting poses when the start curriculum is on) and env config
+    of a training run; evaluation takes the config with rest_start_prob 0, the paper's resets."""
+    tasks = tasks_from_dataset(data, rest_poses=args.rest_start_prob > 0)
+    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
+                         nominal_orientation_prob=args.nominal_orientation_prob,
+                         warp_envs=max(envs or args.num_envs, args.eval_envs),
+                         rest_start_prob=args.rest_start_prob, action_rate_coef=args.action_rate_coef,
+                         finger_action_scale=args.finger_action_scale, robot_table=args.robot_table)
+    return tasks, config
+
+
+def make_mesh(args: Args) -> tuple[Args, Mesh]:
+    """The devices the envs are split over (every host's with --distributed), and args as they run there."""
+    if args.cluster.startswith("each") and args.distributed:
+        raise UsageError("--cluster each runs in one process: leave out --distributed")
+    if args.distributed:
+        jax.distributed.initialize()
+    mesh = data_mesh()
+    if args.updates_per_call > 1 and mesh.devices.flat[0].platform == "cpu":
+        # XLA:CPU (jax 0.6.2) miscompiles a scan of several updates: about 40% of the envs launch their object
+        # from the first step (results/RESULTS.md); one update per call computes the right physics
+        print(f"on the CPU, --updates-per-call {args.updates_per_call} -> 1 (XLA:CPU miscompiles a chunk of several "
+              "updates; docs/known_problems.md)")
+        args = dataclasses.replace(args, updates_per_call=1)
+    if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
+        raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
+                         f"use a multiple of {mesh.size}")
+    return args, mesh
+
+
+def main(args: Args) -> dict | list[dict] | None:
+    """Trains (or resumes) the experts of args and evaluates them: one (returns its eval report), or with
+    --cluster each one per cluster side by side in one compiled program (make_train's num_experts), each written
+    to its own run directory as a single-expert run writes it (returns their reports). None without evaluation."""
+    check_args(args)
+    args, mesh = make_mesh(args)
+    data, data_name = load_data(args.data)
+    runs = expert_runs(args, data, data_name)
+    X, each = len(runs), args.cluster.startswith("each")
+    logs = jax.process_index() == 0  # one process writes configs, metrics and TensorBoard; all write checkpoints
+    tasks, config = training_tasks(args, data, envs=X * args.num_envs // mesh.size)
+    env = E.PregraspEnv(tasks, config, goal_ids=np.unique(np.concatenate([r.goals.train for r in runs])))
+    key = ("train", X, program_key(args, env, mesh))
+    trainer, _ = shared(key, lambda: make_train(args, env, mesh, num_experts=X))
+    digest = dataset.content_digest(data)
+
+    runner, update, env_steps = start(args, runs, trainer, env, tasks.num_goals, digest)
+    for r in runs:
+        if logs:
+            write_config(r.out_dir, r.args, data, digest, r.goals, trainer,
+                         **({"stacked": {"experts": [o.out_dir.name for o in runs], "command_cluster": args.cluster}}
+                            if each else {}))
+            dataset.trim_jsonl(r.out_dir / "metrics.jsonl", "update", update)
+    if each:
+        print(f"{X} experts in one program ({', '.join(f'c{r.args.cluster}/s{r.args.seed}' for r in runs)}), "
+              f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
+    else:
+        print(f"expert on {len(runs[0].goals.train)} training goals ({len(runs[0].goals.objects)} objects), "
+              f"{len(runs[0].goals.test)} test goals; {args.num_envs} envs on {mesh.size} device(s); writing "
+              f"{runs[0].out_dir}")
+    runner, update, env_steps = train_runs(args, runs, trainer, runner, key, update, env_steps,
+                                          count_updates(args), digest, logs)
+    if not evaluates_now(args, update, count_updates(args)):
+        return None
+    reports = evaluate_runs(args, data, runs, tasks, config, env, runner.train, update, env_steps, mesh, logs)
+    return reports if each else reports[0]
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    common.enable_compilation_cache()
+    try:
+        main(cli_args)
+    except (UsageError, dataset.DatasetError) as e:
+        raise SystemExit(f"ppo_expert.py: {e}") from None
