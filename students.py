@@ -583,6 +583,27 @@ def summary(report: dict) -> str:
                                   if report.get(n))
 
 
+def result_rows(run_dir, eval_file: str = "eval.json", *, student: str, teacher: str, demos_per_goal: int | None,
+                teacher_report: dict | None = None) -> list[dict]:
+    """The rows of results/students_*.json for one finished student run, one per split it evaluated: teacher (a
+    name), teacher_success (teacher_report's, else the run's own eval.json "teacher": on the same goals and resets;
+    None without one), student ("diffusion", "bc" or "dagger"), demos_per_goal, split, success, episodes, sampler,
+    device (its config.json's first) and date (of its eval file)."""
+    run_dir = pathlib.Path(run_dir)
+    path, config = run_dir / eval_file, run_dir / "config.json"
+    report = json.loads(path.read_text())
+    config = json.loads(config.read_text()) if config.exists() else {}
+    ours = teacher_report if teacher_report is not None else report.get("teacher")
+    sampler = {"bc": "regression", "dagger": f"{report.get('student')} student"}.get(student) or "-".join(
+        str(report[k]) for k in ("sampler", "inference_steps") if k in report) or None
+    date = time.strftime("%Y-%m-%d", time.localtime(path.stat().st_mtime))
+    return [{"teacher": teacher, "teacher_success": ours[split]["success"] if ours and ours.get(split) else None,
+             "student": student, "demos_per_goal": demos_per_goal, "split": split,
+             "success": report[split]["success"], "episodes": report[split]["num_goals"] * report["episodes_per_goal"],
+             "sampler": sampler, "device": (config.get("devices") or [None])[0], "date": date}
+            for split in ("train", "test") if report.get(split)]
+
+
 def eval_goal_ids(data: dataset.Dataset, splits, eval_episodes: int, only=(), demo_goals=None,
                   ) -> dict[str, np.ndarray]:
     """{split: goal ids} of --eval-splits (train and/or test), refusing an unknown split or, when evaluating, an

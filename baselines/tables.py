@@ -59,6 +59,7 @@ import diffusion_student as S
 import env as E
 import experts
 import ppo_expert as PE
+import students
 from assets import build, dataset
 from baselines import bc as BC
 from baselines import dagger as DG
@@ -667,31 +668,15 @@ class Harness:
         success, its episodes, sampler, device and the date of its eval file."""
         rows = []
         for runs in self.student_rows().values():
-            run = runs[0]
-            report = read_report(run)
-            if report is None:
+            run, a = runs[0], runs[0].args
+            if read_report(run) is None:
                 continue
-            config = json.loads((run.out_dir / "config.json").read_text()) if (run.out_dir / "config.json").exists() \
-                else {}
-            a = run.args
             if run.kind == "dagger":
-                teacher, student, demos, sampler = f"{a.experts} experts", "dagger", None, f"{a.student} student"
-            elif run.kind == "bc":
-                teacher, student, demos, sampler = pathlib.Path(a.demos_dir).name, "bc", a.demos, "regression"
+                who = {"student": "dagger", "teacher": f"{a.experts} experts", "demos_per_goal": None}
             else:
-                teacher, student, demos = pathlib.Path(a.demos_dir).name, "diffusion", a.demos
-                sampler = "-".join(str(report[k]) for k in ("sampler", "inference_steps") if k in report) or None
-            date = time.strftime("%Y-%m-%d", time.localtime((run.out_dir / run.eval_file).stat().st_mtime))
-            device = (config.get("devices") or [None])[0]
-            for split in ("train", "test"):
-                if not report.get(split):
-                    continue
-                ours = report["teacher"].get(split) if report.get("teacher") else None
-                rows.append({"teacher": teacher, "teacher_success": ours["success"] if ours else None,
-                             "student": student, "demos_per_goal": demos, "split": split,
-                             "success": report[split]["success"],
-                             "episodes": report[split]["num_goals"] * report["episodes_per_goal"], "sampler": sampler,
-                             "device": device, "date": date})
+                who = {"student": "bc" if run.kind == "bc" else "diffusion", "teacher": pathlib.Path(a.demos_dir).name,
+                       "demos_per_goal": a.demos}
+            rows += students.result_rows(run.out_dir, run.eval_file, **who)
         return rows
 
     def table4(self) -> str:

@@ -80,7 +80,8 @@ run dagger -m baselines.dagger "${common[@]}" "${evals[@]}" --expert-run "$EXPER
 wait
 for f in "$ROOT"/*.log; do echo "== $(tail -1 "$f")"; done
 "$PY" - "$ROOT" "$MEAN_SAMPLES" "$EXPERT" $DEMOS <<'PYEOF'
-import json, pathlib, sys, time
+import json, pathlib, sys
+import students
 root, k, expert, demos = pathlib.Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4:]
 rows = [(f"{m}-d{n}", "eval.json") for n in demos for m in ("bc", "dp")] + [("dagger", "eval.json")]
 rows += [(f"dp-d{n}", f"eval_mean{k}.json") for n in demos] if k > 0 else []
@@ -88,22 +89,11 @@ teacher_path = root / f"dp-d{demos[-1]}" / "eval.json"
 teacher = json.loads(teacher_path.read_text()).get("teacher") if teacher_path.exists() else None
 results = []
 for run, file in rows[:2 * len(demos) + 1]:  # the machine-readable rows: each student's own policy
-    path = root / run / file
-    if not path.exists():
-        continue
-    r, config = json.loads(path.read_text()), root / run / "config.json"
-    config = json.loads(config.read_text()) if config.exists() else {}
-    kind = {"bc": "bc", "dp": "diffusion", "dagger": "dagger"}[run.split("-")[0]]
-    sampler = {"bc": "regression", "dagger": f"{r.get('student')} student"}.get(
-        kind, f"{r.get('sampler')}-{r.get('inference_steps')}")
-    for split in ("train", "test"):
-        if r.get(split):
-            t = teacher.get(split) if teacher and kind != "dagger" else None  # DAgger's resets are its own
-            results.append({"teacher": expert, "teacher_success": t["success"] if t else None, "student": kind,
-                            "demos_per_goal": int(run.split("-d")[1]) if kind != "dagger" else None, "split": split,
-                            "success": r[split]["success"], "episodes": r["episodes_per_goal"] * r[split]["num_goals"],
-                            "sampler": sampler, "device": (config.get("devices") or [None])[0],
-                            "date": time.strftime("%Y-%m-%d", time.localtime(path.stat().st_mtime))})
+    if (root / run / file).exists():
+        kind = {"bc": "bc", "dp": "diffusion", "dagger": "dagger"}[run.split("-")[0]]
+        results += students.result_rows(root / run, file, student=kind, teacher=expert,  # DAgger's resets are its own
+                                        demos_per_goal=int(run.split("-d")[1]) if kind != "dagger" else None,
+                                        teacher_report=teacher if kind != "dagger" else None)
 (root / "students.json").write_text(json.dumps({"rows": results}, indent=1) + "\n")
 print("| student | training goals | test goals |\n| --- | --- | --- |")
 if teacher:
