@@ -779,12 +779,18 @@ def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
         found = [job]
     else:
         found = expert_jobs(data, data_name, args.experts, args.experts_dir, args.expert_seed, args.expert_suffix)
-    experts = [load_expert(run) for _, _, run in found]
-    template = experts[0]
-    for (_, _, run), ex in zip(found, experts, strict=True):
+    return found, load_experts([run for _, _, run in found], user), nominal
+
+
+def load_experts(runs: Sequence, user: str) -> list[Expert]:
+    """The experts of these run directories, refused in one sentence unless they share one architecture and the
+    env settings they trained with (one compiled policy and env serve them all); `user` names the caller."""
+    experts = [load_expert(run) for run in runs]
+    template, first_run = experts[0], runs[0]
+    for run, ex in zip(runs, experts, strict=True):
         if ex.obs != template.obs or list(ex.args["hidden_sizes"]) != list(template.args["hidden_sizes"]):
             raise UsageError(f"the experts differ: {run} reads {ex.obs} with hidden sizes {ex.args['hidden_sizes']}, "
-                             f"{found[0][2]} {template.obs} with {template.args['hidden_sizes']}; {user} runs "
+                             f"{first_run} {template.obs} with {template.args['hidden_sizes']}; {user} runs "
                              "experts of one architecture")
         # one policy and one env serve all experts
         for k, default in (("bounded_mean", False), ("finger_action_scale", E.EnvConfig.finger_action_scale),
@@ -792,8 +798,8 @@ def find_experts(data: dataset.Dataset, data_name: str, args, user: str,
             mine, first = ex.args.get(k, default), template.args.get(k, default)
             if mine != first:
                 raise UsageError(f"the experts differ: {run} was trained with --{k.replace('_', '-')} {mine}, "
-                                 f"{found[0][2]} with {first}; {user} runs experts trained with the same")
-    return found, experts, nominal
+                                 f"{first_run} with {first}; {user} runs experts trained with the same")
+    return experts
 
 
 def check_expert_obs(env, expert) -> None:

@@ -45,7 +45,7 @@ import demos as D
 import env as E
 from assets import dataset
 from common import UsageError
-from experts import Expert, expert_action, load_expert
+from experts import Expert, expert_action
 
 GEOMETRY_KEYS = {"pose": (), "pose+bbox": ("bbox",), "pose+pointcloud": ("points",)}  # beside the vector's key
 PAPER_STUDENT_DIM = E.STUDENT_OBS_DIM - 20  # the paper's 69-D student vector: ours without the 20 hand targets
@@ -535,11 +535,7 @@ def demo_teacher(data: dataset.Dataset, demos_meta: dict) -> tuple[dict, list[Ex
         raise UsageError(f"the demonstrations of {demos_meta.get('data_name', 'this data set')} name no experts "
                          "(their meta.json has no expert_dirs: collected before demos.py recorded them, or not from "
                          "experts); collect them again with python demos.py, or leave out --eval-teacher")
-    teacher = [load_expert(run) for run in dirs.values()]
-    shapes = {(e.obs, tuple(e.args["hidden_sizes"]), e.args.get("bounded_mean", False)) for e in teacher}
-    if len(shapes) > 1:
-        raise UsageError(f"the experts of these demonstrations ({', '.join(dirs.values())}) differ in observation, "
-                         "network or mean bound; --eval-teacher evaluates experts of one architecture")
+    teacher = D.load_experts(list(dirs.values()), "--eval-teacher")
     if len(teacher) == 1:
         return dirs, teacher, np.zeros(data.num_goals, np.int32)
     labels = common.read_clusters(data)
