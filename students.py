@@ -514,15 +514,19 @@ def evaluate_experts(args, env, teacher: Sequence[Expert], expert_of_goal: np.nd
     return closed_loop(args, env, goal_ids, key, act, (), lambda goals: (stack, jnp.asarray(which_of[goals])))
 
 
-def evaluate_splits(data: dataset.Dataset, eval_goals: dict, rates: Callable[[np.ndarray], np.ndarray]) -> dict:
+def evaluate_splits(data: dataset.Dataset, eval_goals: dict, rates: Callable[[np.ndarray], np.ndarray],
+                    keep: Callable[[np.ndarray], np.ndarray] | None = None) -> dict:
     """{"train": report, "test": report} (common.eval_report; None for a split not in eval_goals) from
-    rates(goal ids) -> success rates, called once on every split's goals (one compiled rollout for all)."""
+    rates(goal ids) -> success rates, called once on every split's goals (one compiled rollout for all). With
+    `keep` (goal ids -> a mask), a split's report covers its kept goals only (None if it keeps none)."""
     names = [n for n in ("train", "test") if n in eval_goals]
     success = rates(np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names]))
     reports, i = {"train": None, "test": None}, 0
     for n in names:
-        reports[n] = common.eval_report(data, eval_goals[n], success[i:i + len(eval_goals[n])])
-        i += len(eval_goals[n])
+        goals, rates_n = np.asarray(eval_goals[n], np.int64), success[i:i + len(eval_goals[n])]
+        i += len(goals)
+        ok = np.ones(len(goals), bool) if keep is None else keep(goals)
+        reports[n] = common.eval_report(data, goals[ok], rates_n[ok]) if keep is None or ok.any() else None
     return reports
 
 
@@ -549,20 +553,13 @@ def demo_teacher(data: dataset.Dataset, demos_meta: dict) -> tuple[dict, list[Ex
 
 def teacher_report(args, env, data: dataset.Dataset, eval_goals: dict, found: tuple, key) -> dict:
     """eval.json's "teacher" (--eval-teacher): the demonstrations' experts (found: demo_teacher's) evaluated on the
-    student's goals and resets (evaluate_experts with the student's args, env, key and goals, in evaluate_splits'
-    order, so that every slot is the student's), per split; a goal whose cluster has no expert is run by the first
-    (keeping the layout), left out of the report and counted."""
+    student's goals and resets (evaluate_experts with the student's args, env and key through evaluate_splits, as
+    the student is, so that every slot is the student's), per split; a goal whose cluster has no expert is run by
+    the first (keeping the layout), left out of the report and counted."""
     dirs, teacher, which = found
-    names = [n for n in ("train", "test") if n in eval_goals]
-    ids = np.concatenate([np.asarray(eval_goals[n], np.int32) for n in names])
-    success = evaluate_experts(args, env, teacher, np.maximum(which, 0), ids, key)
-    reports, missing, i = {"train": None, "test": None}, {}, 0
-    for n in names:
-        goals, rates = np.asarray(eval_goals[n], np.int64), success[i:i + len(eval_goals[n])]
-        i += len(goals)
-        ok = which[goals] >= 0
-        missing[n] = int(np.sum(~ok))
-        reports[n] = common.eval_report(data, goals[ok], rates[ok]) if ok.any() else None
+    reports = evaluate_splits(data, eval_goals, lambda ids: evaluate_experts(args, env, teacher, np.maximum(which, 0),
+                                                                             ids, key), keep=lambda g: which[g] >= 0)
+    missing = {n: int(np.sum(which[np.asarray(g, np.int64)] < 0)) for n, g in eval_goals.items()}
     return {**reports, "experts": dirs, "goals_without_expert": missing}
 
 
