@@ -661,17 +661,16 @@ def fit(args: Args, demos: D.Demos, out_dir, teacher: Student | None = None) -> 
                                               "num_train_timesteps", "point_features", "pad")},
              "distill_from": args.distill_from and str(pathlib.Path(args.distill_from).resolve()),
              **({k: getattr(args, k) for k in ("teacher_steps", "sample_steps")} if args.distill_from else {})}
-    if teacher is None:
-        return students.fit(args, demos, out_dir, lambda o, a, p: make_train(args, o, a, p), check, extra=(None,))
-
     def start(state: TrainState) -> TrainState:
         params = init_from_teacher(state.params, teacher.params)
         return state.replace(params=params, ema_params=jax.tree.map(jnp.copy, params))
 
-    return students.fit(args, demos, out_dir, lambda o, a, p: make_train(args, o, a, p), check, norm=teacher.norm,
-                        init=start, extra=(teacher.params,),
+    distilled = teacher is not None
+    return students.fit(args, demos, out_dir, lambda o, a, p: make_train(args, o, a, p), check,
+                        norm=teacher.norm if distilled else None, init=start if distilled else None,
+                        extra=(teacher.params if distilled else None,),
                         note=f"; distilling {args.distill_from}'s DDIM-{args.teacher_steps} into {args.sample_steps} "
-                             "step(s)")
+                             "step(s)" if distilled else "")
 
 
 # ----------------------------------------------------------------------------------------------------------
