@@ -18,8 +18,18 @@ from typing import Any
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
+from jax.sharding import Mesh
 
 from assets import backend, build, dataset
+
+try:  # jax.shard_map (jax 0.6.2, the CPU pin, and later)
+    from jax import shard_map as _shard_map
+
+    _UNCHECKED = {"check_vma": False}
+except ImportError:  # older jax
+    from jax.experimental.shard_map import shard_map as _shard_map
+
+    _UNCHECKED = {"check_rep": False}
 
 # ----------------------------------------------------------------------------------------------------------
 # ERRORS AND FLAGS
@@ -267,3 +277,21 @@ def enable_compilation_cache(path: str | None = None) -> str:
     if CPU_XLA_FLAGS not in flags and _cpu_only():
         os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAGS}".strip()
     return path
+
+
+# ----------------------------------------------------------------------------------------------------------
+# DATA PARALLEL: the envs are split over a 1-D mesh of every device
+
+AXIS = "data"  # the mesh axis the envs are split along
+
+
+def shard_map(f, mesh: Mesh, in_specs, out_specs):
+    """jax's shard_map without its replication check. The train state stays identical on every device
+    because the update averages every gradient and statistic with pmean; the check would in addition have
+    every zero-initialised scan carry (episode counters, GAE's start) marked device-varying by hand."""
+    return _shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, **_UNCHECKED)
+
+
+def data_mesh(devices=None) -> Mesh:
+    """A 1-D mesh over all devices (of all hosts, after jax.distributed.initialize())."""
+    return Mesh(np.array(jax.devices() if devices is None else devices), (AXIS,))

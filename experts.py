@@ -10,7 +10,9 @@ whole TrainState below and a JSON part), record.npz (the compact record a run co
 metrics.jsonl and eval.json. The last part of this module is the bookkeeping of ppo_expert.py's main around its
 compiled update: which experts a command trains and where (expert_runs), what they start from (start: resume a
 checkpoint, continue a record, fine-tune, or fresh, every check before anything compiles) and the loop of compiled
-chunks that logs and checkpoints between them (train_runs); the algorithm itself is ppo_expert.py's.
+chunks that logs and checkpoints between them (train_runs), and around it the env and devices a run trains on
+(training_tasks, make_mesh), the programs runs of one process share (program_key), the env it is evaluated on and
+the reports of that evaluation (evaluation_env, run_reports); the algorithm itself is ppo_expert.py's.
 """
 
 from __future__ import annotations
@@ -35,12 +37,13 @@ from tqdm import tqdm
 
 import env as E
 from assets import dataset
-from assets.tasks import GoalPool
+from assets.tasks import GoalPool, TaskSet, tasks_from_dataset
 from common import (
     CLUSTERS_FILE,
     GoalSelection,
     UsageError,
     as_flag,
+    data_mesh,
     eval_report,
     latest_checkpoint,
     read_clusters,
@@ -51,6 +54,8 @@ from common import (
 )
 
 if TYPE_CHECKING:  # the trainer's types, for annotations only: ppo_expert.py imports this module
+    from jax.sharding import Mesh
+
     from ppo_expert import Args, Runner, Trainer
 
 NORM_CLIP = 5.0  # normalised observations are clipped to +-5 (rl_games)
@@ -715,3 +720,105 @@ def train_runs(args: Args, runs: list[ExpertRun], trainer: Trainer, runner: Runn
         m.wait_until_finished()
         m.close()
     return runner, update, env_steps
+
+
+# ----------------------------------------------------------------------------------------------------------
+# SETTING A RUN UP AND REPORTING ITS EVALUATION (ppo_expert.py's main): the env and devices it trains on, the
+# programs runs of one process share, the env it is evaluated on and the reports of that evaluation
+
+
+def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[TaskSet, E.EnvConfig]:
+    """The task set (with the goals' reachable resting poses when the start curriculum is on) and env config
+    of a training run; evaluation takes the config with rest_start_prob 0, the paper's resets."""
+    tasks = tasks_from_dataset(data, rest_poses=args.rest_start_prob > 0)
+    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
+                         nominal_orientation_prob=args.nominal_orientation_prob,
+                         warp_envs=max(envs or args.num_envs, args.eval_envs),
+                         rest_start_prob=args.rest_start_prob, action_rate_coef=args.action_rate_coef,
+                         finger_action_scale=args.finger_action_scale, robot_table=args.robot_table)
+    return tasks, config
+
+
+def make_mesh(args: Args) -> tuple[Args, Mesh]:
+    """The devices the envs are split over (every host's with --distributed), and args as they run there."""
+    if args.cluster.startswith("each") and args.distributed:
+        raise UsageError("--cluster each runs in one process: leave out --distributed")
+    if args.distributed:
+        jax.distributed.initialize()
+    mesh = data_mesh()
+    if args.updates_per_call > 1 and mesh.devices.flat[0].platform == "cpu":
+        # XLA:CPU (jax 0.6.2) miscompiles a scan of several updates: about 40% of the envs launch their object
+        # from the first step (results/RESULTS.md); one update per call computes the right physics
+        print(f"on the CPU, --updates-per-call {args.updates_per_call} -> 1 (XLA:CPU miscompiles a chunk of several "
+              "updates; docs/known_problems.md)")
+        args = dataclasses.replace(args, updates_per_call=1)
+    if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
+        raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
+                         f"use a multiple of {mesh.size}")
+    return args, mesh
+
+
+# Tracing the scene's PPO update and evaluation step takes 10-20 s on a CPU for every run, even when the persistent
+# compilation cache then holds the executable. Runs in one process (the tables harness, the tests) share them: a
+# run whose program key equals an earlier run's reuses that run's jitted functions, whose env differs from its own
+# only in what the programs take as data (the goal pool, env.Settings). HOST_FIELDS: the Args fields that change
+# no program main runs (reward, action_rate_coef: env.Settings; total_timesteps only the length of the whole-run
+# `train` scan, which main does not use: its runs share a trainer and count their own updates).
+HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
+                         "stack_seeds", "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "eval_at_stop",
+                         "progress", "distributed", "eval_episodes", "total_timesteps", "action_rate_coef"})
+
+
+def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool = True) -> tuple:
+    """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key; the training
+    programs take the goal pool as data) and the mesh's devices."""
+    fields = tuple((k, v) for k, v in sorted(dataclasses.asdict(args).items()) if k not in HOST_FIELDS)
+    return fields, env.program_key(pool_as_data), tuple(d.id for d in mesh.devices.flat)
+
+
+def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
+    """Whether a run that trained to `update` evaluates: finished (or stopped with --eval-at-stop), with
+    --eval-episodes; says so when the time limit stopped it."""
+    if update < num_updates:
+        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
+              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
+        if not args.eval_at_stop:
+            return False
+    return args.eval_episodes > 0
+
+
+def evaluation_env(args: Args, tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv,
+                   training_envs: int) -> tuple[Args, E.PregraspEnv]:
+    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets; and args
+    with its batch (--eval-envs, else the training envs but at most EnvConfig's default warp_envs, 16384), for
+    which its Warp buffers are sized. MuJoCo Warp's collision scratch grows with the envs of a call and lives
+    outside JAX's memory pool, beside the training program's: an H100 ran out of memory evaluating 40960 envs after
+    training 40960 (2026-12-24)."""
+    args = dataclasses.replace(args, eval_envs=args.eval_envs or min(training_envs, E.EnvConfig.warp_envs))
+    config = dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0, warp_envs=args.eval_envs)
+    return args, E.PregraspEnv(tasks, config, mj_model=env.mj_model)
+
+
+def run_reports(args: Args, data: dataset.Dataset, runs: list[ExpertRun], update: int, env_steps: int,
+                success: np.ndarray, dist: np.ndarray, owner: np.ndarray, logs: bool, seconds: float) -> list[dict]:
+    """Each expert's evaluation report from ppo_expert.evaluate's per-goal `success` and `dist` (goals of expert
+    x where owner == x), written to its eval.json (with `logs`) and printed in a line; the mixture's
+    goal-weighted success too when there are several."""
+    X = len(runs)
+    reports = []
+    for x, r in enumerate(runs):
+        report = expert_report(data, r.goals, update, env_steps, args, success[owner == x], dist[owner == x])
+        if logs:
+            dataset.write_json(r.out_dir / "eval.json", report)
+        reports.append(report)
+        final = report["train"]["final_distance_median"]
+        print((f"c{r.args.cluster} s{r.args.seed}: " if X > 1 else "")
+              + f"success {report['train']['success']:.3f} on {len(r.goals.train)} training goals"
+              + (f", {report['test']['success']:.3f} on {len(r.goals.test)} test goals" if report["test"] else "")
+              + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
+              f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
+    train_n = sum(r["train"]["num_goals"] for r in reports)
+    mixture = sum(r["train"]["success"] * r["train"]["num_goals"] for r in reports) / train_n
+    print(f"evaluated in {seconds:.0f} s"
+          + (f"; goal-weighted over the experts: {mixture:.3f} on training goals" if X > 1 else ""))
+    return reports

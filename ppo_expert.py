@@ -13,35 +13,28 @@ cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml and src/algorithms/pp
 Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory (assets/dataset.py
 save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
 
-Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, e.g.
-`runs/experts/default-c3-mutual-teacher-s0`, as experts.run_name writes it; later stages find experts by this
-name and read them through experts.py, which also holds the networks and TrainState):
-
-    config.json     every argument, the goals and objects trained on, the devices
-    checkpoints/    orbax checkpoints (params, optimizer state, observation normaliser, lr, update count,
-                    RNG; env steps in the JSON part), every --checkpoint-every updates and at the end
-    metrics.jsonl   one JSON line per PPO update (with goal/<id>/success_rate, goal/<id>/episodes and the
-                    mean distances at the episodes' ends, goal/<id>/final/{pos,ori,joint}, for each training
-                    goal when there are at most GOAL_SLOTS); TensorBoard events beside it
-    record.npz      the compact record (float16 networks, normalisers, counts) a run continues from elsewhere
-    eval.json       success of the deterministic policy per goal and per category, train and test goals
-
-Running again with the same --out-dir resumes from its last checkpoint (envs are reset afresh).
+Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, as experts.run_name
+writes it; later stages find experts by this name and read them through experts.py, which also holds the networks
+and TrainState): config.json (every argument, the goals and objects, the devices), checkpoints/ (orbax, every
+--checkpoint-every updates and at the end), record.npz (the compact record: float16 networks, normalisers, counts,
+from which a run continues elsewhere), metrics.jsonl (one line per update, with each training goal's episodes,
+successes and final distances when there are at most GOAL_SLOTS goals; TensorBoard events beside it) and eval.json
+(the deterministic policy's success per goal and per category, training and test goals). Running again with the
+same --out-dir resumes from its last checkpoint (envs are reset afresh).
 
 Structure. `make_train(args, env)` builds the pure functions; the jitted unit is `update_chunk`, a `lax.scan`
 over K = --updates-per-call PPO updates (rollout scan, GAE, epochs x minibatches scans), so MJX runs for K
 updates without a host round trip; `main` loops over chunks for logging and checkpoints. `train(key)` is the
 same update scanned over the whole run, one program (PureJaxRL's form; the tests use it). Runs in one process
 (the tables harness, the tests) trace these programs once: `shared` keeps them by `program_key`. What a run
-directory holds and how a run resumes, logs and checkpoints between chunks is experts.py's (expert_runs, start,
-train_runs): this file is the algorithm, Args to main.
+directory holds, how a run resumes, logs and checkpoints between chunks, and its reports are experts.py's
+(expert_runs, start, train_runs, run_reports): this file is the algorithm, Args to main.
 
 Stacked experts (`--cluster each`). make_train(num_experts=X) stacks X experts' train states (vmap over the
 update); each owns --num-envs env slots drawing goals from its own pool, and all slots step as one batch, so the
 experts of a data set share one compiled program and the batch the simulator is fastest at. `main` trains every
 run this way, one expert being X = 1 (expert_runs, start, train_runs, evaluate_runs), and writes each expert's run
-directory as a single-expert run writes it; the experts move in lockstep (the same update count). Every
-checkpoint also writes a compact record (record.npz, float16 networks) that a run continues from elsewhere.
+directory as a single-expert run writes it; the experts move in lockstep (the same update count).
 
 Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
 steps its own envs and draws its own minibatches; gradients, the KL that drives the learning rate, the
@@ -75,13 +68,16 @@ from tqdm import tqdm
 import common
 import env as E
 from assets import dataset
-from assets.tasks import GoalPool, TaskSet, tasks_from_dataset
+from assets.tasks import GoalPool, TaskSet
 from common import (
+    AXIS,
     UsageError,
     check_impl,
     check_nominal_prob,
     check_numbers,
+    data_mesh,
     load_data,
+    shard_map,
     shared,
 )
 from experts import (
@@ -92,23 +88,19 @@ from experts import (
     RunningMeanStd,
     TrainState,
     destandardize,
-    expert_report,
+    evaluates_now,
+    evaluation_env,
     expert_runs,
+    make_mesh,
     normalize,
+    program_key,
+    run_reports,
     standardize,
     start,
     train_runs,
+    training_tasks,
     write_config,
 )
-
-try:  # jax.shard_map (jax 0.6.2, the CPU pin, and later)
-    from jax import shard_map as _shard_map
-
-    _UNCHECKED = {"check_vma": False}
-except ImportError:  # older jax
-    from jax.experimental.shard_map import shard_map as _shard_map
-
-    _UNCHECKED = {"check_rep": False}
 
 
 @dataclasses.dataclass
@@ -257,7 +249,6 @@ class Args:
 # The adaptive-KL learning-rate schedule of rl_games and legged_gym (rsl_rl), as the authors' code uses it.
 LR_FACTOR = 1.5
 LR_MIN, LR_MAX = 1e-5, 1e-2
-AXIS = "data"  # the mesh axis the envs are split along
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -423,18 +414,6 @@ def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> 
     return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
 
 
-
-
-def shard_map(f, mesh: Mesh, in_specs, out_specs):
-    """jax's shard_map without its replication check. The train state stays identical on every device
-    because the update averages every gradient and statistic with pmean; the check would in addition have
-    every zero-initialised scan carry (episode counters, GAE's start) marked device-varying by hand."""
-    return _shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, **_UNCHECKED)
-
-
-def data_mesh(devices=None) -> Mesh:
-    """A 1-D mesh over all devices (of all hosts, after jax.distributed.initialize())."""
-    return Mesh(np.array(jax.devices() if devices is None else devices), (AXIS,))
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -754,26 +733,6 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 
 
 # ----------------------------------------------------------------------------------------------------------
-# PROGRAMS SHARED WITHIN A PROCESS
-#
-# Tracing the scene's PPO update and evaluation step takes 10-20 s on a CPU for every run, even when the persistent
-# compilation cache then holds the executable. Runs in one process (the tables harness, the tests) share them: a
-# run whose program key equals an earlier run's reuses that run's jitted functions, whose env differs from its own
-# only in what the programs take as data (the goal pool, env.Settings).
-
-HOST_FIELDS = frozenset({"data", "cluster", "goals", "objects", "objects_seed", "reward", "init_from", "seed",
-                         "stack_seeds", "out_dir", "checkpoint_every", "max_to_keep", "time_limit", "eval_at_stop",
-                         "progress", "distributed", "eval_episodes", "total_timesteps", "action_rate_coef"})
-# Args fields that change no program main runs (reward, action_rate_coef: env.Settings; total_timesteps only the
-# length of the whole-run `train` scan, which main does not use: its runs share a trainer and count their own updates)
-def program_key(args: Args, env: E.PregraspEnv, mesh: Mesh, pool_as_data: bool = True) -> tuple:
-    """What a run's programs depend on: its other arguments, the env's (E.PregraspEnv.program_key; the training
-    programs take the goal pool as data) and the mesh's devices."""
-    fields = tuple((k, v) for k, v in sorted(dataclasses.asdict(args).items()) if k not in HOST_FIELDS)
-    return fields, env.program_key(pool_as_data), tuple(d.id for d in mesh.devices.flat)
-
-
-# ----------------------------------------------------------------------------------------------------------
 # EVALUATION
 
 
@@ -884,60 +843,20 @@ def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | Non
     return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
 
 
-def evaluates_now(args: Args, update: int, num_updates: int) -> bool:
-    """Whether a run that trained to `update` evaluates: finished (or stopped with --eval-at-stop), with
-    --eval-episodes; says so when the time limit stopped it."""
-    if update < num_updates:
-        print(f"stopped at update {update} of {num_updates} (--time-limit); run again to continue"
-              + ("; evaluating the experts as they are now" if args.eval_at_stop else ""))
-        if not args.eval_at_stop:
-            return False
-    return args.eval_episodes > 0
-
-
-def evaluation_env(args: Args, tasks: TaskSet, config: E.EnvConfig, env: E.PregraspEnv,
-                   training_envs: int) -> tuple[Args, E.PregraspEnv]:
-    """The env evaluation runs on: the training env's, each slot keeping its goal, with the paper's resets; and args
-    with its batch (--eval-envs, else the training envs but at most EnvConfig's default warp_envs, 16384), for
-    which its Warp buffers are sized. MuJoCo Warp's collision scratch grows with the envs of a call and lives
-    outside JAX's memory pool, beside the training program's: an H100 ran out of memory evaluating 40960 envs after
-    training 40960 (2026-12-24)."""
-    args = dataclasses.replace(args, eval_envs=args.eval_envs or min(training_envs, E.EnvConfig.warp_envs))
-    config = dataclasses.replace(config, resample_goal=False, rest_start_prob=0.0, warp_envs=args.eval_envs)
-    return args, E.PregraspEnv(tasks, config, mj_model=env.mj_model)
-
-
 def evaluate_runs(args: Args, data: dataset.Dataset, runs: list[ExpertRun], tasks: TaskSet, config: E.EnvConfig,
                   env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
                   logs: bool) -> list[dict]:
     """EVALUATE every expert on its training goals and, if any, its test goals, in one batch, with the paper's
     resets; each expert's report (eval.json)."""
-    X = len(runs)
-    eval_args, eval_env = evaluation_env(args, tasks, config, env, X * args.num_envs)
+    eval_args, eval_env = evaluation_env(args, tasks, config, env, len(runs) * args.num_envs)
     goal_ids = np.concatenate([np.concatenate([r.goals.train, r.goals.test]) for r in runs])
     owner = np.concatenate([np.full(len(r.goals.train) + len(r.goals.test), x) for x, r in enumerate(runs)])
     t0 = time.time()
-    print(f"evaluating {f'{X} experts ' if X > 1 else ''}on {len(goal_ids)} goals x {args.eval_episodes} episodes",
-          flush=True)
+    print(f"evaluating {f'{len(runs)} experts ' if len(runs) > 1 else ''}on {len(goal_ids)} goals x "
+          f"{args.eval_episodes} episodes", flush=True)
     success, dist = evaluate(eval_args, eval_env, train, goal_ids, jax.random.PRNGKey(args.seed + 1), mesh,
                              share=True, distances=True, experts=owner, progress=args.progress and logs)
-    reports = []
-    for x, r in enumerate(runs):
-        report = expert_report(data, r.goals, update, env_steps, args, success[owner == x], dist[owner == x])
-        if logs:
-            dataset.write_json(r.out_dir / "eval.json", report)
-        reports.append(report)
-        final = report["train"]["final_distance_median"]
-        print((f"c{r.args.cluster} s{r.args.seed}: " if X > 1 else "")
-              + f"success {report['train']['success']:.3f} on {len(r.goals.train)} training goals"
-              + (f", {report['test']['success']:.3f} on {len(r.goals.test)} test goals" if report["test"] else "")
-              + f"; median distances at the end of the training goals' episodes {100 * final['pos']:.1f} cm, "
-              f"{final['ori']:.2f} rad, {final['joint']:.2f} rad")
-    train_n = sum(r["train"]["num_goals"] for r in reports)
-    mixture = sum(r["train"]["success"] * r["train"]["num_goals"] for r in reports) / train_n
-    print(f"evaluated in {time.time() - t0:.0f} s" + (f"; goal-weighted over the experts: {mixture:.3f} on "
-                                                      "training goals" if X > 1 else ""))
-    return reports
+    return run_reports(args, data, runs, update, env_steps, success, dist, owner, logs, time.time() - t0)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -960,37 +879,6 @@ def check_args(args: Args) -> None:
     if not 0 < args.finger_action_scale < math.inf:  # NaN too
         raise UsageError(f"--finger-action-scale {args.finger_action_scale}: pass a speed above 0 in rad/s at full "
                          f"action ({E.EnvConfig.finger_action_scale:g}, the authors', moves a target 0.667 rad a step)")
-
-
-def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[TaskSet, E.EnvConfig]:
-    """The task set (with the goals' reachable resting poses when the start curriculum is on) and env config
-    of a training run; evaluation takes the config with rest_start_prob 0, the paper's resets."""
-    tasks = tasks_from_dataset(data, rest_poses=args.rest_start_prob > 0)
-    config = E.EnvConfig(reward=args.reward, impl=args.impl, episode_length=args.episode_length,
-                         nominal_orientation_prob=args.nominal_orientation_prob,
-                         warp_envs=max(envs or args.num_envs, args.eval_envs),
-                         rest_start_prob=args.rest_start_prob, action_rate_coef=args.action_rate_coef,
-                         finger_action_scale=args.finger_action_scale, robot_table=args.robot_table)
-    return tasks, config
-
-
-def make_mesh(args: Args) -> tuple[Args, Mesh]:
-    """The devices the envs are split over (every host's with --distributed), and args as they run there."""
-    if args.cluster.startswith("each") and args.distributed:
-        raise UsageError("--cluster each runs in one process: leave out --distributed")
-    if args.distributed:
-        jax.distributed.initialize()
-    mesh = data_mesh()
-    if args.updates_per_call > 1 and mesh.devices.flat[0].platform == "cpu":
-        # XLA:CPU (jax 0.6.2) miscompiles a scan of several updates: about 40% of the envs launch their object
-        # from the first step (results/RESULTS.md); one update per call computes the right physics
-        print(f"on the CPU, --updates-per-call {args.updates_per_call} -> 1 (XLA:CPU miscompiles a chunk of several "
-              "updates; docs/known_problems.md)")
-        args = dataclasses.replace(args, updates_per_call=1)
-    if args.num_envs % mesh.size:  # make_train checks it too; here before the data set loads
-        raise UsageError(f"--num-envs {args.num_envs} does not split evenly over {mesh.size} devices; "
-                         f"use a multiple of {mesh.size}")
-    return args, mesh
 
 
 def main(args: Args) -> dict | list[dict] | None:

@@ -355,7 +355,7 @@ def estimate_seconds(run: Run, first: bool = False) -> float | None:
     if run.kind == "ppo":
         goals = common.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
         env_steps = max(0, PE.count_updates(a) - done) * a.num_envs * a.num_steps
-        batch = a.eval_envs or min(a.num_envs, E.EnvConfig.warp_envs)  # ppo_expert.evaluation_env's
+        batch = a.eval_envs or min(a.num_envs, E.EnvConfig.warp_envs)  # experts.evaluation_env's
         return (env_steps / _speed("ppo", a.num_envs) + first * THROUGHPUT["ppo_compile_s"]
                 + _rollouts((len(goals.train) + len(goals.test)) * a.eval_episodes, batch, a.episode_length))
     if run.kind == "demos":  # at most max_rounds rounds per expert

@@ -19,6 +19,7 @@ from conftest import BATCH, ROOT
 
 import common
 import env as E
+import experts
 import ppo_expert as PE
 from assets import build, dataset, grasps, mesh_import, scene
 from assets.tasks import tasks_from_dataset
@@ -169,7 +170,7 @@ def test_the_env_and_the_scripts_take_it(built):
     assert name == "mine"
     goals = common.select_goals(data, args.cluster, args.objects, args.objects_seed, args.goals)
     assert len(goals.train) == data.meta["num_train_goals"] > 0
-    tasks, config = PE.training_tasks(args, data)
+    tasks, config = experts.training_tasks(args, data)
     env = E.PregraspEnv(tasks, config, goal_ids=goals.train)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), BATCH))
     assert state.obs["teacher"].shape == (BATCH, E.TEACHER_OBS_DIM)

@@ -436,18 +436,18 @@ def test_program_keys_name_what_the_programs_depend_on(clustered_data):
     fewer = E.PregraspEnv(tasks_from_dataset(data, np.arange(data.num_goals) > 0), E.EnvConfig(episode_length=8))
     for env in (longer, fewer):
         assert env.program_key(pool_as_data=True) != base.program_key(pool_as_data=True)
-    mesh = PE.data_mesh()
+    mesh = common.data_mesh()
     args = _tiny_args(clustered_data, "unused")
-    key = PE.program_key(args, base, mesh)
-    assert PE.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum", total_timesteps=999,
+    key = experts.program_key(args, base, mesh)
+    assert experts.program_key(dataclasses.replace(args, seed=3, cluster="1", reward="sum", total_timesteps=999,
                                               action_rate_coef=0.3), other, mesh) == key
-    assert PE.program_key(dataclasses.replace(args, hidden_sizes=(16,)), base, mesh) != key
-    assert PE.program_key(dataclasses.replace(args, bounded_mean=True), base, mesh) != key  # another network
+    assert experts.program_key(dataclasses.replace(args, hidden_sizes=(16,)), base, mesh) != key
+    assert experts.program_key(dataclasses.replace(args, bounded_mean=True), base, mesh) != key  # another network
     # the smoothing flags reach the env's config (ours; off: the paper's)
-    _, config = PE.training_tasks(dataclasses.replace(args, action_rate_coef=0.3, finger_action_scale=10.0,
+    _, config = experts.training_tasks(dataclasses.replace(args, action_rate_coef=0.3, finger_action_scale=10.0,
                                                       robot_table="box"), data)
     assert (config.action_rate_coef, config.finger_action_scale, config.robot_table) == (0.3, 10.0, "box")
-    _, paper = PE.training_tasks(args, data)
+    _, paper = experts.training_tasks(args, data)
     assert (paper.action_rate_coef, paper.finger_action_scale) == (0.0, E.HAND_SPEED) == (0.0, 20.0)
 
 
