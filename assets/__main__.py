@@ -31,6 +31,10 @@ class Args:
     """Processes (default: all CPU cores)."""
     overwrite: bool = False
     """Rebuild into a directory that holds another data set with goal clusters (its clusters.npz is dropped)."""
+    contact_fallback: int = 0
+    """Ours (off in every preset): where closing the fingers in place finds no goal for an object and intent, try
+    this many candidates of the contact search (about 50x a candidate's cost; results/RESULTS.md section 8). With
+    --preset, another data set than the preset's (default directory <preset>-contact<N>)."""
     units: Literal["m", "cm", "mm"] = "m"
     """--meshes: the files' unit of length."""
     labels: str | None = None
@@ -57,12 +61,13 @@ def main(args: Args) -> None:
                                       categories=args.categories, seed=args.seed,
                                       goals_per_intent=args.goals_per_intent, max_attempts=args.max_attempts,
                                       fast=args.fast, skip_bad_meshes=args.skip_bad_meshes, workers=args.workers,
-                                      overwrite=args.overwrite)
+                                      overwrite=args.overwrite, contact_fallback=args.contact_fallback)
         else:
             preset = args.preset or "default"
             if preset not in build.PRESETS:
                 raise SystemExit(f"unknown preset {preset!r}; choose one of {', '.join(build.PRESETS)}")
-            root = build.build(preset, args.out, seed=args.seed, workers=args.workers, overwrite=args.overwrite)
+            root = build.build(preset, args.out, seed=args.seed, workers=args.workers, overwrite=args.overwrite,
+                               contact_fallback=args.contact_fallback)
     except (dataset.DatasetError, mesh_import.MeshImportError) as e:
         raise SystemExit(f"python -m assets: {e}") from None
     data = dataset.load(root)

@@ -75,6 +75,10 @@ class Preset:
     """Grasp candidates tried per (object, intent) before giving up."""
     categories: tuple[str, ...] | None = None
     """Categories (None: all of object_set.CATEGORIES)."""
+    contact_fallback: int = 0
+    """Ours, off in every preset: where closing the fingers in place found no goal for an (object, intent) in
+    max_attempts candidates, this many candidates of the contact search (grasps.SynthConfig(search="contact"),
+    about 50x a candidate's cost; results/RESULTS.md section 8) are tried next. 0: none."""
 
 
 PRESETS = {
@@ -102,8 +106,8 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
     # synthesise on the object as the data set will store it (float32 arrays), so a re-check sees the same model
     obj = objects_lib.from_parts(obj.name, obj.category, obj.parts, points=obj.points,
                                  **{k: np.float32(getattr(obj, k)) for k in ("mass", "inertia", "iquat", "bbox")})
-    synth = grasps.GraspSynthesizer(obj)
-    rows, attempts = [], 0
+    synth, contact = grasps.GraspSynthesizer(obj), None
+    rows, attempts, by_contact = [], 0, 0
     for intent, labels in (object_set.CATEGORIES[category].intents if intents is None else intents).items():
         labels = [lab for lab in labels if any(p.label == lab for p in obj.parts)]
         found, tried = 0, 0
@@ -113,8 +117,18 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
             if goal is not None:
                 found += 1
                 rows.append((intent, goal))
+        if found == 0 and preset.contact_fallback and labels:  # Preset.contact_fallback
+            contact = contact or grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact"))
+            for _ in range(preset.contact_fallback):
+                tried += 1
+                goal = contact.attempt(rng, labels[int(rng.integers(len(labels)))])
+                if goal is not None:
+                    found, by_contact = found + 1, by_contact + 1
+                    rows.append((intent, goal))
+                    if found == preset.goals_per_intent:
+                        break
         attempts += tried
-    out = {"attempts": np.int64(attempts)}
+    out = {"attempts": np.int64(attempts), "contact_goals": np.int64(by_contact)}
     out |= {
         "intent": np.array([dataset.INTENTS.index(i) for i, _ in rows], np.int32),
         "part": np.array([g.part for _, g in rows], dtype=np.str_).reshape(-1),
@@ -130,15 +144,21 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
 
 
 def build(preset: str = "default", out: str | os.PathLike | None = None, seed: int = 0,
-          workers: int | None = None, progress: bool = True, overwrite: bool = False) -> pathlib.Path:
+          workers: int | None = None, progress: bool = True, overwrite: bool = False,
+          contact_fallback: int = 0) -> pathlib.Path:
     """Builds (or resumes building) a preset's data set in `out`; returns its directory. A directory that already
     holds this build (same preset, seed, code and MuJoCo) is kept as it is, its clusters too; one holding another
-    data set with clusters is refused unless `overwrite`."""
+    data set with clusters is refused unless `overwrite`. `contact_fallback`: Preset.contact_fallback."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    cfg = PRESETS[preset]
-    root = pathlib.Path(out) if out is not None else default_root(preset)
+    if contact_fallback < 0:
+        raise dataset.DatasetError(f"--contact-fallback {contact_fallback}: pass 0 (none) or more candidates")
+    cfg = dataclasses.replace(PRESETS[preset], contact_fallback=contact_fallback)
+    root = pathlib.Path(out) if out is not None else default_root(
+        preset + (f"-contact{contact_fallback}" if contact_fallback else ""))
     stamp = {"preset": preset, "seed": seed, "sources": source_digest(), "mujoco": mujoco.__version__}
+    if contact_fallback:  # the presets' own stamps stay as they were
+        stamp["contact_fallback"] = contact_fallback
     if _already_built(root, stamp, overwrite, f"preset {preset}, seed {seed}"):
         return root
     partial = _partial(root, stamp)
@@ -147,7 +167,8 @@ def build(preset: str = "default", out: str | os.PathLike | None = None, seed: i
     objs = [o for o, _, _ in made]
     results = _synthesise(objs, seed, cfg, partial, workers, progress, f"grasps ({preset})")
     kept, instances, splits, goals, info = _assemble(objs, [m[1] for m in made], results, seed)
-    meta = {"preset": preset, "seed": seed, "generator_version": object_set.GENERATOR_VERSION, **info,
+    meta = {"preset": preset, "seed": seed, "generator_version": object_set.GENERATOR_VERSION,
+            **({"contact_fallback": contact_fallback} if contact_fallback else {}), **info,
             "build_seconds": round(time.time() - t0, 1), "build_stamp": stamp}
     dataset.save(root, kept, instances, splits, goals, meta)
     shutil.rmtree(partial, ignore_errors=True)
@@ -231,6 +252,8 @@ def _assemble(objs: list, instances: list, results: list[dict], seed: int):
         y["goals"] += len(r["intent"])
         y["objects"] += 1
         y["objects_with_goals"] += int(len(r["intent"]) > 0)
+        if int(r.get("contact_goals", 0)):  # Preset.contact_fallback's
+            y["contact_goals"] = y.get("contact_goals", 0) + int(r["contact_goals"])
         for k in r["intent"]:
             y["goals_per_intent"][dataset.INTENTS[k]] = y["goals_per_intent"].get(dataset.INTENTS[k], 0) + 1
     info = {
@@ -254,7 +277,8 @@ def build_meshes(meshes: str | os.PathLike, out: str | os.PathLike | None = None
                  units: Literal["m", "cm", "mm"] = "m", labels: str | os.PathLike | None = None,
                  categories: str | os.PathLike | None = None, seed: int = 0, goals_per_intent: int = 2,
                  max_attempts: int = 200, fast: bool = False, skip_bad_meshes: bool = False,
-                 workers: int | None = None, progress: bool = True, overwrite: bool = False) -> pathlib.Path:
+                 workers: int | None = None, progress: bool = True, overwrite: bool = False,
+                 contact_fallback: int = 0) -> pathlib.Path:
     """Builds (or resumes building) a data set from the mesh files under `meshes` in `out` (default:
     $DEXFUN_DATA/<folder name>); returns its directory.
 
@@ -280,6 +304,8 @@ def build_meshes(meshes: str | os.PathLike, out: str | os.PathLike | None = None
     for flag, value in (("--goals-per-intent", goals_per_intent), ("--max-attempts", max_attempts)):
         if value < 1:
             raise MeshImportError(f"{flag} {value}: pass at least 1")
+    if contact_fallback < 0:
+        raise MeshImportError(f"--contact-fallback {contact_fallback}: pass 0 (none) or more candidates")
     folder = pathlib.Path(meshes)
     label_map = _read_mapping(labels, "--labels")
     category_map = _read_mapping(categories, "--categories")
@@ -301,7 +327,8 @@ def build_meshes(meshes: str | os.PathLike, out: str | os.PathLike | None = None
     imports = {"inputs": inputs, "units": units, "seed": seed, "decomposition": dataclasses.asdict(config),
                "coacd": None if mesh_import.coacd is None else importlib.metadata.version("coacd"),
                "sources": source_digest(MESH_SOURCES), "mujoco": mujoco.__version__}
-    stamp = dict(imports, goals_per_intent=goals_per_intent, max_attempts=max_attempts)
+    stamp = dict(imports, goals_per_intent=goals_per_intent, max_attempts=max_attempts,
+                 **({"contact_fallback": contact_fallback} if contact_fallback else {}))
     if _already_built(root, stamp, overwrite, f"the meshes in {folder}"):
         return root
     partial = _partial(root, stamp)
@@ -317,7 +344,8 @@ def build_meshes(meshes: str | os.PathLike, out: str | os.PathLike | None = None
     instances = [sum(o.category == p.category for p in objs[:i]) for i, o in enumerate(objs)]
     intents = {c: mesh_intents(c, {p.label for o in objs if o.category == c for p in o.parts})
                for c in dict.fromkeys(o.category for o in objs)}
-    cfg = Preset(per_category=1, goals_per_intent=goals_per_intent, max_attempts=max_attempts)
+    cfg = Preset(per_category=1, goals_per_intent=goals_per_intent, max_attempts=max_attempts,
+                 contact_fallback=contact_fallback)
     results = _synthesise(objs, seed, cfg, partial, workers, progress, "grasps (meshes)",
                           intents=[intents[o.category] for o in objs])
     reports = [dict(r, goals=len(res["intent"]), attempts=int(res["attempts"]))

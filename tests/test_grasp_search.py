@@ -39,3 +39,20 @@ def test_contact_search_finds_a_valid_grasp_on_an_apple():
     goal = synth.attempt(np.random.default_rng(0), "body")
     assert goal is not None, synth.last_report
     assert synth.recheck(goal.obj_pos, goal.obj_quat, goal.hand_joints, goal.hold_ctrl)["valid"]
+
+
+def test_build_falls_back_to_the_contact_search_where_closing_in_place_finds_none(tmp_path):
+    # an apple: the close search finds none in 200 candidates (results/grasp_yield.md); with the fallback the
+    # build's goals come from the contact search, and are counted as such (meta.json's goal_yield)
+    from assets import build
+
+    obj, _ = object_set.sample_object("apple", 1, 0)
+    intents = {"use": ("body",)}
+    for fallback, goals in ((0, 0), (4, 1)):
+        preset = build.Preset(per_category=1, goals_per_intent=1, max_attempts=2, contact_fallback=fallback)
+        (tmp_path / str(fallback)).mkdir()
+        out = build._object_goals(0, obj, "apple", 0, preset, tmp_path / str(fallback), intents=intents)
+        assert len(out["intent"]) == goals and int(out["contact_goals"]) == goals
+        assert 2 < int(out["attempts"]) <= 2 + fallback or fallback == 0
+    synth = grasps.GraspSynthesizer(obj)  # what the fallback found holds under the close search's own re-check
+    assert synth.recheck(out["obj_pos"][0], out["obj_quat"][0], out["hand_joints"][0], out["hold_ctrl"][0])["valid"]
