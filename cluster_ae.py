@@ -27,10 +27,9 @@ Output, in `--out-dir` (default `runs/cluster_ae/{dataset}`: the preset name, or
 Running again with the same --out-dir resumes training from the last checkpoint (nothing is trained when it
 already reached --epochs), then clusters afresh.
 
-Structure. `make_train(args, num_points)` returns the pure jitted pieces (a `Trainer`): `init(key)`,
-`train_epoch(state, clouds, key)` (one `lax.scan` over the epoch's minibatches), `evaluate(params, clouds)`
-(per-cloud Chamfer distance) and `encode(params, clouds)`. `kmeans(key, x, k, restarts)` is jitted on its own.
-`main` loads the data, loops over epochs for logging and checkpoints, clusters, and writes the reports.
+Structure. `make_train(args, num_points)` gives the pure jitted pieces (a `Trainer`): `init(key)`, `train_epoch(state,
+clouds, key)` (one `lax.scan` over the epoch's minibatches), `evaluate(params, clouds)` (per-cloud Chamfer distance),
+`encode(params, clouds)`; `kmeans` is jitted on its own. `main` trains, clusters, writes cluster_reports.py's reports.
 
 Shapes: B clouds in a batch, N points per cloud (1024), M sampled centres of a set-abstraction level, S points
 grouped per centre, C channels, D latent dimensions, G goals, K clusters.
@@ -68,8 +67,9 @@ import tyro
 from flax import struct
 from jax import lax
 
+import cluster_reports
 import common
-from assets import build, dataset
+from assets import dataset
 from common import UsageError
 
 
@@ -564,106 +564,7 @@ def make_train(args: Args, num_points: int = NUM_POINTS) -> Trainer:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# REPORTS
-
-
-def cluster_table(data: dataset.Dataset, ids: np.ndarray, k: int, top: int = 4) -> tuple[str, list[dict]]:
-    """A markdown table of the clusters (goals in train / test, the `top` most common categories and intents
-    of their goals) and the same as JSON rows with the full counts."""
-    split = data.goal_split()
-    category = np.array([o.category for o in data.objects])[data.goals["object_id"]]
-    intent = np.array(dataset.INTENTS)[data.goals["intent"]]
-
-    def mix(values):
-        names, counts = np.unique(values, return_counts=True)
-        order = np.argsort(-counts, kind="stable")
-        return {str(names[i]): int(counts[i]) for i in order}
-
-    def short(counts: dict) -> str:
-        items = list(counts.items())
-        text = ", ".join(f"{name} {n}" for name, n in items[:top])
-        return text + (f", +{len(items) - top} more" if len(items) > top else "")
-
-    rows, lines = [], ["| cluster | train | test | categories | intents |", "|---:|---:|---:|---|---|"]
-    for c in range(k):
-        members = ids == c
-        row = {"cluster": c, "train": int(np.sum(members & (split == "train"))),
-               "test": int(np.sum(members & (split == "test"))), "categories": mix(category[members]),
-               "intents": mix(intent[members])}
-        rows.append(row)
-        lines.append(f"| {c} | {row['train']} | {row['test']} | {short(row['categories'])} | "
-                     f"{short(row['intents'])} |")
-    lines.append(f"| all | {int(np.sum(split == 'train'))} | {int(np.sum(split == 'test'))} | "
-                 f"{len(np.unique(category))} categories | |")
-    return "\n".join(lines) + "\n", rows
-
-
-def plot_latents(path: pathlib.Path, latents: np.ndarray, ids: np.ndarray, train: np.ndarray,
-                 centroids: np.ndarray, title: str) -> None:
-    """latent_pca.png: codes (G, D) on the first two principal axes of the training codes; training goals as
-    dots, test goals as crosses, centroids as numbered black stars."""
-    import matplotlib  # noqa: PLC0415 (only main draws)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    mean = latents[train].mean(0)
-    _, s, vt = np.linalg.svd(latents[train] - mean, full_matrices=False)
-    axes = vt[:2].T  # (D, 2)
-    explained = (s[:2] ** 2).sum() / max((s**2).sum(), 1e-12)
-    xy, cxy = (latents - mean) @ axes, (centroids - mean) @ axes
-    k = len(centroids)
-    cmap = plt.get_cmap("tab20" if k <= 20 else "hsv", k)
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=120)
-    ax.scatter(xy[train, 0], xy[train, 1], c=ids[train], cmap=cmap, vmin=-0.5, vmax=k - 0.5, s=10,
-               label="train goals")
-    if np.any(~train):
-        ax.scatter(xy[~train, 0], xy[~train, 1], c=ids[~train], cmap=cmap, vmin=-0.5, vmax=k - 0.5, s=14,
-                   marker="x", linewidths=0.8, label="test goals")
-    ax.scatter(cxy[:, 0], cxy[:, 1], c="black", marker="*", s=90, label="centroids")
-    for c in range(k):
-        ax.annotate(str(c), cxy[c], textcoords="offset points", xytext=(4, 4), fontsize=8)
-    ax.set_xlabel("PC 1")
-    ax.set_ylabel("PC 2")
-    ax.set_title(f"{title}\n(first two principal axes: {100 * explained:.0f}% of the training codes' variance)",
-                 fontsize=10)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def write_reports(out_dir: pathlib.Path, data: dataset.Dataset, data_name: str, args: Args, latents: np.ndarray,
-                  ids: np.ndarray, train: np.ndarray, km: KMeansResult, summary: dict) -> None:
-    """cluster_table.md / .json, latent_pca.png and summary.json in out_dir; the table and distances printed."""
-    table_md, table_rows = cluster_table(data, ids, args.k)
-    print(table_md, end="")
-    (out_dir / "cluster_table.md").write_text(table_md)
-    dataset.write_json(out_dir / "cluster_table.json", table_rows)
-    plot_latents(out_dir / "latent_pca.png", latents, ids, train, np.asarray(km.centroids),
-                 f"cluster_ae: {args.encoder} codes of {data_name}, K = {args.k}")
-    dataset.write_json(out_dir / "summary.json", summary)
-    test_text = f"{summary['test_chamfer_m2']:.3e}" if summary["test_chamfer_m2"] is not None else "-"
-    print(f"Chamfer distance (m^2): train {summary['train_chamfer_m2']:.3e}, test {test_text}; "
-          f"wrote {out_dir / 'latent_pca.png'} and {out_dir / 'cluster_table.md'}")
-
-
-# ----------------------------------------------------------------------------------------------------------
 # MAIN
-
-
-load_data = build.load  # --data -> (data set, the name runs are filed under); a preset is built if missing
-
-
-def _existing_source(root: pathlib.Path) -> str | None:
-    path = root / "clusters.npz"
-    if not path.exists():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            return str(f["source"]) if "source" in f.files else None
-    except Exception:  # a corrupt file is replaced like any other
-        return None
 
 
 def check_args(args: Args) -> None:
@@ -734,7 +635,7 @@ def main(args: Args) -> dict:
     the summary (also summary.json)."""
     # DATA: clouds, split, checks before any training
     check_args(args)
-    data, data_name = load_data(args.data)
+    data, data_name = common.load_data(args.data)
     clouds = goal_point_clouds(data)  # (G, 1024, 3) palm frame (m)
     train = data.goal_split() == "train"
     num_train = int(train.sum())
@@ -744,10 +645,7 @@ def main(args: Args) -> dict:
     norm = fit_normalizer(clouds[train])
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else pathlib.Path("runs") / "cluster_ae" / data_name
     out_dir.mkdir(parents=True, exist_ok=True)
-    dataset.write_json(out_dir / "config.json", {
-        "args": dataclasses.asdict(args), "data_root": str(data.root.resolve()), "num_goals": data.num_goals,
-        "num_train_goals": num_train, "normalizer": {"center": norm.center.tolist(), "scale_m": norm.scale},
-        "devices": [str(d) for d in jax.devices()]})
+    cluster_reports.write_config(out_dir, args, data, num_train, norm.center, norm.scale)
     print(f"autoencoder ({args.encoder}, {args.latent_dim}-D) on {num_train} training goals, "
           f"{data.num_goals - num_train} test goals of {data.root}; writing {out_dir}")
 
@@ -780,7 +678,7 @@ def main(args: Args) -> dict:
         raise UsageError(f"the autoencoder's codes are non-finite after {args.epochs} epochs (it diverged); "
                          f"{data.root / 'clusters.npz'} is left as it was: lower --learning-rate")
     km, ids = cluster_goals(k_kmeans, latents, train, args)
-    if _existing_source(data.root) == "authors":
+    if common.clusters_source(data) == "authors":
         print(f"replacing the authors' clusters in {data.root / 'clusters.npz'} with cluster_ae's")
     path = dataset.save_clusters(data.root, ids, "cluster_ae", centroids=np.asarray(km.centroids, np.float32),
                                  k=np.int32(args.k))
@@ -788,7 +686,8 @@ def main(args: Args) -> dict:
     summary = {"epochs": int(state.epoch), "train_chamfer_m2": chamfer_m2(state.params, x_train),
                "test_chamfer_m2": chamfer_m2(state.params, x_test), "kmeans_inertia": float(km.inertia),
                "cluster_sizes": np.bincount(ids, minlength=args.k).tolist(), "clusters_path": str(path)}
-    write_reports(out_dir, data, data_name, args, latents, ids, train, km, summary)
+    cluster_reports.write_reports(out_dir, data, args.k, f"cluster_ae: {args.encoder} codes of {data_name}, K = "
+                                  f"{args.k}", latents, ids, train, np.asarray(km.centroids), summary)
     return summary
 
 

@@ -3,8 +3,9 @@ flag checks, the data set a --data names, its goal clusters and the goals a --cl
 (latest, save, restore with a fallback to an older readable one), the evaluation report of eval.json, programs
 shared within a process, and JAX's persistent compilation cache. The algorithm files (ppo_expert.py,
 cluster_ae.py, diffusion_student.py, baselines/) import this module, env.py, mutual_reward.py, assets/,
-experts.py (a trained expert: its networks, run directory and records) and demos.py (the demonstration format),
-never each other, so that each reads as one algorithm.
+experts.py (a trained expert: its networks, run directory and records), demos.py (the demonstration format),
+students.py and cluster_reports.py (what the students share, the clusters' reports), never each other, so that
+each reads as one algorithm.
 """
 from __future__ import annotations
 
@@ -81,6 +82,19 @@ def read_clusters(data: dataset.Dataset) -> np.ndarray | None:
         raise UsageError(f"{data.root / CLUSTERS_FILE} does not hold one cluster id >= 0 per goal "
                          f"({data.num_goals}); rerun python cluster_ae.py")
     return labels
+
+
+def clusters_source(data: dataset.Dataset) -> str | None:
+    """Who made the data set's clusters.npz (its "source": "cluster_ae", "authors", ...), or None without one (or
+    with a file that cannot be read, which is replaced like any other)."""
+    path = data.root / CLUSTERS_FILE
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return str(f["source"]) if "source" in f.files else None
+    except Exception:  # noqa: BLE001 (a corrupt file: numpy and zipfile raise many kinds)
+        return None
 
 
 @dataclasses.dataclass(frozen=True)
