@@ -5,8 +5,7 @@ et al. (the paper, Sec. IV-C): their lowdim transformer's defaults, each Args fi
 
     python demos.py --per-goal 20                          # first: the experts' demonstrations (runs/demos/...)
     python diffusion_student.py --demos 20                 # train on up to 20 per goal; evaluate train and test goals
-    python diffusion_student.py --demos 5 --geometry pose+bbox                  # Table IV (pose+pointcloud needs
-                                                                                #  demos.py --point-cloud)
+    python diffusion_student.py --demos 5 --geometry pose+bbox   # Table IV (pose+pointcloud: demos.py --point-cloud)
     python diffusion_student.py --demos 20 --obs-noise-pos-cm 2 --obs-noise-rot-deg 2 --success-scale 2 \\
         --eval-file eval_noise2_x2.json                    # Table V: reruns only the evaluation of a trained student
     python diffusion_student.py --demos 20 --sampler ddim --inference-steps 10   # DDIM, 10 steps
@@ -17,26 +16,21 @@ Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o obse
 bounding box), D_a action size (26), P points, K diffusion steps (100). The action executed now is index T_o - 1
 of the predicted sequence (T_a = 1: one action executed per prediction).
 
-Pieces, in file order: the noise predictor (Chi et al.'s TransformerForDiffusion with obs as condition: a causal
-self-attention decoder over the T_p noisy action tokens, cross-attending to condition tokens = one diffusion-
-timestep token + T_o observation tokens, the conditions passed through an MLP memory encoder, Chi's
-n_cond_layers = 0); the DDPM / DDIM scheduler as pure functions over precomputed arrays (diffusers' formulas:
-squaredcos_cap_v2 betas, epsilon prediction, clipped x_0); sampling as one lax.scan; the denoising loss and its
-AdamW step with Chi's EMA of the weights, which is what is evaluated. What BC and DAgger's learner share with it
-is students.py's: the observations and their history, the demonstration windows, the min-max normaliser, AdamW's
-cosine schedule with warm-up, the EMA's decay, the training loop that resumes and logs, the closed-loop
-evaluation.
+Pieces, in file order: the noise predictor (Chi et al.'s TransformerForDiffusion, obs as condition, n_cond_layers
+= 0: a causal self-attention decoder over the T_p noisy action tokens, cross-attending to one diffusion-timestep
+token and T_o observation tokens through an MLP memory encoder); the DDPM / DDIM scheduler as pure functions
+(diffusers' formulas: squaredcos_cap_v2 betas, epsilon prediction, clipped x_0); sampling as one lax.scan; the
+denoising loss and its AdamW step with Chi's EMA of the weights, which is what is evaluated. What BC and DAgger's
+learner share with it is students.py's: the observations and their history, the demonstration windows (every
+length-T_p slice, padded at the start as Chi et al.'s SequenceSampler), the min-max normaliser, AdamW's schedule,
+the EMA's decay, the training loop that resumes and logs, the closed-loop evaluation, the run's bookkeeping.
 
 Distillation (ours, --distill-from; off: the paper samples with DDPM-100): a trained student's deterministic DDIM-N
 map from noise to action sequences (--teacher-steps; Chi et al.'s fast 10) distilled into k = --sample-steps calls
 of the same NoisePredictor, as Luhman & Luhman (2021) distil DDIM into one step; for k > 1 each step is fitted to
-land on the teacher's trajectory N / k of its steps later (Salimans & Ho's 2022 x_0 target). Why: the map is
-deterministic, so its regression has one target per (noise, observations) and keeps every mode (each noise goes to
-one; regressing actions on observations averages them); one stage, where progressive distillation needs log2 N,
-and no target network or step schedule, as consistency distillation needs; at T_p x D_a = 4 x 26 the N teacher
-calls per batch are cheap, so targets are made in the jitted step from fresh noise on the teacher's own windows.
-The student starts from the teacher's EMA weights (--n-layer at most its layers) and predicts x_0, not the noise,
-which Salimans & Ho find unstable at the first step's low signal-to-noise ratio.
+land on the teacher's trajectory N / k of its steps later (Salimans & Ho's 2022 x_0 target). The student starts
+from the teacher's EMA weights (--n-layer at most its layers) and predicts x_0, not the noise (Salimans & Ho find
+that unstable at the first step's low signal-to-noise ratio). Why this method: docs/pipeline.md, section 6.
 
 Output, in --out-dir (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}):
 
@@ -44,9 +38,6 @@ Output, in --out-dir (default runs/students/{demos folder}-d{demos}-{geometry}-s
     checkpoints/    orbax: parameters, EMA parameters, optimizer state, normaliser, step, RNG (resumed on rerun)
     metrics.jsonl   one line per --steps-per-call training steps; TensorBoard events beside it
     eval.json       success of the EMA policy per goal and per category, training and test goals (--eval-file)
-
-Training windows: students.py's docstring (every length-T_p slice of every demonstration, padded at the start
-as Chi et al.'s SequenceSampler).
 
 `make_policy(args, action_dim)` gives the pure `policy(params, norm, obs_history, key) -> action` for the
 baselines and the video renderer, `make_plan` the next T_a actions (--action-steps) that the evaluation's
@@ -56,10 +47,8 @@ baselines and the video renderer, `make_plan` the next T_a actions (--action-ste
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
-import time
 from collections.abc import Callable
 from typing import Literal, NamedTuple
 
@@ -75,26 +64,8 @@ import demos as D
 import env as E
 import students
 from assets import dataset
-from assets.tasks import tasks_from_dataset
 from common import UsageError
-from students import (
-    Batch,
-    Norms,
-    Student,
-    TrainData,
-    TrainState,
-    check_demo_shapes,
-    decay_mask,
-    draw,
-    ema_decay,
-    eval_goal_ids,
-    eval_nominal_prob,
-    lr_schedule,
-    normalize,
-    normalize_obs,
-    open_demos,
-    unnormalize,
-)
+from students import Batch, Norms, Student, TrainData, TrainState, draw, normalize, normalize_obs, unnormalize
 
 
 @dataclasses.dataclass
@@ -568,9 +539,9 @@ def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -
     """The jitted training functions of the student."""
     model, sched = make_model(args, action_dim), make_schedule(args.num_train_timesteps)
     K = args.num_train_timesteps
-    schedule = lr_schedule(args.learning_rate, args.warmup_steps, args.train_steps)
+    schedule = students.lr_schedule(args.learning_rate, args.warmup_steps, args.train_steps)
     tx = optax.adamw(schedule, b1=args.betas[0], b2=args.betas[1], eps=1e-8, weight_decay=args.weight_decay,
-                     mask=decay_mask)
+                     mask=students.decay_mask)
 
     def init(key, norm: Norms) -> TrainState:
         k_params, k_state = jax.random.split(key)
@@ -621,7 +592,7 @@ def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         # EMA of the weights after the step (Chi: ema = decay ema + (1 - decay) params)
-        decay = ema_decay(state.step, args.ema_power, args.ema_max)
+        decay = students.ema_decay(state.step, args.ema_power, args.ema_max)
         ema = jax.tree.map(lambda e, p: decay * e + (1.0 - decay) * p, state.ema_params, params)
         metrics = {"loss": loss, "lr": schedule(state.step), "ema_decay": decay}
         return state.replace(params=params, ema_params=ema, opt_state=opt_state, step=state.step + 1, key=key), metrics
@@ -687,20 +658,12 @@ def evaluate(args: Args, env, state: TrainState, goal_ids, key, action_dim: int 
 
 def load_student(run_dir) -> Student:
     """The EMA policy of a student run directory, from its latest checkpoint."""
-    run_dir = pathlib.Path(run_dir)
-    config_path = run_dir / "config.json"
-    found = common.latest_checkpoint(run_dir / "checkpoints")
-    if not config_path.exists() or found is None:
-        raise UsageError(f"{run_dir} holds no trained student; train one with python diffusion_student.py")
-    config = json.loads(config_path.read_text())
-    args = students.restore_args(Args, config["args"])
-    num_points = 0
-    if args.geometry == "pose+pointcloud":
-        num_points = D.load(config["demos_dir"]).obs["points"].shape[1]
-    trainer = make_train(args, config["obs_dim"], config["action_dim"], num_points)
-    norm = students.identity_norms(config["obs_dim"], config["action_dim"])
-    state = common.restore_checkpoint(run_dir / "checkpoints", found[0], trainer.init(jax.random.PRNGKey(0), norm))
-    return Student(policy=make_policy(args, config["action_dim"]), params=state.ema_params, norm=state.norm, args=args)
+    config, args, step = students.read_run(run_dir, Args, "student", "python diffusion_student.py")
+    num_points = D.load(config["demos_dir"]).obs["points"].shape[1] if args.geometry == "pose+pointcloud" else 0
+    obs_dim, action_dim = config["obs_dim"], config["action_dim"]
+    like = make_train(args, obs_dim, action_dim, num_points).init(jax.random.PRNGKey(0),
+                                                                  students.identity_norms(obs_dim, action_dim))
+    return students.restore_student(run_dir, step, like, make_policy(args, action_dim), args)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -715,45 +678,25 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
     return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}{vector}-s{args.seed}"
 
 
-# what a distilled student takes from its teacher (distill_args): the data, windows, observations and network
-TEACHER_FIELDS = ("data", "experts", "demos_dir", "demos", "geometry", "vector", "pad", "pad_end", "obs_steps",
-                  "horizon", "n_head", "n_emb", "p_drop_emb", "causal_attn", "point_features", "num_train_timesteps",
-                  "clip_sample")
-
-
 def load_teacher(args: Args) -> Student:
-    """--distill-from: the trained student to distil (its args naming the demonstrations it trained on), refused in
-    one sentence when the directory holds none, holds a distilled one, or has fewer layers than --n-layer."""
+    """--distill-from: the trained student to distil (students.distill_teacher: refused when the directory holds none
+    or a distilled one), refused in one sentence too when it has fewer layers than --n-layer."""
     run = pathlib.Path(args.distill_from)
-    config = json.loads((run / "config.json").read_text()) if (run / "config.json").is_file() else {}
-    if "num_train_timesteps" not in config.get("args", {}) or common.latest_checkpoint(run / "checkpoints") is None:
-        raise UsageError(f"--distill-from {run} is not a trained diffusion student (a diffusion_student.py run "
-                         "directory with config.json and checkpoints/); pass one")
-    if config["args"].get("distill_from"):
-        raise UsageError(f"--distill-from {run} is itself distilled (from {config['args']['distill_from']}); "
-                         "distil from that student instead")
-    teacher = load_student(run)
+    teacher = students.distill_teacher(run, load_student)
     if args.n_layer > teacher.args.n_layer:
         raise UsageError(f"--n-layer {args.n_layer}: the distilled student starts from its teacher's layers and "
                          f"{run} has {teacher.args.n_layer}; pass at most {teacher.args.n_layer}")
     distilled_timesteps(teacher.args.num_train_timesteps, args.teacher_steps, args.sample_steps)  # checks the flags
-    return teacher._replace(args=dataclasses.replace(teacher.args, demos_dir=config["demos_dir"]))
-
-
-def distill_args(args: Args, teacher: Student) -> Args:
-    """A distilled run's arguments: the teacher's TEACHER_FIELDS, the DDIM sampler with --sample-steps steps (over
-    distilled_timesteps), and this command's optimisation, run and evaluation flags."""
-    return dataclasses.replace(args, **{k: getattr(teacher.args, k) for k in TEACHER_FIELDS}, sampler="ddim",
-                               inference_steps=args.sample_steps)
+    return teacher
 
 
 def check_args(args: Args) -> None:
     """The flags refused before anything loads or is written (one sentence each)."""
     common.check_impl(args.impl)
     common.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
-                                       "num_train_timesteps", "batch_size",
-                                       "train_steps", "steps_per_call", "checkpoint_every", "max_to_keep",
-                                       "episode_length", "teacher_steps", "sample_steps"),
+                                       "num_train_timesteps", "batch_size", "train_steps", "steps_per_call",
+                                       "checkpoint_every", "max_to_keep", "episode_length", "teacher_steps",
+                                       "sample_steps"),
                          nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs",
                                       "point_features"),
                          positive=("learning_rate", "device_data_gb", "success_scale"),
@@ -766,9 +709,9 @@ def main(args: Args) -> dict | None:
     check_args(args)
     teacher = load_teacher(args) if args.distill_from else None  # ours: a distilled student
     if teacher is not None:
-        args = distill_args(args, teacher)
+        args = students.distill_args(args, teacher)
     data, data_name = common.load_data(args.data)
-    demos_dir, demo_set = open_demos(args, data, data_name)
+    demos_dir, demo_set = students.open_demos(args, data, data_name)
     if args.action_samples < 1:
         raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
                          "pass 1 (the paper's) or more")
@@ -776,38 +719,23 @@ def main(args: Args) -> dict | None:
         raise UsageError(f"--action-steps {args.action_steps}: the executed actions are indices T_o - 1 onwards of "
                          f"the {args.horizon} predicted, so choose 1 (the paper's) to "
                          f"{args.horizon - args.obs_steps + 1}, or raise --horizon")
-    eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
-                               demo_set.meta.get("goals"))
-    nominal = eval_nominal_prob(args, demo_set.meta)
-    demo_experts = students.demo_teacher(data, demo_set.meta) if args.eval_teacher else None  # refused now
-    env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale,
-                     args.geometry == "pose+pointcloud", args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
-                     nominal_orientation_prob=nominal, **D.expert_dynamics(demo_set.meta))
-    check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
+    run = students.eval_setup(args, data, demos_dir, demo_set, args.geometry == "pose+pointcloud")  # refused now
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
-    selected = D.select(demo_set, args.demos)
-    state = fit(args, selected, out_dir, teacher)
+    state = fit(args, D.select(demo_set, args.demos), out_dir, teacher)
 
     # EVALUATE the EMA policy on the training goals and the test goals (unseen objects)
     if args.eval_episodes <= 0:
         return None
-    t0 = time.time()
     report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes,
               "sampler": f"distilled from DDIM-{args.teacher_steps}" if teacher is not None else args.sampler,
               "inference_steps": args.inference_steps or args.num_train_timesteps,
               "action_samples": args.action_samples, "action_steps": args.action_steps,
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos,
-              "nominal_orientation_prob": nominal}
-    action_dim, key = int(demo_set.actions.shape[-1]), jax.random.PRNGKey(args.seed + 1)
-    plan = make_plan(args, action_dim)
-    report.update(students.evaluate_splits(data, eval_goals, lambda ids: students.evaluate(
-        args, env, state, ids, key, plan, args.action_steps, action_dim)))
-    if args.eval_teacher:  # the same goals and resets (key)
-        report["teacher"] = students.teacher_report(args, env, data, eval_goals, demo_experts, key)
-    print(f"evaluated in {time.time() - t0:.0f} s: {students.summary(report)}")
-    dataset.write_json(out_dir / args.eval_file, report)
-    return report
+              "nominal_orientation_prob": run.nominal}
+    action_dim = int(demo_set.actions.shape[-1])
+    return students.evaluate_run(args, data, run, state, make_plan(args, action_dim), args.action_steps, action_dim,
+                                 report, out_dir)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ Only the model and its loss differ (the comparison Table III makes), so each of 
     state = students.fit(args, demos, out_dir, make_trainer, check)  # train on demos.windows, or resume
     success = students.evaluate(args, env, state, goal_ids, key, plan, action_steps, action_dim)
     teacher = students.evaluate_experts(args, env, experts, expert_of_goal, goal_ids, key)  # same goals and resets
+    run = students.eval_setup(args, data, demos_dir, demo_set, point_cloud)  # a main's evaluation, refused early
+    report = students.evaluate_run(args, data, run, state, plan, action_steps, action_dim, report, out_dir)
 
 Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26), P points, S demonstration steps, W windows.
@@ -44,6 +46,7 @@ import common
 import demos as D
 import env as E
 from assets import dataset
+from assets.tasks import tasks_from_dataset
 from common import UsageError
 from experts import Expert, expert_action
 
@@ -118,7 +121,7 @@ def restore_args(cls, raw: dict):
 
 
 class Student(NamedTuple):
-    """A trained student, restored (diffusion_student.load_student, bc.load_policy)."""
+    """A trained student, restored (diffusion_student.load_student, bc.load_policy: read_run, restore_student)."""
 
     policy: Callable  # policy(params, norm, obs_history, key) -> action
     params: dict  # EMA parameters
@@ -653,3 +656,96 @@ def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Pat
         raise UsageError(f"--obs-steps {args.obs_steps} exceeds --horizon {args.horizon}: the executed action is "
                          "index T_o - 1 of the predicted sequence")
     return demos_dir, demo_set
+
+
+# ----------------------------------------------------------------------------------------------------------
+# A STUDENT'S RUN: main's evaluation (diffusion_student.py, baselines/bc.py), a trained run restored
+
+
+class EvalSetup(NamedTuple):
+    """What a student's main evaluates with (eval_setup's), made and refused before any training."""
+
+    env: Any  # demos.make_env's, keeping each slot's goal at auto-reset
+    eval_goals: dict  # {split: goal ids} (eval_goal_ids)
+    nominal: float  # the share of upright resets (eval_nominal_prob)
+    experts: tuple | None  # demo_teacher's with --eval-teacher, else None
+
+
+def eval_setup(args, data: dataset.Dataset, demos_dir, demo_set: D.Demos, point_cloud: bool) -> EvalSetup:
+    """A student's evaluation goals, upright share, the demonstrations' experts (--eval-teacher) and env (the
+    experts' dynamics; with `point_cloud`, observed point clouds), each refused in one sentence now: before
+    training, as are demonstrations whose observations this env's do not match (check_demo_shapes)."""
+    eval_goals = eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals, demo_set.meta.get("goals"))
+    nominal = eval_nominal_prob(args, demo_set.meta)
+    experts = demo_teacher(data, demo_set.meta) if args.eval_teacher else None
+    env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, point_cloud,
+                     args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl, nominal_orientation_prob=nominal,
+                     **D.expert_dynamics(demo_set.meta))
+    check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
+    return EvalSetup(env=env, eval_goals=eval_goals, nominal=nominal, experts=experts)
+
+
+def evaluate_run(args, data: dataset.Dataset, run: EvalSetup, state: TrainState, plan: Callable, action_steps: int,
+                 action_dim: int, report: dict, out_dir) -> dict:
+    """A trained student's eval.json (args.eval_file in out_dir), returned and summed up in one printed line:
+    `report` (the evaluation's settings), then the success per split of evaluate(plan, action_steps) and, with
+    --eval-teacher, the demonstrations' experts' on the same goals and resets (one key: seed + 1)."""
+    t0 = time.time()
+    key = jax.random.PRNGKey(args.seed + 1)
+    report = {**report, **evaluate_splits(data, run.eval_goals, lambda ids: evaluate(
+        args, run.env, state, ids, key, plan, action_steps, action_dim))}
+    if args.eval_teacher:  # the same goals and resets (key)
+        report["teacher"] = teacher_report(args, run.env, data, run.eval_goals, run.experts, key)
+    print(f"evaluated in {time.time() - t0:.0f} s: {summary(report)}")
+    dataset.write_json(pathlib.Path(out_dir) / args.eval_file, report)
+    return report
+
+
+def read_run(run_dir, cls, what: str, how: str, is_run: Callable[[dict], bool] = lambda meta: True
+             ) -> tuple[dict, Any, int]:
+    """A student run directory's config.json, its Args (`cls`, restore_args) and latest checkpoint step; refused
+    ("{run_dir} holds no trained {what}; train one with {how}") without config.json or a checkpoint, or when
+    is_run(the checkpoint's JSON part) is false."""
+    run_dir = pathlib.Path(run_dir)
+    found = common.latest_checkpoint(run_dir / "checkpoints")
+    if not (run_dir / "config.json").exists() or found is None or not is_run(found[1]):
+        raise UsageError(f"{run_dir} holds no trained {what}; train one with {how}")
+    config = json.loads((run_dir / "config.json").read_text())
+    return config, restore_args(cls, config["args"]), found[0]
+
+
+def restore_student(run_dir, step: int, like: TrainState, policy: Callable, args) -> Student:
+    """The Student (EMA parameters, normaliser) of checkpoint `step` of a run (read_run's), with `like`'s structure
+    (its trainer's init)."""
+    state = common.restore_checkpoint(pathlib.Path(run_dir) / "checkpoints", step, like)
+    return Student(policy=policy, params=state.ema_params, norm=state.norm, args=args)
+
+
+# what a distilled student takes from its teacher (distill_args): the data, windows, observations and network
+TEACHER_FIELDS = ("data", "experts", "demos_dir", "demos", "geometry", "vector", "pad", "pad_end", "obs_steps",
+                  "horizon", "n_head", "n_emb", "p_drop_emb", "causal_attn", "point_features", "num_train_timesteps",
+                  "clip_sample")
+
+
+def distill_teacher(run_dir, load: Callable[[pathlib.Path], Student]) -> Student:
+    """diffusion_student.py --distill-from: the trained student in run_dir (load: diffusion_student.load_student), its
+    args naming the demonstrations it trained on; refused in one sentence when the directory holds none or holds a
+    distilled one."""
+    run = pathlib.Path(run_dir)
+    config = json.loads((run / "config.json").read_text()) if (run / "config.json").is_file() else {}
+    if "num_train_timesteps" not in config.get("args", {}) or common.latest_checkpoint(run / "checkpoints") is None:
+        raise UsageError(f"--distill-from {run} is not a trained diffusion student (a diffusion_student.py run "
+                         "directory with config.json and checkpoints/); pass one")
+    if config["args"].get("distill_from"):
+        raise UsageError(f"--distill-from {run} is itself distilled (from {config['args']['distill_from']}); "
+                         "distil from that student instead")
+    teacher = load(run)
+    return teacher._replace(args=dataclasses.replace(teacher.args, demos_dir=config["demos_dir"]))
+
+
+def distill_args(args, teacher: Student):
+    """A distilled run's arguments (diffusion_student.Args): the teacher's TEACHER_FIELDS, the DDIM sampler with
+    --sample-steps steps (over diffusion_student.distilled_timesteps), and this command's optimisation, run and
+    evaluation flags."""
+    return dataclasses.replace(args, **{k: getattr(teacher.args, k) for k in TEACHER_FIELDS}, sampler="ddim",
+                               inference_steps=args.sample_steps)

@@ -35,9 +35,7 @@ students.Student.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
-import time
 from collections.abc import Callable, Sequence
 from typing import Literal, NamedTuple
 
@@ -51,7 +49,6 @@ import common
 import demos as D
 import students
 from assets import dataset
-from assets.tasks import tasks_from_dataset
 from common import UsageError
 from students import Batch, Norms, TrainData, TrainState
 
@@ -271,18 +268,12 @@ def fit(args: Args, demos: D.Demos, out_dir) -> TrainState:
 
 def load_policy(run_dir) -> students.Student:
     """The EMA policy of a BC run directory, from its latest checkpoint (as diffusion_student.load_student)."""
-    run_dir = pathlib.Path(run_dir)
-    config_path = run_dir / "config.json"
-    found = common.latest_checkpoint(run_dir / "checkpoints")
-    if not config_path.exists() or found is None or found[1].get("model") != "bc":
-        raise UsageError(f"{run_dir} holds no trained BC policy; train one with python -m baselines.bc")
-    config = json.loads(config_path.read_text())
-    args = students.restore_args(Args, config["args"])
+    config, args, step = students.read_run(run_dir, Args, "BC policy", "python -m baselines.bc",
+                                           is_run=lambda meta: meta.get("model") == "bc")
     obs_dim, action_dim = config["obs_dim"], config["action_dim"]
     norm = students.identity_norms(obs_dim, action_dim)
     like = make_train(args, obs_dim, action_dim).init(jax.random.PRNGKey(0), norm)
-    state = common.restore_checkpoint(run_dir / "checkpoints", found[0], like)
-    return students.Student(policy=make_policy(args, action_dim), params=state.ema_params, norm=state.norm, args=args)
+    return students.restore_student(run_dir, step, like, make_policy(args, action_dim), args)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -306,35 +297,20 @@ def main(args: Args) -> dict | None:
                          fractions=("ema_power", "ema_max", "betas"))
     data, data_name = common.load_data(args.data)
     demos_dir, demo_set = students.open_demos(args, data, data_name)
-    eval_goals = students.eval_goal_ids(data, args.eval_splits, args.eval_episodes, args.eval_goals,
-                                 demo_set.meta.get("goals"))
-    nominal = students.eval_nominal_prob(args, demo_set.meta)
-    demo_experts = students.demo_teacher(data, demo_set.meta) if args.eval_teacher else None  # refused now
-    env = D.make_env(tasks_from_dataset(data), args.episode_length, args.success_scale, False,
-                     args.obs_noise_pos_cm, args.obs_noise_rot_deg, args.impl,
-                     nominal_orientation_prob=nominal, **D.expert_dynamics(demo_set.meta))
-    students.check_demo_shapes(demos_dir, demo_set, env, args.geometry, args.vector)
+    run = students.eval_setup(args, data, demos_dir, demo_set, point_cloud=False)  # refused now
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     state = fit(args, D.select(demo_set, args.demos), out_dir)
 
     # EVALUATE the EMA policy on the training goals and the test goals (unseen objects), as the student is
     if args.eval_episodes <= 0:
         return None
-    t0 = time.time()
     action_dim = int(demo_set.actions.shape[-1])
-    policy = make_policy(args, action_dim)
     report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "model": "bc",
               "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
               "success_scale": args.success_scale, "demos_per_goal": args.demos,
-              "nominal_orientation_prob": nominal}
-    key, plan = jax.random.PRNGKey(args.seed + 1), students.one_action_plan(policy)
-    report.update(students.evaluate_splits(data, eval_goals, lambda ids: students.evaluate(
-        args, env, state, ids, key, plan, 1, action_dim)))
-    if args.eval_teacher:  # the same goals and resets (key)
-        report["teacher"] = students.teacher_report(args, env, data, eval_goals, demo_experts, key)
-    print(f"evaluated in {time.time() - t0:.0f} s: {students.summary(report)}")
-    dataset.write_json(out_dir / args.eval_file, report)
-    return report
+              "nominal_orientation_prob": run.nominal}
+    plan = students.one_action_plan(make_policy(args, action_dim))
+    return students.evaluate_run(args, data, run, state, plan, 1, action_dim, report, out_dir)
 
 
 if __name__ == "__main__":

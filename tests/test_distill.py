@@ -95,9 +95,9 @@ def test_the_one_step_sampler_keeps_both_modes_of_a_bimodal_toy(tmp_path):
     ddim = {k: draw(dataclasses.replace(args, sampler="ddim", inference_steps=k), state.ema_params, state.norm)
             for k in (1, 4)}
     teacher = students.Student(S.make_policy(args, 1), state.ema_params, state.norm, args)
-    distill = S.distill_args(dataclasses.replace(SMALL, distill_from=str(tmp_path / "teacher"), n_layer=1,
-                                                 teacher_steps=4, sample_steps=1, train_steps=200, batch_size=128),
-                             teacher)
+    distill = students.distill_args(dataclasses.replace(SMALL, distill_from=str(tmp_path / "teacher"), n_layer=1,
+                                                        teacher_steps=4, sample_steps=1, train_steps=200,
+                                                        batch_size=128), teacher)
     distilled_state = S.fit(distill, demos, tmp_path / "distilled", teacher)
     one_step = draw(distill, distilled_state.ema_params, distilled_state.norm)
     agree = float(np.mean(np.sign(one_step) == np.sign(ddim[4])))
