@@ -114,6 +114,9 @@ class SynthConfig:
     share of that servo's force range. 0.25 holds about twice as many apples as 0.5 (55 against 28 of 100
     candidates; knives 20 against 19 of 200; mugs, bowls, frying pans none either way:
     results/grasp_yield_grip.md): the harder squeeze pushes the object about twice as far while it settles."""
+    balance: int = 0
+    """"contact": rounds of `GraspSynthesizer.balance` before the settle (0: none): with the object held at its
+    kinematic pose, the hold targets are moved to bring the net wrench of the hand's contacts on it towards zero."""
 
 
 @dataclasses.dataclass
@@ -394,6 +397,81 @@ class GraspSynthesizer:
         mujoco.mj_forward(m, d)
         return hold
 
+    def _pinned(self, hold, steps: int) -> None:
+        """`steps` zero-gravity steps with the servos at `hold` and the object held at its current pose."""
+        m, d = self.model, self.data
+        m.opt.gravity[:] = 0
+        d.ctrl[:] = hold
+        q = d.qpos[self.obj_qpos:self.obj_qpos + 7].copy()
+        for _ in range(steps):
+            d.qpos[self.obj_qpos:self.obj_qpos + 7] = q
+            d.qvel[self.obj_qvel:self.obj_qvel + 6] = 0
+            mujoco.mj_step(m, d)
+        d.qpos[self.obj_qpos:self.obj_qpos + 7] = q
+        d.qvel[self.obj_qvel:self.obj_qvel + 6] = 0
+        mujoco.mj_forward(m, d)
+
+    def contact_wrench(self) -> np.ndarray:
+        """The net wrench (world force, torque about the object's centre of mass / WRENCH_LENGTH) of all contacts
+        on the object in self.data."""
+        m, d = self.model, self.data
+        com = d.xipos[m.body("object").id]
+        wrench, f6 = np.zeros(6), np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            on1, on2 = c.geom1 in self.obj_geoms, c.geom2 in self.obj_geoms
+            if on1 == on2:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            force = c.frame.reshape(3, 3).T @ f6[:3]  # on geom2, from geom1
+            if on1:
+                force = -force
+            wrench[:3] += force
+            wrench[3:] += np.cross(c.pos - com, force) / WRENCH_LENGTH
+        return wrench
+
+    def balance(self, hold, rounds: int, steps: int = 40, probe_steps: int = 20, delta: float = 0.05,
+                max_change: float = 0.3, wrist: bool = True) -> np.ndarray:
+        """Hold targets near `hold` under which the hand's contacts on the object, held at its pose in self.data,
+        have a net wrench near zero: per round, the servos settle at the targets (`steps`), each servo's target
+        (`wrist`: the wrist's too, which sets the palm's push, the largest) is moved by `delta` for `probe_steps` to
+        measure the wrench's change (a finite difference), and the targets take the damped
+        least-squares step that cancels the wrench (each at most `max_change` from `hold`); a round's targets count
+        only where the thumb's and MIN_FINGERTIPS fingertips stay on the object. Leaves self.data at
+        the settled state of the best targets found (the object still at its pose, at rest); returns them."""
+        m, d = self.model, self.data
+        acts = np.flatnonzero(np.arange(m.nu) >= (0 if wrist else 2))
+        lo, hi = np.maximum(self.act_lo, hold - max_change), np.minimum(self.act_hi, hold + max_change)
+        target = hold.copy()
+        self._pinned(target, steps)
+        best = (np.linalg.norm(self.contact_wrench()), target.copy(), mujoco.MjData(m))
+        mujoco.mj_copyData(best[2], m, d)
+        base = mujoco.MjData(m)
+        for _ in range(rounds):
+            w0 = self.contact_wrench()
+            mujoco.mj_copyData(base, m, d)
+            sens = np.zeros((len(w0), len(acts)))
+            for k, a in enumerate(acts):
+                probe = target.copy()
+                step = delta if probe[a] + delta <= hi[a] else -delta
+                probe[a] += step
+                self._pinned(probe, probe_steps)
+                sens[:, k] = (self.contact_wrench() - w0) / step
+                mujoco.mj_copyData(d, m, base)
+            damping = 1e-3 * max(np.max(np.abs(sens)), 1e-9)
+            fit = scipy.optimize.lsq_linear(np.vstack([sens, damping * np.eye(len(acts))]),
+                                            np.concatenate([-w0, np.zeros(len(acts))]),
+                                            bounds=(lo[acts] - target[acts], hi[acts] - target[acts]))
+            target[acts] += fit.x
+            self._pinned(target, steps)
+            norm = np.linalg.norm(self.contact_wrench())
+            tips = self._contacts()[1]
+            if norm < best[0] and len(tips) >= MIN_FINGERTIPS and "C_thdistal" in tips:
+                best = (norm, target.copy(), best[2])
+                mujoco.mj_copyData(best[2], m, d)
+        mujoco.mj_copyData(d, m, best[2])
+        return best[1]
+
     def validate(self, qpos, hold, margin: float = 1.0) -> dict:
         """Step 4: contacts at the goal state, then one second under gravity along each of six directions."""
         m, d = self.model, self.data
@@ -430,7 +508,10 @@ class GraspSynthesizer:
         as it is stored: joints clipped to their ranges, values rounded to float32."""
         with self._quiet():
             if self.config.search == "contact":
-                hold = self._settle_at(self.contact_grasp(rng, part))
+                hold = self.contact_grasp(rng, part)
+                if self.config.balance:
+                    hold = self.balance(hold, self.config.balance)
+                hold = self._settle_at(hold)
             else:
                 placed = self.sample_placement(rng, part)
                 if placed is None:

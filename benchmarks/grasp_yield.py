@@ -4,9 +4,9 @@
 
 For each category's first --objects instances (the default preset's objects: object_set.generate, seed 0, stored as
 float32 as assets/build.py stores them) and each part its intents name, --close and --contact candidates of each
-search (SynthConfig(search=..., grip=--grip); a search with none is skipped), each from its own seeded
-generator. Reports valid / candidates, seconds per candidate and why candidates failed (the last attempt's report:
-no clear placement, unstable, no thumb, fewer than MIN_FINGERTIPS tips, penetration, drift), per category and
+search (SynthConfig(search=..., grip=--grip, balance=--balance); a search with none is skipped), each from its own
+seeded generator. Reports valid / candidates, seconds per candidate and why candidates failed (the last attempt's
+report: no clear placement, unstable, no thumb, fewer than MIN_FINGERTIPS tips, penetration, drift), per category and
 search, as JSON (--out) and a markdown table beside it.
 """
 
@@ -38,6 +38,8 @@ class Args:
     grip: float = grasps.SynthConfig.grip
     """SynthConfig.grip of the contact search (its hold targets' largest joint torque, in units of that servo's
     force range)."""
+    balance: int = grasps.SynthConfig.balance
+    """SynthConfig.balance of the contact search (rounds of balancing the hold targets before the settle)."""
     seed: int = 0
     out: str = "results/grasp_yield.json"
 
@@ -57,8 +59,8 @@ def failure(report: dict | None) -> str:
     return "drift"
 
 
-def run(obj, part: str, search: str, n: int, rng, grip: float) -> dict:
-    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search=search, grip=grip))
+def run(obj, part: str, search: str, n: int, rng, grip: float, balance: int = 0) -> dict:
+    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search=search, grip=grip, balance=balance))
     reasons, valid, t0 = collections.Counter(), 0, time.time()
     for _ in range(n):
         if synth.attempt(rng, part) is not None:
@@ -80,7 +82,8 @@ def main(args: Args) -> None:
                 if not n:
                     continue
                 row = {"category": obj.category, "object": obj.name, "part": part, "search": search,
-                       **run(obj, part, search, n, np.random.default_rng([args.seed, index, k, s]), args.grip)}
+                       **run(obj, part, search, n, np.random.default_rng([args.seed, index, k, s]), args.grip,
+                                   args.balance)}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     write_report(args.out, {**stamp(), "args": dataclasses.asdict(args), "rows": rows})

@@ -31,6 +31,25 @@ def test_contact_search_presses_the_part_against_the_palm():
     assert min(synth._distance(g, body)[0] for g in palm) < grasps.CONTACT_DISTANCE  # the palm touches the body
 
 
+def test_balance_reduces_the_net_wrench_on_the_held_object():
+    # SynthConfig.balance: the hold targets move until the hand's contacts on the object, held at its pose, push it
+    # less; off by default
+    assert grasps.SynthConfig().balance == 0
+    obj, _ = object_set.sample_object("mug", 0, 0)
+    synth = grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact"))
+    with synth._quiet():
+        hold = synth.contact_grasp(np.random.default_rng(0), "body")
+        pose = synth.data.qpos[synth.obj_qpos:synth.obj_qpos + 7].copy()
+        start = synth.data.qpos.copy()
+        synth._pinned(hold, 40)
+        before = np.linalg.norm(synth.contact_wrench())
+        synth.data.qpos[:], synth.data.qvel[:] = start, 0
+        balanced = synth.balance(hold, 2)
+        after = np.linalg.norm(synth.contact_wrench())
+    assert after < 0.75 * before and np.all(np.abs(balanced - hold) <= 0.3 + 1e-9)
+    np.testing.assert_array_equal(synth.data.qpos[synth.obj_qpos:synth.obj_qpos + 7], pose)
+
+
 def test_contact_search_finds_a_valid_grasp_on_an_apple():
     # the contact search holds about half of the apple candidates (results/grasp_yield_grip.md; the close search
     # none of 200: results/grasp_yield.md)
