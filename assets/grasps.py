@@ -42,7 +42,7 @@ from assets import scene
 from assets.dataset import NUM_HAND_POINTS
 
 # Validity of a goal (the issue's criteria, after the paper's "holds under gravity" test).
-MIN_FINGERTIPS = 3
+MIN_FINGERTIPS = 3  # distal links touching the object, the thumb's among them (_fingertips_hold)
 MAX_PENETRATION = 0.003  # m
 MAX_DRIFT_POS = 0.01  # m, over HOLD_SECONDS
 MAX_DRIFT_ROT = 0.1  # rad
@@ -56,6 +56,7 @@ THUMB_BASE_HEIGHT = 0.05  # m along palm z: just above the thumb's proximal link
 PALM_HALF_THICKNESS = 0.011  # m: the OpenAI palm collision box's half-extent along the palm normal (-y)
 THUMB_AIM = 0.5  # share of the part's half-extent in front of its centre that the thumb reaches for
 SETTLE_TIME_CONSTANT = 0.05  # s, of the drag on the object while it settles
+WRIST_ACTUATORS = 2  # the hand's first two actuators drive the wrist
 DISTAL_GEOMS = ("C_ffdistal", "C_mfdistal", "C_rfdistal", "C_lfdistal", "C_thdistal")
 PALM_GEOMS = ("C_palm0", "C_palm1")
 
@@ -135,6 +136,12 @@ class Goal:
         return self.hand_joints[idx]
 
 
+def _fingertips_hold(tips) -> bool:
+    """Whether the distal links touching the object (GraspSynthesizer._contacts' names) make a grasp: at least
+    MIN_FINGERTIPS of them, the thumb's among them."""
+    return len(tips) >= MIN_FINGERTIPS and "C_thdistal" in tips
+
+
 def _quat_from_mat(mat) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.asarray(mat, float).ravel())
@@ -197,7 +204,7 @@ class GraspSynthesizer:
             while a > 0:
                 chain.add(a)
                 a = m.body_parentid[a]
-            self.stops[b] = np.array([ab in chain for ab in act_body]) & (np.arange(m.nu) >= 2)  # not the wrist
+            self.stops[b] = np.array([ab in chain for ab in act_body]) & (np.arange(m.nu) >= WRIST_ACTUATORS)
         self.open_ctrl, self.close_ctrl = self._hand_poses()
         self._mesh_cache = self._hand_meshes()
 
@@ -404,11 +411,9 @@ class GraspSynthesizer:
         d.ctrl[:] = hold
         q = d.qpos[self.obj_qpos:self.obj_qpos + 7].copy()
         for _ in range(steps):
-            d.qpos[self.obj_qpos:self.obj_qpos + 7] = q
-            d.qvel[self.obj_qvel:self.obj_qvel + 6] = 0
+            self._set_object(q[:3], q[3:])
             mujoco.mj_step(m, d)
-        d.qpos[self.obj_qpos:self.obj_qpos + 7] = q
-        d.qvel[self.obj_qvel:self.obj_qvel + 6] = 0
+        self._set_object(q[:3], q[3:])
         mujoco.mj_forward(m, d)
 
     def contact_wrench(self) -> np.ndarray:
@@ -440,12 +445,12 @@ class GraspSynthesizer:
         only where the thumb's and MIN_FINGERTIPS fingertips stay on the object. Leaves self.data at
         the settled state of the best targets found (the object still at its pose, at rest); returns them."""
         m, d = self.model, self.data
-        acts = np.flatnonzero(np.arange(m.nu) >= (0 if wrist else 2))
+        acts = np.arange(0 if wrist else WRIST_ACTUATORS, m.nu)
         lo, hi = np.maximum(self.act_lo, hold - max_change), np.minimum(self.act_hi, hold + max_change)
         target = hold.copy()
         self._pinned(target, steps)
-        best = (np.linalg.norm(self.contact_wrench()), target.copy(), mujoco.MjData(m))
-        mujoco.mj_copyData(best[2], m, d)
+        best_norm, best_target, best_data = np.linalg.norm(self.contact_wrench()), target.copy(), mujoco.MjData(m)
+        mujoco.mj_copyData(best_data, m, d)
         base = mujoco.MjData(m)
         for _ in range(rounds):
             w0 = self.contact_wrench()
@@ -465,12 +470,11 @@ class GraspSynthesizer:
             target[acts] += fit.x
             self._pinned(target, steps)
             norm = np.linalg.norm(self.contact_wrench())
-            tips = self._contacts()[1]
-            if norm < best[0] and len(tips) >= MIN_FINGERTIPS and "C_thdistal" in tips:
-                best = (norm, target.copy(), best[2])
-                mujoco.mj_copyData(best[2], m, d)
-        mujoco.mj_copyData(d, m, best[2])
-        return best[1]
+            if norm < best_norm and _fingertips_hold(self._contacts()[1]):
+                best_norm, best_target = norm, target.copy()
+                mujoco.mj_copyData(best_data, m, d)
+        mujoco.mj_copyData(d, m, best_data)
+        return best_target
 
     def validate(self, qpos, hold, margin: float = 1.0) -> dict:
         """Step 4: contacts at the goal state, then one second under gravity along each of six directions."""
@@ -480,8 +484,7 @@ class GraspSynthesizer:
         mujoco.mj_forward(m, d)
         pen, tips = self._contacts()
         report = {"penetration": pen, "tips": sorted(tips), "drift_pos": 0.0, "drift_rot": 0.0}
-        report["contact_ok"] = bool(pen <= margin * MAX_PENETRATION and len(tips) >= MIN_FINGERTIPS
-                                    and "C_thdistal" in tips)
+        report["contact_ok"] = bool(pen <= margin * MAX_PENETRATION and _fingertips_hold(tips))
         if not report["contact_ok"]:
             report["valid"] = False
             return report
