@@ -108,25 +108,28 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
                                  **{k: np.float32(getattr(obj, k)) for k in ("mass", "inertia", "iquat", "bbox")})
     synth, contact = grasps.GraspSynthesizer(obj), None
     rows, attempts, by_contact = [], 0, 0
+
+    def search(s: grasps.GraspSynthesizer, labels: list[str], limit: int) -> tuple[list, int]:
+        """The goals of up to `limit` candidates of `s` on `labels`, stopping at preset.goals_per_intent; and
+        the candidates tried."""
+        goals, tried = [], 0
+        while len(goals) < preset.goals_per_intent and tried < limit:
+            tried += 1
+            goal = s.attempt(rng, labels[int(rng.integers(len(labels)))])
+            if goal is not None:
+                goals.append(goal)
+        return goals, tried
+
     for intent, labels in (object_set.CATEGORIES[category].intents if intents is None else intents).items():
         labels = [lab for lab in labels if any(p.label == lab for p in obj.parts)]
-        found, tried = 0, 0
-        while found < preset.goals_per_intent and tried < preset.max_attempts and labels:
-            tried += 1
-            goal = synth.attempt(rng, labels[int(rng.integers(len(labels)))])
-            if goal is not None:
-                found += 1
-                rows.append((intent, goal))
-        if found == 0 and preset.contact_fallback and labels:  # Preset.contact_fallback
+        if not labels:
+            continue
+        goals, tried = search(synth, labels, preset.max_attempts)
+        if not goals and preset.contact_fallback:  # Preset.contact_fallback
             contact = contact or grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact"))
-            for _ in range(preset.contact_fallback):
-                tried += 1
-                goal = contact.attempt(rng, labels[int(rng.integers(len(labels)))])
-                if goal is not None:
-                    found, by_contact = found + 1, by_contact + 1
-                    rows.append((intent, goal))
-                    if found == preset.goals_per_intent:
-                        break
+            goals, more = search(contact, labels, preset.contact_fallback)
+            tried, by_contact = tried + more, by_contact + len(goals)
+        rows += [(intent, g) for g in goals]
         attempts += tried
     out = {"attempts": np.int64(attempts), "contact_goals": np.int64(by_contact)}
     out |= {
