@@ -414,8 +414,6 @@ def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> 
     return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
 
 
-
-
 # ----------------------------------------------------------------------------------------------------------
 # TRAINING
 
