@@ -20,7 +20,7 @@ often a quick one (on goal 640 the lengths came out alike: results/RESULTS.md se
 kept in rollout order until their goal has --per-goal. Rollouts repeat, each on the goals still short of demos
 (those tried least first, leaving out those the expert failed in --give-up-after first episodes without a
 success), until every goal has them or an expert has had --max-rounds. The experts' success
-rate reported is over each slot's first episode (as ppo_expert.evaluate counts it).
+rate reported is over each slot's first episode (as experts.evaluate counts it).
 
 Output, in --out-dir (default runs/demos/{dataset}-{moe|single}):
 

@@ -20,10 +20,10 @@ Pieces, in file order: the noise predictor (Chi et al.'s TransformerForDiffusion
 = 0: a causal self-attention decoder over the T_p noisy action tokens, cross-attending to one diffusion-timestep
 token and T_o observation tokens through an MLP memory encoder); the DDPM / DDIM scheduler as pure functions
 (diffusers' formulas: squaredcos_cap_v2 betas, epsilon prediction, clipped x_0); sampling as one lax.scan; the
-denoising loss and its AdamW step with Chi's EMA of the weights, which is what is evaluated. What BC and DAgger's
-learner share with it is students.py's: the observations and their history, the demonstration windows (every
-length-T_p slice, padded at the start as Chi et al.'s SequenceSampler), the min-max normaliser, AdamW's schedule,
-the EMA's decay, the training loop that resumes and logs, the closed-loop evaluation, the run's bookkeeping.
+denoising loss and its AdamW step with Chi's EMA of the weights, which is what is evaluated. students.py holds what
+BC and DAgger's learner share with it (the observations and their history, the demonstration windows, the min-max
+normaliser, AdamW's schedule, the EMA's decay, the training loop, the closed-loop evaluation, the run's bookkeeping)
+and this file's flag checks and what a distilled student takes from its teacher (args, weights).
 
 Distillation (ours, --distill-from; off: the paper samples with DDPM-100): a trained student's deterministic DDIM-N
 map from noise to action sequences (--teacher-steps; Chi et al.'s fast 10) distilled into k = --sample-steps calls
@@ -32,12 +32,11 @@ land on the teacher's trajectory N / k of its steps later (Salimans & Ho's 2022 
 from the teacher's EMA weights (--n-layer at most its layers) and predicts x_0, not the noise (Salimans & Ho find
 that unstable at the first step's low signal-to-noise ratio). Why this method: docs/pipeline.md, section 6.
 
-Output, in --out-dir (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}):
-
-    config.json     every argument, the demo set and how much of it was used
-    checkpoints/    orbax: parameters, EMA parameters, optimizer state, normaliser, step, RNG (resumed on rerun)
-    metrics.jsonl   one line per --steps-per-call training steps; TensorBoard events beside it
-    eval.json       success of the EMA policy per goal and per category, training and test goals (--eval-file)
+Output, in --out-dir (default runs/students/{demos folder}-d{demos}-{geometry}-s{seed}): config.json (every
+argument, the demo set and how much of it was used), checkpoints/ (orbax: parameters, EMA parameters, optimizer
+state, normaliser, step, RNG; resumed on rerun), metrics.jsonl (one line per --steps-per-call training steps;
+TensorBoard events beside it) and eval.json (--eval-file: the EMA policy's success per goal and per category,
+training and test goals).
 
 `make_policy(args, action_dim)` gives the pure `policy(params, norm, obs_history, key) -> action` for the
 baselines and the video renderer, `make_plan` the next T_a actions (--action-steps) that the evaluation's
@@ -612,28 +611,17 @@ def make_train(args: Args, obs_dim: int, action_dim: int, num_points: int = 0) -
                    chunk_batches=jax.jit(chunk_batches, donate_argnums=0), model=model, schedule=sched)
 
 
-def init_from_teacher(params: dict, teacher: dict) -> dict:
-    """A distilled student's first parameters (ours): its teacher's, with n_layer of the teacher's decoder layers
-    evenly spaced from its first to its last (DistilBERT's layer-dropping initialisation)."""
-    def layers(p):  # the decoder layers' names, in order
-        return sorted((k for k in p["params"] if k.startswith("DecoderLayer_")), key=lambda k: int(k.split("_")[1]))
-
-    mine, theirs = layers(params), layers(teacher)
-    keep = np.linspace(0, len(theirs) - 1, len(mine)).round().astype(int)
-    picked = {**teacher["params"], **{m: teacher["params"][theirs[i]] for m, i in zip(mine, keep, strict=True)}}
-    return {"params": jax.tree.map(jnp.copy, {k: picked[k] for k in params["params"]})}
-
-
 def fit(args: Args, demos: D.Demos, out_dir, teacher: Student | None = None) -> TrainState:
     """Trains the student on `demos` (already selected), or resumes the run in out_dir; returns the train state
     (students.fit: the windows, the normaliser, checkpoints and logs). With --distill-from, `teacher` is the
-    student it distils (load_teacher): its normaliser is kept and its weights start this one (init_from_teacher)."""
+    student it distils (students.distill_teacher): its normaliser is kept and its weights start this one
+    (students.init_from_teacher)."""
     check = {**{k: getattr(args, k) for k in ("obs_steps", "horizon", "n_layer", "n_head", "n_emb",
                                               "num_train_timesteps", "point_features", "pad")},
              "distill_from": args.distill_from and str(pathlib.Path(args.distill_from).resolve()),
              **({k: getattr(args, k) for k in ("teacher_steps", "sample_steps")} if args.distill_from else {})}
     def start(state: TrainState) -> TrainState:
-        params = init_from_teacher(state.params, teacher.params)
+        params = students.init_from_teacher(state.params, teacher.params)
         return state.replace(params=params, ema_params=jax.tree.map(jnp.copy, params))
 
     distilled = teacher is not None
@@ -678,47 +666,15 @@ def default_out_dir(args: Args, demos_dir: pathlib.Path) -> pathlib.Path:
     return pathlib.Path("runs") / "students" / f"{demos_dir.name}-d{args.demos}-{args.geometry}{vector}-s{args.seed}"
 
 
-def load_teacher(args: Args) -> Student:
-    """--distill-from: the trained student to distil (students.distill_teacher: refused when the directory holds none
-    or a distilled one), refused in one sentence too when it has fewer layers than --n-layer."""
-    run = pathlib.Path(args.distill_from)
-    teacher = students.distill_teacher(run, load_student)
-    if args.n_layer > teacher.args.n_layer:
-        raise UsageError(f"--n-layer {args.n_layer}: the distilled student starts from its teacher's layers and "
-                         f"{run} has {teacher.args.n_layer}; pass at most {teacher.args.n_layer}")
-    distilled_timesteps(teacher.args.num_train_timesteps, args.teacher_steps, args.sample_steps)  # checks the flags
-    return teacher
-
-
-def check_args(args: Args) -> None:
-    """The flags refused before anything loads or is written (one sentence each)."""
-    common.check_impl(args.impl)
-    common.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
-                                       "num_train_timesteps", "batch_size", "train_steps", "steps_per_call",
-                                       "checkpoint_every", "max_to_keep", "episode_length", "teacher_steps",
-                                       "sample_steps"),
-                         nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs",
-                                      "point_features"),
-                         positive=("learning_rate", "device_data_gb", "success_scale"),
-                         finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
-                         fractions=("p_drop_emb", "p_drop_attn", "ema_power", "ema_max", "betas"))
-
-
 def main(args: Args) -> dict | None:
     """Trains (or resumes) a student and evaluates it; returns the evaluation report (None without one)."""
-    check_args(args)
-    teacher = load_teacher(args) if args.distill_from else None  # ours: a distilled student
+    students.check_diffusion_args(args)
+    teacher = students.distill_teacher(args, load_student, distilled_timesteps) if args.distill_from else None
     if teacher is not None:
         args = students.distill_args(args, teacher)
     data, data_name = common.load_data(args.data)
     demos_dir, demo_set = students.open_demos(args, data, data_name)
-    if args.action_samples < 1:
-        raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
-                         "pass 1 (the paper's) or more")
-    if not 1 <= args.action_steps <= args.horizon - args.obs_steps + 1:
-        raise UsageError(f"--action-steps {args.action_steps}: the executed actions are indices T_o - 1 onwards of "
-                         f"the {args.horizon} predicted, so choose 1 (the paper's) to "
-                         f"{args.horizon - args.obs_steps + 1}, or raise --horizon")
+    students.check_plan(args)  # --action-samples, --action-steps against the (teacher's) horizon
     run = students.eval_setup(args, data, demos_dir, demo_set, args.geometry == "pose+pointcloud")  # refused now
     out_dir = pathlib.Path(args.out_dir) if args.out_dir else default_out_dir(args, demos_dir)
     state = fit(args, D.select(demo_set, args.demos), out_dir, teacher)
@@ -726,16 +682,12 @@ def main(args: Args) -> dict | None:
     # EVALUATE the EMA policy on the training goals and the test goals (unseen objects)
     if args.eval_episodes <= 0:
         return None
-    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes,
-              "sampler": f"distilled from DDIM-{args.teacher_steps}" if teacher is not None else args.sampler,
-              "inference_steps": args.inference_steps or args.num_train_timesteps,
-              "action_samples": args.action_samples, "action_steps": args.action_steps,
-              "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
-              "success_scale": args.success_scale, "demos_per_goal": args.demos,
-              "nominal_orientation_prob": run.nominal}
+    settings = {"sampler": f"distilled from DDIM-{args.teacher_steps}" if teacher is not None else args.sampler,
+                "inference_steps": args.inference_steps or args.num_train_timesteps,
+                "action_samples": args.action_samples, "action_steps": args.action_steps}
     action_dim = int(demo_set.actions.shape[-1])
     return students.evaluate_run(args, data, run, state, make_plan(args, action_dim), args.action_steps, action_dim,
-                                 report, out_dir)
+                                 settings, out_dir)
 
 
 if __name__ == "__main__":

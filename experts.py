@@ -7,12 +7,15 @@ demos.py, DAgger, videos.py and the tables harness read them through this module
 
 An expert run directory (ppo_expert.py's --out-dir) holds config.json (every argument), checkpoints/ (orbax: the
 whole TrainState below and a JSON part), record.npz (the compact record a run continues from on another machine),
-metrics.jsonl and eval.json. The last part of this module is the bookkeeping of ppo_expert.py's main around its
-compiled update: which experts a command trains and where (expert_runs), what they start from (start: resume a
-checkpoint, continue a record, fine-tune, or fresh, every check before anything compiles) and the loop of compiled
-chunks that logs and checkpoints between them (train_runs), and around it the env and devices a run trains on
-(training_tasks, make_mesh), the programs runs of one process share (program_key), the env it is evaluated on and
-the reports of that evaluation (evaluation_env, run_reports); the algorithm itself is ppo_expert.py's.
+metrics.jsonl and eval.json. ppo_expert.py's evaluate is this module's: the deterministic policy's success per goal,
+one episode per env slot. The last part of this module is the bookkeeping of ppo_expert.py's main around its
+compiled update: its flag checks (check_args), which experts a command trains and where (expert_runs), what they
+start from (start: resume a checkpoint, continue a record, fine-tune, or fresh, every check before anything
+compiles), their run directories' config.json (open_runs) and the loop of compiled chunks that logs and checkpoints
+between them (train_runs), what a rollout's metrics count (goal_slots, step_log, episode_metrics), and around it
+the env and devices a run trains on (training_tasks, rest_starts, make_mesh), the programs runs of one process share
+(program_key), the env it is evaluated on and the reports of that evaluation (evaluation_env, run_reports); the
+algorithm itself is ppo_expert.py's.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 from flax import struct
+from jax.experimental import multihost_utils
+from jax.sharding import PartitionSpec as P
 from tensorboardX import SummaryWriter
 from tqdm import tqdm
 
@@ -39,10 +44,14 @@ import env as E
 from assets import dataset
 from assets.tasks import GoalPool, TaskSet, tasks_from_dataset
 from common import (
+    AXIS,
     CLUSTERS_FILE,
     GoalSelection,
     UsageError,
     as_flag,
+    check_impl,
+    check_nominal_prob,
+    check_numbers,
     data_mesh,
     eval_report,
     latest_checkpoint,
@@ -50,6 +59,7 @@ from common import (
     restore_checkpoint,
     save_checkpoint,
     select_goals,
+    shard_map,
     shared,
 )
 
@@ -135,6 +145,20 @@ def normalize(norm: RunningMeanStd, x):
 
 def destandardize(norm: RunningMeanStd, x):
     return x * jnp.sqrt(norm.var + 1e-8) + norm.mean
+
+
+def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> RunningMeanStd:
+    """`norm` with the rows of x (B, D) added; with `axis_name`, the rows of every device (equal B each)."""
+    batch_mean, batch_var = jnp.mean(x, axis=0), jnp.var(x, axis=0)
+    batch_count = jnp.asarray(x.shape[0], jnp.float32)
+    if axis_name is not None:
+        mean = jax.lax.pmean(batch_mean, axis_name)
+        batch_var = jax.lax.pmean(batch_var + (batch_mean - mean) ** 2, axis_name)
+        batch_mean, batch_count = mean, batch_count * jax.lax.psum(1, axis_name)
+    total = norm.count + batch_count
+    delta = batch_mean - norm.mean
+    m2 = norm.var * norm.count + batch_var * batch_count + delta**2 * norm.count * batch_count / total
+    return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
 
 
 @struct.dataclass
@@ -316,9 +340,181 @@ def expert_action(expert: Expert, obs) -> jax.Array:
 
 
 # ----------------------------------------------------------------------------------------------------------
+# EVALUATION (ppo_expert.py's): the deterministic policy's success per goal, one episode per env slot
+
+
+class EvalCarry(NamedTuple):
+    state: E.State
+    finished: jax.Array  # (B,) bool: the slot's first episode has ended
+    success: jax.Array  # (B,) bool: ... and succeeded
+    distance: jax.Array  # (B, 3): ... with these position, orientation and finger-joint distances at its end
+
+
+def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
+             share: bool = False, distances: bool = False, experts=None,
+             progress: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
+
+    Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
+    goal and stepped env.config.episode_length times, which ends its first episode for certain; only that
+    episode counts. `env` should keep its goal at auto-reset (EnvConfig(resample_goal=False)).
+
+    The steps are dispatched from Python, one compiled step for any episode length: XLA:CPU compiled this
+    loop of MJX steps as one program about 3x slower than one step (226 s vs 63-78 s, 300 steps, on this
+    scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator. The policy
+    and the env step are two programs, so that every policy evaluated on one env (teacher or student
+    observations, any network) runs the same compiled env step.
+
+    With `experts` (one index per goal), `train` is a stacked train state (ppo_expert.make_train's num_experts): each
+    goal is run with its expert's policy: every policy acts on every env of the batch and each env takes its
+    own's action (an MLP costs little beside the physics).
+
+    With `share`, the compiled programs are those of an earlier evaluation in this process with the same env
+    (PregraspEnv.program_key) and batch (env.PregraspEnv envs only); the policy's also needs the same network.
+
+    Returns:
+      (len(goal_ids),) success rates, in goal_ids' order; with `distances` also the (len(goal_ids),
+      args.eval_episodes, 3) position, orientation and finger-joint distances at the end of each episode (NaN
+      for an env without the "dist/*" metrics).
+    """
+    mesh = data_mesh() if mesh is None else mesh
+    goal_ids = np.asarray(goal_ids, np.int32)
+    slots = np.repeat(goal_ids, args.eval_episodes)  # (G E,)
+    devices = mesh.size
+    # always this many envs, whatever the number of slots, so every expert's evaluation is one compiled program
+    batch = -(-(args.eval_envs or args.num_envs) // devices) * devices
+    padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
+    which = np.resize(np.repeat(np.asarray(experts if experts is not None else np.zeros(len(goal_ids)), np.int32),
+                                args.eval_episodes), len(padded))  # each slot's expert
+    actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
+
+    def reset_local(keys, goals, params) -> EvalCarry:
+        no = jnp.zeros(goals.shape, bool)
+        return EvalCarry(state=jax.vmap(lambda k, g: env.reset(k, params, goal=g))(keys, goals), finished=no,
+                         success=no, distance=jnp.full(goals.shape + (3,), jnp.nan, jnp.float32))
+
+    def policy_local(actor_params, obs_norm, obs):
+        return actor.apply(actor_params, normalize(obs_norm, obs))[0]  # the Gaussian's mean
+
+    def policies_local(actor_params, obs_norm, obs, which):  # stacked experts: (X, B, A), each env its own's
+        every = jax.vmap(policy_local, in_axes=(0, 0, None))(actor_params, obs_norm, obs)
+        return jnp.take_along_axis(every, which[None, :, None], axis=0)[0]
+
+    def step_local(carry: EvalCarry, action) -> EvalCarry:
+        state = jax.vmap(env.step)(carry.state, action)
+        ended = state.done > 0
+        first = ended & ~carry.finished  # only each slot's first episode counts
+        dist = jnp.stack([state.metrics.get(f"dist/{k}", jnp.full(ended.shape, jnp.nan))
+                          for k in ("pos", "ori", "joint")], -1)
+        return EvalCarry(state=state, finished=carry.finished | ended,
+                         success=jnp.where(first, state.metrics["success"] > 0, carry.success),
+                         distance=jnp.where(first[:, None], dist, carry.distance))
+
+    def build_env():
+        return (jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS))),
+                jax.jit(shard_map(step_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)), donate_argnums=0))
+
+    def build_policy():
+        if experts is not None:
+            stacked = jax.jit(shard_map(policies_local, mesh, (P(), P(), P(AXIS), P(AXIS)), P(AXIS)))
+            return lambda params, norm, obs, which: stacked(params, norm, obs, which)
+        single = jax.jit(shard_map(policy_local, mesh, (P(), P(), P(AXIS)), P(AXIS)))
+        return lambda params, norm, obs, which: single(params, norm, obs)
+
+    if share:
+        # with the env's goal pool: the step closes over it (unused while resample_goal is off)
+        where = (env.program_key(pool_as_data=False), batch, tuple(d.id for d in mesh.devices.flat))
+        (reset, step), _ = shared(("evaluate/env",) + where, build_env)
+        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std, args.bounded_mean,
+                            experts is not None) + where, build_policy)
+    else:
+        (reset, step), policy = build_env(), build_policy()
+    keys = jax.random.split(key, len(padded))
+    success, dist = [], []
+    bar = tqdm(total=len(padded) // batch * env.config.episode_length, desc="evaluating", unit="step",
+               dynamic_ncols=True, disable=not progress)
+    for i in range(0, len(padded), batch):
+        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), env.params)
+        expert = jnp.asarray(which[i:i + batch])
+        for t in range(env.config.episode_length):
+            carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs], expert))
+            if progress and t % 10 == 9:  # the bar waits for the step: only every 10th
+                jax.block_until_ready(carry.finished)
+                bar.update(10)
+        bar.update((i // batch + 1) * env.config.episode_length - bar.n)
+        success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
+        dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
+    bar.close()
+    shape = (len(goal_ids), args.eval_episodes)
+    rates = np.concatenate(success)[:len(slots)].reshape(shape).mean(axis=1)
+    return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
+
+
+# ----------------------------------------------------------------------------------------------------------
 # TRAINING RUNS (ppo_expert.py's main): what defines a run, the checks before it resumes, its logs
 
 GOAL_SLOTS = 16  # metrics.jsonl splits episodes and successes by goal for goal pools of at most this many goals
+
+
+def goal_slots(pool: GoalPool) -> tuple[jax.Array, jax.Array]:
+    """The goals whose episodes each expert's metrics count apart (step_log's slots): the first GOAL_SLOTS of its
+    pool (count, start: (X,)), as (X, S) goal ids and whether each slot is one of its pool's (S = min(GOAL_SLOTS,
+    the pool's ids))."""
+    slots = min(GOAL_SLOTS, pool.ids.shape[0])
+    slot_idx = pool.start[:, None] + jnp.arange(slots)[None]
+    slot_ids = pool.ids[jnp.minimum(slot_idx, pool.ids.shape[0] - 1)]  # (X, S)
+    slot_ok = jnp.arange(slots)[None] < pool.count[:, None]
+    return slot_ids, slot_ok
+
+
+def step_log(goal, done, ret, length, env_metrics: dict, slots: tuple[jax.Array, jax.Array]) -> dict:
+    """What one rollout step of ppo_expert.py logs, (X, n) per expert and env: `goal` the goal each env's step
+    acted in, `ret` and `length` its episode's so far (this step included), `env_metrics` the env's. The episodes
+    that ended, their returns, lengths and successes, the env's metrics, and per goal slot (goal_slots') the
+    episodes, successes and final distances, (X, S); episode_metrics sums them up."""
+    slot_ids, slot_ok = slots
+    # (X, n, S): which of its expert's pool's first slots each env's goal is; all zero past the count
+    slot = (goal[..., None] == slot_ids[:, None, :]) & slot_ok[:, None, :]
+    ended = done[..., None] * slot
+    # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
+    kept = ended * (1 - env_metrics.get("nan_reset", jnp.zeros_like(done)))[..., None]
+    # summed over each expert's envs here, so the rollout stacks (X, S) per step, not (X, n, S)
+    by_goal = {"goal/episodes": ended, "goal/successes": env_metrics["success"][..., None] * ended,
+               "goal/kept": kept,
+               **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_metrics[name][..., None], 0.0)
+                  for name in env_metrics if name.startswith("dist/")}}
+    return {"done": done, "return": done * ret, "length": done * length,
+            "success": done * env_metrics["success"],
+            **{k: jnp.sum(x, 1) for k, x in by_goal.items()},
+            **{f"env/{name}": x for name, x in env_metrics.items()}}
+
+
+def episode_metrics(log: dict, axis: str) -> dict:
+    """One expert's episode statistics from its rollout's step_log (T, n, ...), replicated: summed or averaged over
+    the devices of mesh axis `axis`. They are over the episodes that ended in this rollout; until the first
+    time-outs (episode_length steps in) those are only the short ones, successes and falls, so the early success
+    rate reads high."""
+    episodes = jax.lax.psum(jnp.sum(log["done"]), axis)
+
+    def finite_mean(x):  # envs whose physics went non-finite (counted in env/nan_reset) are left out
+        finite = jnp.isfinite(x)
+        total = jax.lax.psum(jnp.sum(jnp.where(finite, x, 0.0)), axis)
+        return total / jnp.maximum(jax.lax.psum(jnp.sum(finite), axis), 1)
+
+    def per_episode(x):  # NaN if no episode ended
+        return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), axis) / jnp.maximum(episodes, 1), jnp.nan)
+
+    def per_goal(log):
+        sums = {k: jax.lax.psum(jnp.sum(x, 0), axis) for k, x in log.items() if k.startswith("goal/")}
+        kept = sums.pop("goal/kept")
+        return {k: x / jnp.maximum(kept, 1) if k.startswith("goal/final/") else x for k, x in sums.items()}
+
+    return {"episodes": episodes, "success_rate": per_episode(log["success"]),
+            # per pool slot (GOAL_SLOTS,): episodes that ended, those that succeeded, and the mean distances at
+            # their ends
+            **per_goal(log),
+            "episode_return": per_episode(log["return"]), "episode_length": per_episode(log["length"]),
+            **{name: finite_mean(x) for name, x in log.items() if name.startswith("env/")}}
 
 
 def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
@@ -655,6 +851,26 @@ def start(args: Args, runs: list[ExpertRun], trainer: Trainer, env: E.PregraspEn
     return runner.replace(train=jax.tree.map(lambda *xs: jnp.stack(xs), *states)), update, env_steps
 
 
+def open_runs(args: Args, runs: list[ExpertRun], data: dataset.Dataset, digest: str, trainer: Trainer, update: int,
+              devices: int, logs: bool) -> None:
+    """Each run directory's config.json (with `logs`; a --cluster each expert's names the others) and its
+    metrics.jsonl cut back to the `update` the run starts from (start's), and a line saying what trains where."""
+    X, each = len(runs), args.cluster.startswith("each")
+    for r in runs:
+        if logs:
+            write_config(r.out_dir, r.args, data, digest, r.goals, trainer,
+                         **({"stacked": {"experts": [o.out_dir.name for o in runs], "command_cluster": args.cluster}}
+                            if each else {}))
+            dataset.trim_jsonl(r.out_dir / "metrics.jsonl", "update", update)
+    if each:
+        print(f"{X} experts in one program ({', '.join(f'c{r.args.cluster}/s{r.args.seed}' for r in runs)}), "
+              f"{args.num_envs} envs each, {X * args.num_envs} in all on {devices} device(s)")
+    else:
+        print(f"expert on {len(runs[0].goals.train)} training goals ({len(runs[0].goals.objects)} objects), "
+              f"{len(runs[0].goals.test)} test goals; {args.num_envs} envs on {devices} device(s); writing "
+              f"{runs[0].out_dir}")
+
+
 def train_runs(args: Args, runs: list[ExpertRun], trainer: Trainer, runner: Runner, key: tuple, update: int,
                env_steps: int, num_updates: int, digest: str, logs: bool) -> tuple[Runner, int, int]:
     """TRAIN the experts to the run's last update or --time-limit: chunks of --updates-per-call updates, each one
@@ -727,6 +943,24 @@ def train_runs(args: Args, runs: list[ExpertRun], trainer: Trainer, runner: Runn
 # programs runs of one process share, the env it is evaluated on and the reports of that evaluation
 
 
+def check_args(args: Args) -> None:
+    """The flags ppo_expert.py's main refuses before anything loads or is written."""
+    check_nominal_prob(args.nominal_orientation_prob)
+    check_impl(args.impl)
+    if not 0.0 <= args.rest_start_prob <= 1.0:
+        raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
+    check_numbers(args, counts=("num_envs", "num_steps", "num_epochs", "num_minibatches", "updates_per_call",
+                                "checkpoint_every", "max_to_keep", "episode_length", "total_timesteps",
+                                "stack_seeds", "hidden_sizes"),
+                  nonnegative=("eval_episodes", "eval_envs", "objects", "rest_start_updates"),
+                  positive=("learning_rate", "target_kl", "clip_eps", "max_grad_norm", "init_std"),
+                  finite=("vf_coef", "ent_coef", "time_limit", "action_rate_coef"),
+                  fractions=("gamma", "gae_lambda"))
+    if not 0 < args.finger_action_scale < math.inf:  # NaN too
+        raise UsageError(f"--finger-action-scale {args.finger_action_scale}: pass a speed above 0 in rad/s at full "
+                         f"action ({E.EnvConfig.finger_action_scale:g}, the authors', moves a target 0.667 rad a step)")
+
+
 def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[TaskSet, E.EnvConfig]:
     """The task set (with the goals' reachable resting poses when the start curriculum is on) and env config
     of a training run; evaluation takes the config with rest_start_prob 0, the paper's resets."""
@@ -737,6 +971,22 @@ def training_tasks(args: Args, data: dataset.Dataset, envs: int = 0) -> tuple[Ta
                          rest_start_prob=args.rest_start_prob, action_rate_coef=args.action_rate_coef,
                          finger_action_scale=args.finger_action_scale, robot_table=args.robot_table)
     return tasks, config
+
+
+def rest_starts(args: Args, env_state: E.State, update) -> tuple[E.State, jax.Array]:
+    """Ours, the start curriculum (--rest-start-prob; off: the paper's resets): the share of training resets from a
+    reachable resting pose at this update (annealed linearly to 0 over --rest-start-updates, if given), and the
+    envs with it in their settings when it is on (an env without env.Settings, the tests' ToyEnv, as it is)."""
+    if args.rest_start_updates <= 0:
+        p = jnp.asarray(args.rest_start_prob, jnp.float32)
+    else:
+        p = args.rest_start_prob * jnp.clip(1.0 - update / args.rest_start_updates, 0.0, 1.0)
+    info = env_state.info
+    s = info["params"].settings
+    if not args.rest_start_prob > 0 or not isinstance(s, E.Settings):
+        return env_state, p
+    return env_state.replace(info={**info, "params": info["params"]._replace(settings=s._replace(
+        rest_start_prob=jnp.full_like(s.rest_start_prob, p)))}), p
 
 
 def make_mesh(args: Args) -> tuple[Args, Mesh]:
@@ -801,7 +1051,7 @@ def evaluation_env(args: Args, tasks: TaskSet, config: E.EnvConfig, env: E.Pregr
 
 def run_reports(args: Args, data: dataset.Dataset, runs: list[ExpertRun], update: int, env_steps: int,
                 success: np.ndarray, dist: np.ndarray, owner: np.ndarray, logs: bool, seconds: float) -> list[dict]:
-    """Each expert's evaluation report from ppo_expert.evaluate's per-goal `success` and `dist` (goals of expert
+    """Each expert's evaluation report from evaluate's per-goal `success` and `dist` (goals of expert
     x where owner == x), written to its eval.json (with `logs`) and printed in a line; the mixture's
     goal-weighted success too when there are several."""
     X = len(runs)

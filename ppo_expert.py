@@ -10,25 +10,24 @@
 
 Hyperparameters are the Args defaults below, each with its source (the authors'
 cfg/train/ShadowHandFunctionalManipulationUnderarmPPO.yaml and src/algorithms/ppo/, the paper's Sec. IV-C).
-Clusters come from `python cluster_ae.py`, which writes `clusters.npz` into the data set directory (assets/dataset.py
-save_clusters: `cluster`, one id per goal, train and test). `--cluster all` needs none.
+Clusters come from `python cluster_ae.py` (clusters.npz in the data set directory: one cluster id per goal, train
+and test); `--cluster all` needs none.
 
-Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, as experts.run_name
-writes it; later stages find experts by this name and read them through experts.py, which also holds the networks
-and TrainState): config.json (every argument, the goals and objects, the devices), checkpoints/ (orbax, every
---checkpoint-every updates and at the end), record.npz (the compact record: float16 networks, normalisers, counts,
-from which a run continues elsewhere), metrics.jsonl (one line per update, with each training goal's episodes,
-successes and final distances when there are at most GOAL_SLOTS goals; TensorBoard events beside it) and eval.json
-(the deterministic policy's success per goal and per category, training and test goals). Running again with the
-same --out-dir resumes from its last checkpoint (envs are reset afresh).
+Output, in `--out-dir` (default `runs/experts/{dataset}-c{cluster}-{reward}-{obs}-s{seed}`, experts.run_name: the
+name by which the later stages find an expert, which they read through experts.py): config.json (every argument,
+the goals and objects, the devices), checkpoints/ (orbax, every --checkpoint-every updates and at the end),
+record.npz (the compact record a run continues from elsewhere), metrics.jsonl (one line per update, per training
+goal too for at most GOAL_SLOTS goals; TensorBoard events beside it) and eval.json (the deterministic policy's
+success per goal and per category, training and test goals). Running again with the same --out-dir resumes from
+its last checkpoint (envs are reset afresh).
 
 Structure. `make_train(args, env)` builds the pure functions; the jitted unit is `update_chunk`, a `lax.scan`
 over K = --updates-per-call PPO updates (rollout scan, GAE, epochs x minibatches scans), so MJX runs for K
 updates without a host round trip; `main` loops over chunks for logging and checkpoints. `train(key)` is the
 same update scanned over the whole run, one program (PureJaxRL's form; the tests use it). Runs in one process
-(the tables harness, the tests) trace these programs once: `shared` keeps them by `program_key`. What a run
-directory holds, how a run resumes, logs and checkpoints between chunks, and its reports are experts.py's
-(expert_runs, start, train_runs, run_reports): this file is the algorithm, Args to main.
+(the tables harness, the tests) trace these programs once: `shared` keeps them by `program_key`. The run's
+bookkeeping around them is experts.py's (its directories, resuming, the loop of chunks with its logs and
+checkpoints, what the metrics count, the evaluation's episodes and reports): this file is the algorithm.
 
 Stacked experts (`--cluster each`). make_train(num_experts=X) stacks X experts' train states (vmap over the
 update); each owns --num-envs env slots drawing goals from its own pool, and all slots step as one batch, so the
@@ -39,11 +38,10 @@ directory as a single-expert run writes it; the experts move in lockstep (the sa
 Data parallel. Envs are split across all devices with `shard_map` over a 1-D mesh axis "data": each device
 steps its own envs and draws its own minibatches; gradients, the KL that drives the learning rate, the
 advantage and observation statistics are averaged with `lax.pmean`, so the parameters stay identical on
-every device. Several hosts: start the same command on every host with `--distributed` (it calls
-`jax.distributed.initialize()`, which reads the coordinator from the cluster environment, e.g. SLURM, or
-from JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES and JAX_PROCESS_ID); the mesh then spans every host's
-devices, --num-envs is the total, and only process 0 writes logs (checkpoints are written collectively).
-Multi-host runs are untested here.
+every device. Several hosts (untested here): the same command on every host with `--distributed`, whose
+`jax.distributed.initialize()` reads the coordinator from the cluster environment (SLURM, or JAX_COORDINATOR_ADDRESS,
+JAX_NUM_PROCESSES, JAX_PROCESS_ID); the mesh spans every host's devices, --num-envs is the total, and only process
+0 writes logs (checkpoints are written collectively).
 """
 
 from __future__ import annotations
@@ -60,10 +58,8 @@ import numpy as np
 import optax
 import tyro
 from flax import struct
-from jax.experimental import multihost_utils
 from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
-from tqdm import tqdm
 
 import common
 import env as E
@@ -72,34 +68,37 @@ from assets.tasks import GoalPool, TaskSet
 from common import (
     AXIS,
     UsageError,
-    check_impl,
-    check_nominal_prob,
-    check_numbers,
     data_mesh,
     load_data,
     shard_map,
     shared,
 )
 from experts import (
-    GOAL_SLOTS,
     Actor,
     Critic,
     ExpertRun,
     RunningMeanStd,
     TrainState,
+    check_args,
     destandardize,
+    episode_metrics,
+    evaluate,
     evaluates_now,
     evaluation_env,
     expert_runs,
+    goal_slots,
     make_mesh,
     normalize,
+    open_runs,
     program_key,
+    rest_starts,
     run_reports,
     standardize,
     start,
+    step_log,
     train_runs,
     training_tasks,
-    write_config,
+    update_normalizer,
 )
 
 
@@ -252,8 +251,8 @@ LR_MIN, LR_MAX = 1e-5, 1e-2
 
 
 # ----------------------------------------------------------------------------------------------------------
-# STATE CONTAINERS (the networks, the observation normaliser and TrainState, what a checkpoint holds, are
-# experts.py's: MLP, Actor, Critic, RunningMeanStd, TrainState)
+# STATE CONTAINERS (the networks, the observation normaliser and its update, and TrainState, what a checkpoint
+# holds, are experts.py's: MLP, Actor, Critic, RunningMeanStd, update_normalizer, TrainState)
 
 
 @struct.dataclass
@@ -400,20 +399,6 @@ def adapt_learning_rate(lr, kl, target_kl: float):
     return jnp.clip(lr, LR_MIN, LR_MAX)
 
 
-def update_normalizer(norm: RunningMeanStd, x, axis_name: str | None = None) -> RunningMeanStd:
-    """`norm` with the rows of x (B, D) added; with `axis_name`, the rows of every device (equal B each)."""
-    batch_mean, batch_var = jnp.mean(x, axis=0), jnp.var(x, axis=0)
-    batch_count = jnp.asarray(x.shape[0], jnp.float32)
-    if axis_name is not None:
-        mean = jax.lax.pmean(batch_mean, axis_name)
-        batch_var = jax.lax.pmean(batch_var + (batch_mean - mean) ** 2, axis_name)
-        batch_mean, batch_count = mean, batch_count * jax.lax.psum(1, axis_name)
-    total = norm.count + batch_count
-    delta = batch_mean - norm.mean
-    m2 = norm.var * norm.count + batch_var * batch_count + delta**2 * norm.count * batch_count / total
-    return RunningMeanStd(mean=norm.mean + delta * batch_count / total, var=m2 / total, count=total)
-
-
 # ----------------------------------------------------------------------------------------------------------
 # TRAINING
 
@@ -472,20 +457,6 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 
     def by_expert(x):  # (N, ...) -> (X, n, ...)
         return x.reshape(X, n, *x.shape[1:])
-
-    def rest_start_prob(update):
-        """The start curriculum's share of reachable resting starts at this update (Args.rest_start_prob)."""
-        if args.rest_start_updates <= 0:
-            return jnp.asarray(args.rest_start_prob, jnp.float32)
-        return args.rest_start_prob * jnp.clip(1.0 - update / args.rest_start_updates, 0.0, 1.0)
-
-    def with_rest_start_prob(env_state, p):
-        info = env_state.info
-        s = info["params"].settings
-        if not isinstance(s, E.Settings):
-            return env_state
-        return env_state.replace(info={**info, "params": info["params"]._replace(settings=s._replace(
-            rest_start_prob=jnp.full_like(s.rest_start_prob, p)))})
 
     def init_local(keys, pool: GoalPool, settings) -> Runner:
         """X experts' train states and their envs on this device; keys (X,)."""
@@ -571,30 +542,8 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         obs_norm = update_normalizer(train.obs_norm, traj.obs.reshape(batch_per_device, -1), AXIS)
         train = train.replace(obs_norm=obs_norm, update=train.update + 1, key=key)
 
-        # METRICS (replicated: summed or averaged over devices). Episode statistics are over the episodes that
-        # ended in this rollout; until the first time-outs (episode_length steps in) those are only the
-        # short ones, successes and falls, so the early success rate reads high
-        episodes = jax.lax.psum(jnp.sum(log["done"]), AXIS)
-
-        def finite_mean(x):  # envs whose physics went non-finite (counted in env/nan_reset) are left out
-            finite = jnp.isfinite(x)
-            total = jax.lax.psum(jnp.sum(jnp.where(finite, x, 0.0)), AXIS)
-            return total / jnp.maximum(jax.lax.psum(jnp.sum(finite), AXIS), 1)
-
-        def per_episode(x):  # NaN if no episode ended
-            return jnp.where(episodes > 0, jax.lax.psum(jnp.sum(x), AXIS) / jnp.maximum(episodes, 1), jnp.nan)
-
-        def per_goal(log):
-            sums = {k: jax.lax.psum(jnp.sum(x, 0), AXIS) for k, x in log.items() if k.startswith("goal/")}
-            kept = sums.pop("goal/kept")
-            return {k: x / jnp.maximum(kept, 1) if k.startswith("goal/final/") else x for k, x in sums.items()}
-
-        metrics = {"update": train.update, "episodes": episodes, "success_rate": per_episode(log["success"]),
-                   # per pool slot (GOAL_SLOTS,): episodes that ended, those that succeeded, and the mean
-                   # distances at their ends
-                   **per_goal(log),
-                   "episode_return": per_episode(log["return"]), "episode_length": per_episode(log["length"]),
-                   **{name: finite_mean(x) for name, x in log.items() if name.startswith("env/")},
+        # METRICS (replicated): the rollout's episodes (experts.episode_metrics), then the update's
+        metrics = {"update": train.update, **episode_metrics(log, AXIS),
                    "lr": train.lr, "kl": jnp.mean(info.kl), "loss/total": jnp.mean(info.total),
                    "loss/policy": jnp.mean(info.policy), "loss/value": jnp.mean(info.value),
                    "entropy": jnp.mean(info.entropy), "clip_frac": jnp.mean(info.clip_frac),
@@ -615,11 +564,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             return key, jax.random.split(k_rollout, args.num_steps), k_epochs
 
         key, step_keys, k_epochs = jax.vmap(expert_keys)(train.key)  # step_keys (X, T, 2)
-        pool = runner.pool  # which goals each expert's GOAL_SLOTS metric slots are: its pool's first ones
-        slots = min(GOAL_SLOTS, pool.ids.shape[0])
-        slot_idx = pool.start[:, None] + jnp.arange(slots)[None]
-        slot_ids = pool.ids[jnp.minimum(slot_idx, pool.ids.shape[0] - 1)]  # (X, S)
-        slot_ok = jnp.arange(slots)[None] < pool.count[:, None]
+        slots = goal_slots(runner.pool)  # the goals each expert's per-goal metrics count: its pool's first ones
         normalize_x, actor_x = jax.vmap(normalize), jax.vmap(actor.apply)
 
         def critic_x(params, obs):  # (X, n) values in return units
@@ -628,10 +573,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
                 v = jax.vmap(destandardize)(train.value_norm, v)
             return v
 
-        env_state = runner.env_state
-        p_rest = rest_start_prob(train.update[0])  # the experts update in lockstep
-        if args.rest_start_prob > 0:
-            env_state = with_rest_start_prob(env_state, p_rest)
+        env_state, p_rest = rest_starts(args, runner.env_state, train.update[0])  # the experts update in lockstep
 
         # COLLECT TRAJECTORIES
         def env_step(carry, k):  # k: (X, 2)
@@ -649,20 +591,7 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             done, reward = by_expert(env_state.done), by_expert(env_state.reward)
             env_metrics = {name: by_expert(x) for name, x in env_state.metrics.items()}
             ret, length = by_expert(episode.ret) + reward, by_expert(episode.length) + 1
-            # (X, n, S): which of its expert's pool's first slots each env's goal is; all zero past the count
-            slot = (goal[..., None] == slot_ids[:, None, :]) & slot_ok[:, None, :]
-            ended = done[..., None] * slot
-            # the distances at the end of each goal's episodes, but those of envs reset for non-finite physics
-            kept = ended * (1 - env_metrics.get("nan_reset", jnp.zeros_like(done)))[..., None]
-            # summed over each expert's envs here, so the rollout stacks (X, S) per step, not (X, n, S)
-            by_goal = {"goal/episodes": ended, "goal/successes": env_metrics["success"][..., None] * ended,
-                       "goal/kept": kept,
-                       **{f"goal/final/{name[5:]}": jnp.where(kept > 0, env_metrics[name][..., None], 0.0)
-                          for name in env_metrics if name.startswith("dist/")}}
-            log = {"done": done, "return": done * ret, "length": done * length,
-                   "success": done * env_metrics["success"],
-                   **{k: jnp.sum(x, 1) for k, x in by_goal.items()},
-                   **{f"env/{name}": x for name, x in env_metrics.items()}}
+            log = step_log(goal, done, ret, length, env_metrics, slots)  # the episodes that ended, per goal too
             transition = Transition(obs=obs_raw, action=action,
                                     log_prob=gaussian_log_prob(action, mean, log_std[:, None]), value=value,
                                     reward=reward, done=done, truncation=by_expert(env_state.info["truncation"]),
@@ -734,118 +663,11 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
 # EVALUATION
 
 
-class EvalCarry(NamedTuple):
-    state: E.State
-    finished: jax.Array  # (B,) bool: the slot's first episode has ended
-    success: jax.Array  # (B,) bool: ... and succeeded
-    distance: jax.Array  # (B, 3): ... with these position, orientation and finger-joint distances at its end
-
-
-def evaluate(args: Args, env, train: TrainState, goal_ids, key, mesh: Mesh | None = None,
-             share: bool = False, distances: bool = False, experts=None,
-             progress: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """Success rate of the deterministic policy (the Gaussian's mean) on each goal.
-
-    Every goal is run for args.eval_episodes episodes, each in its own env slot: an env is reset onto its
-    goal and stepped env.config.episode_length times, which ends its first episode for certain; only that
-    episode counts. `env` should keep its goal at auto-reset (EnvConfig(resample_goal=False)).
-
-    The steps are dispatched from Python, one compiled step for any episode length: XLA:CPU compiled this
-    loop of MJX steps as one program about 3x slower than one step (226 s vs 63-78 s, 300 steps, on this
-    scene), and dispatch is asynchronous, so the host loop costs next to nothing on an accelerator. The policy
-    and the env step are two programs, so that every policy evaluated on one env (teacher or student
-    observations, any network) runs the same compiled env step.
-
-    With `experts` (one index per goal), `train` is a stacked train state (make_train's num_experts) and each
-    goal is run with its expert's policy: every policy acts on every env of the batch and each env takes its
-    own's action (an MLP costs little beside the physics).
-
-    With `share`, the compiled programs are those of an earlier evaluation in this process with the same env
-    (PregraspEnv.program_key) and batch (env.PregraspEnv envs only); the policy's also needs the same network.
-
-    Returns:
-      (len(goal_ids),) success rates, in goal_ids' order; with `distances` also the (len(goal_ids),
-      args.eval_episodes, 3) position, orientation and finger-joint distances at the end of each episode (NaN
-      for an env without the "dist/*" metrics).
-    """
-    mesh = data_mesh() if mesh is None else mesh
-    goal_ids = np.asarray(goal_ids, np.int32)
-    slots = np.repeat(goal_ids, args.eval_episodes)  # (G E,)
-    devices = mesh.size
-    # always this many envs, whatever the number of slots, so every expert's evaluation is one compiled program
-    batch = -(-(args.eval_envs or args.num_envs) // devices) * devices
-    padded = np.resize(slots, -(-len(slots) // batch) * batch)  # the padding repeats slots and is dropped
-    which = np.resize(np.repeat(np.asarray(experts if experts is not None else np.zeros(len(goal_ids)), np.int32),
-                                args.eval_episodes), len(padded))  # each slot's expert
-    actor = Actor(getattr(env, "action_dim", E.ACTION_DIM), tuple(args.hidden_sizes), args.init_std, args.bounded_mean)
-
-    def reset_local(keys, goals, params) -> EvalCarry:
-        no = jnp.zeros(goals.shape, bool)
-        return EvalCarry(state=jax.vmap(lambda k, g: env.reset(k, params, goal=g))(keys, goals), finished=no,
-                         success=no, distance=jnp.full(goals.shape + (3,), jnp.nan, jnp.float32))
-
-    def policy_local(actor_params, obs_norm, obs):
-        return actor.apply(actor_params, normalize(obs_norm, obs))[0]  # the Gaussian's mean
-
-    def policies_local(actor_params, obs_norm, obs, which):  # stacked experts: (X, B, A), each env its own's
-        every = jax.vmap(policy_local, in_axes=(0, 0, None))(actor_params, obs_norm, obs)
-        return jnp.take_along_axis(every, which[None, :, None], axis=0)[0]
-
-    def step_local(carry: EvalCarry, action) -> EvalCarry:
-        state = jax.vmap(env.step)(carry.state, action)
-        ended = state.done > 0
-        first = ended & ~carry.finished  # only each slot's first episode counts
-        dist = jnp.stack([state.metrics.get(f"dist/{k}", jnp.full(ended.shape, jnp.nan))
-                          for k in ("pos", "ori", "joint")], -1)
-        return EvalCarry(state=state, finished=carry.finished | ended,
-                         success=jnp.where(first, state.metrics["success"] > 0, carry.success),
-                         distance=jnp.where(first[:, None], dist, carry.distance))
-
-    def build_env():
-        return (jax.jit(shard_map(reset_local, mesh, (P(AXIS), P(AXIS), P()), P(AXIS))),
-                jax.jit(shard_map(step_local, mesh, (P(AXIS), P(AXIS)), P(AXIS)), donate_argnums=0))
-
-    def build_policy():
-        if experts is not None:
-            stacked = jax.jit(shard_map(policies_local, mesh, (P(), P(), P(AXIS), P(AXIS)), P(AXIS)))
-            return lambda params, norm, obs, which: stacked(params, norm, obs, which)
-        single = jax.jit(shard_map(policy_local, mesh, (P(), P(), P(AXIS)), P(AXIS)))
-        return lambda params, norm, obs, which: single(params, norm, obs)
-
-    if share:
-        # with the env's goal pool: the step closes over it (unused while resample_goal is off)
-        where = (env.program_key(pool_as_data=False), batch, tuple(d.id for d in mesh.devices.flat))
-        (reset, step), _ = shared(("evaluate/env",) + where, build_env)
-        policy, _ = shared(("evaluate/policy", args.obs, tuple(args.hidden_sizes), args.init_std, args.bounded_mean,
-                            experts is not None) + where, build_policy)
-    else:
-        (reset, step), policy = build_env(), build_policy()
-    keys = jax.random.split(key, len(padded))
-    success, dist = [], []
-    bar = tqdm(total=len(padded) // batch * env.config.episode_length, desc="evaluating", unit="step",
-               dynamic_ncols=True, disable=not progress)
-    for i in range(0, len(padded), batch):
-        carry = reset(keys[i:i + batch], jnp.asarray(padded[i:i + batch]), env.params)
-        expert = jnp.asarray(which[i:i + batch])
-        for t in range(env.config.episode_length):
-            carry = step(carry, policy(train.params["actor"], train.obs_norm, carry.state.obs[args.obs], expert))
-            if progress and t % 10 == 9:  # the bar waits for the step: only every 10th
-                jax.block_until_ready(carry.finished)
-                bar.update(10)
-        bar.update((i // batch + 1) * env.config.episode_length - bar.n)
-        success.append(multihost_utils.process_allgather(carry.success, tiled=True))  # every host's slots
-        dist.append(multihost_utils.process_allgather(carry.distance, tiled=True))
-    bar.close()
-    shape = (len(goal_ids), args.eval_episodes)
-    rates = np.concatenate(success)[:len(slots)].reshape(shape).mean(axis=1)
-    return (rates, np.concatenate(dist)[:len(slots)].reshape(shape + (3,))) if distances else rates
-
-
 def evaluate_runs(args: Args, data: dataset.Dataset, runs: list[ExpertRun], tasks: TaskSet, config: E.EnvConfig,
                   env: E.PregraspEnv, train: TrainState, update: int, env_steps: int, mesh: Mesh,
                   logs: bool) -> list[dict]:
     """EVALUATE every expert on its training goals and, if any, its test goals, in one batch, with the paper's
-    resets; each expert's report (eval.json)."""
+    resets: its deterministic policy, one episode per env slot (experts.evaluate); each expert's report (eval.json)."""
     eval_args, eval_env = evaluation_env(args, tasks, config, env, len(runs) * args.num_envs)
     goal_ids = np.concatenate([np.concatenate([r.goals.train, r.goals.test]) for r in runs])
     owner = np.concatenate([np.full(len(r.goals.train) + len(r.goals.test), x) for x, r in enumerate(runs)])
@@ -859,24 +681,6 @@ def evaluate_runs(args: Args, data: dataset.Dataset, runs: list[ExpertRun], task
 
 # ----------------------------------------------------------------------------------------------------------
 # MAIN
-
-
-def check_args(args: Args) -> None:
-    """The flags main refuses before anything loads or is written."""
-    check_nominal_prob(args.nominal_orientation_prob)
-    check_impl(args.impl)
-    if not 0.0 <= args.rest_start_prob <= 1.0:
-        raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
-    check_numbers(args, counts=("num_envs", "num_steps", "num_epochs", "num_minibatches", "updates_per_call",
-                                "checkpoint_every", "max_to_keep", "episode_length", "total_timesteps",
-                                "stack_seeds", "hidden_sizes"),
-                  nonnegative=("eval_episodes", "eval_envs", "objects", "rest_start_updates"),
-                  positive=("learning_rate", "target_kl", "clip_eps", "max_grad_norm", "init_std"),
-                  finite=("vf_coef", "ent_coef", "time_limit", "action_rate_coef"),
-                  fractions=("gamma", "gae_lambda"))
-    if not 0 < args.finger_action_scale < math.inf:  # NaN too
-        raise UsageError(f"--finger-action-scale {args.finger_action_scale}: pass a speed above 0 in rad/s at full "
-                         f"action ({E.EnvConfig.finger_action_scale:g}, the authors', moves a target 0.667 rad a step)")
 
 
 def main(args: Args) -> dict | list[dict] | None:
@@ -896,19 +700,7 @@ def main(args: Args) -> dict | list[dict] | None:
     digest = dataset.content_digest(data)
 
     runner, update, env_steps = start(args, runs, trainer, env, tasks.num_goals, digest)
-    for r in runs:
-        if logs:
-            write_config(r.out_dir, r.args, data, digest, r.goals, trainer,
-                         **({"stacked": {"experts": [o.out_dir.name for o in runs], "command_cluster": args.cluster}}
-                            if each else {}))
-            dataset.trim_jsonl(r.out_dir / "metrics.jsonl", "update", update)
-    if each:
-        print(f"{X} experts in one program ({', '.join(f'c{r.args.cluster}/s{r.args.seed}' for r in runs)}), "
-              f"{args.num_envs} envs each, {X * args.num_envs} in all on {mesh.size} device(s)")
-    else:
-        print(f"expert on {len(runs[0].goals.train)} training goals ({len(runs[0].goals.objects)} objects), "
-              f"{len(runs[0].goals.test)} test goals; {args.num_envs} envs on {mesh.size} device(s); writing "
-              f"{runs[0].out_dir}")
+    open_runs(args, runs, data, digest, trainer, update, mesh.size, logs)  # config.json, metrics.jsonl, a line
     runner, update, env_steps = train_runs(args, runs, trainer, runner, key, update, env_steps,
                                           count_updates(args), digest, logs)
     if not evaluates_now(args, update, count_updates(args)):

@@ -1,14 +1,17 @@
 """What every student shares: the diffusion policy (diffusion_student.py), BC (baselines/bc.py) and DAgger's
 learner (baselines/dagger.py) read the same observations, are trained on the same demonstration windows with the
 same normaliser, optimiser schedule and EMA, resume and log the same way, and are evaluated by the same closed loop.
-Only the model and its loss differ (the comparison Table III makes), so each of those files holds just that.
+Only the model and its loss differ (the comparison Table III makes), so each of those files holds just that. Some
+of diffusion_student.py's main is here too: its flag checks (check_diffusion_args, check_plan) and, for
+--distill-from, the teacher and what the distilled student takes from it (distill_teacher, distill_args,
+init_from_teacher).
 
     feats = students.observe(env_obs, "pose")                  # the student's input at one step
     state = students.fit(args, demos, out_dir, make_trainer, check)  # train on demos.windows, or resume
     success = students.evaluate(args, env, state, goal_ids, key, plan, action_steps, action_dim)
     teacher = students.evaluate_experts(args, env, experts, expert_of_goal, goal_ids, key)  # same goals and resets
     run = students.eval_setup(args, data, demos_dir, demo_set, point_cloud)  # a main's evaluation, refused early
-    report = students.evaluate_run(args, data, run, state, plan, action_steps, action_dim, report, out_dir)
+    report = students.evaluate_run(args, data, run, state, plan, action_steps, action_dim, settings, out_dir)
 
 Shapes: B batch, T_o observation steps (2), T_p prediction horizon (4), D_o observation size (89, +6 with the
 bounding box), D_a action size (26), P points, S demonstration steps, W windows.
@@ -658,6 +661,32 @@ def open_demos(args, data: dataset.Dataset, data_name: str) -> tuple[pathlib.Pat
     return demos_dir, demo_set
 
 
+def check_diffusion_args(args) -> None:
+    """diffusion_student.py's flags refused before anything loads or is written (one sentence each)."""
+    common.check_impl(args.impl)
+    common.check_numbers(args, counts=("demos", "obs_steps", "horizon", "n_layer", "n_head", "n_emb",
+                                       "num_train_timesteps", "batch_size", "train_steps", "steps_per_call",
+                                       "checkpoint_every", "max_to_keep", "episode_length", "teacher_steps",
+                                       "sample_steps"),
+                         nonnegative=("inference_steps", "warmup_steps", "eval_episodes", "eval_envs",
+                                      "point_features"),
+                         positive=("learning_rate", "device_data_gb", "success_scale"),
+                         finite=("weight_decay", "obs_noise_pos_cm", "obs_noise_rot_deg"),
+                         fractions=("p_drop_emb", "p_drop_attn", "ema_power", "ema_max", "betas"))
+
+
+def check_plan(args) -> None:
+    """diffusion_student.py's --action-samples and --action-steps (T_a, at most T_p - T_o + 1), refused in one
+    sentence each once its horizon is final (a distilled student's is its teacher's)."""
+    if args.action_samples < 1:
+        raise UsageError(f"--action-samples {args.action_samples}: at least one sequence must be sampled per step; "
+                         "pass 1 (the paper's) or more")
+    if not 1 <= args.action_steps <= args.horizon - args.obs_steps + 1:
+        raise UsageError(f"--action-steps {args.action_steps}: the executed actions are indices T_o - 1 onwards of "
+                         f"the {args.horizon} predicted, so choose 1 (the paper's) to "
+                         f"{args.horizon - args.obs_steps + 1}, or raise --horizon")
+
+
 # ----------------------------------------------------------------------------------------------------------
 # A STUDENT'S RUN: main's evaluation (diffusion_student.py, baselines/bc.py), a trained run restored
 
@@ -686,12 +715,17 @@ def eval_setup(args, data: dataset.Dataset, demos_dir, demo_set: D.Demos, point_
 
 
 def evaluate_run(args, data: dataset.Dataset, run: EvalSetup, state: TrainState, plan: Callable, action_steps: int,
-                 action_dim: int, report: dict, out_dir) -> dict:
-    """A trained student's eval.json (args.eval_file in out_dir), returned and summed up in one printed line:
-    `report` (the evaluation's settings), then the success per split of evaluate(plan, action_steps) and, with
-    --eval-teacher, the demonstrations' experts' on the same goals and resets (one key: seed + 1)."""
+                 action_dim: int, settings: dict, out_dir) -> dict:
+    """A trained student's eval.json (args.eval_file in out_dir), returned and summed up in one printed line: the
+    evaluation's settings (the student's own `settings` after the step and episodes, then the observation noise,
+    thresholds, demonstrations and upright share), the success per split of evaluate(plan, action_steps) and,
+    with --eval-teacher, the demonstrations' experts' on the same goals and resets (one key: seed + 1)."""
     t0 = time.time()
     key = jax.random.PRNGKey(args.seed + 1)
+    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, **settings,
+              "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
+              "success_scale": args.success_scale, "demos_per_goal": args.demos,
+              "nominal_orientation_prob": run.nominal}
     report = {**report, **evaluate_splits(data, run.eval_goals, lambda ids: evaluate(
         args, run.env, state, ids, key, plan, action_steps, action_dim))}
     if args.eval_teacher:  # the same goals and resets (key)
@@ -721,17 +755,24 @@ def restore_student(run_dir, step: int, like: TrainState, policy: Callable, args
     return Student(policy=policy, params=state.ema_params, norm=state.norm, args=args)
 
 
+# ----------------------------------------------------------------------------------------------------------
+# DISTILLATION (diffusion_student.py --distill-from, ours): the teacher, and what the distilled student takes
+# from it: its arguments and its weights
+
+
 # what a distilled student takes from its teacher (distill_args): the data, windows, observations and network
 TEACHER_FIELDS = ("data", "experts", "demos_dir", "demos", "geometry", "vector", "pad", "pad_end", "obs_steps",
                   "horizon", "n_head", "n_emb", "p_drop_emb", "causal_attn", "point_features", "num_train_timesteps",
                   "clip_sample")
 
 
-def distill_teacher(run_dir, load: Callable[[pathlib.Path], Student]) -> Student:
-    """diffusion_student.py --distill-from: the trained student in run_dir (load: diffusion_student.load_student), its
+def distill_teacher(args, load: Callable[[pathlib.Path], Student], check_steps: Callable[[int, int, int], Any]
+                    ) -> Student:
+    """diffusion_student.py --distill-from: the trained student to distil (load: diffusion_student.load_student), its
     args naming the demonstrations it trained on; refused in one sentence when the directory holds none or holds a
-    distilled one."""
-    run = pathlib.Path(run_dir)
+    distilled one, when it has fewer layers than --n-layer, or by check_steps(its K, --teacher-steps,
+    --sample-steps) (diffusion_student.distilled_timesteps)."""
+    run = pathlib.Path(args.distill_from)
     config = json.loads((run / "config.json").read_text()) if (run / "config.json").is_file() else {}
     if "num_train_timesteps" not in config.get("args", {}) or common.latest_checkpoint(run / "checkpoints") is None:
         raise UsageError(f"--distill-from {run} is not a trained diffusion student (a diffusion_student.py run "
@@ -740,7 +781,12 @@ def distill_teacher(run_dir, load: Callable[[pathlib.Path], Student]) -> Student
         raise UsageError(f"--distill-from {run} is itself distilled (from {config['args']['distill_from']}); "
                          "distil from that student instead")
     teacher = load(run)
-    return teacher._replace(args=dataclasses.replace(teacher.args, demos_dir=config["demos_dir"]))
+    teacher = teacher._replace(args=dataclasses.replace(teacher.args, demos_dir=config["demos_dir"]))
+    if args.n_layer > teacher.args.n_layer:
+        raise UsageError(f"--n-layer {args.n_layer}: the distilled student starts from its teacher's layers and "
+                         f"{run} has {teacher.args.n_layer}; pass at most {teacher.args.n_layer}")
+    check_steps(teacher.args.num_train_timesteps, args.teacher_steps, args.sample_steps)  # refuses the flags
+    return teacher
 
 
 def distill_args(args, teacher: Student):
@@ -749,3 +795,16 @@ def distill_args(args, teacher: Student):
     evaluation flags."""
     return dataclasses.replace(args, **{k: getattr(teacher.args, k) for k in TEACHER_FIELDS}, sampler="ddim",
                                inference_steps=args.sample_steps)
+
+
+def init_from_teacher(params: dict, teacher: dict) -> dict:
+    """A distilled student's first parameters (ours, diffusion_student.py --distill-from): its teacher's, with
+    n_layer of the teacher's decoder layers evenly spaced from its first to its last (DistilBERT's layer-dropping
+    initialisation)."""
+    def layers(p):  # the decoder layers' names, in order
+        return sorted((k for k in p["params"] if k.startswith("DecoderLayer_")), key=lambda k: int(k.split("_")[1]))
+
+    mine, theirs = layers(params), layers(teacher)
+    keep = np.linspace(0, len(theirs) - 1, len(mine)).round().astype(int)
+    picked = {**teacher["params"], **{m: teacher["params"][theirs[i]] for m, i in zip(mine, keep, strict=True)}}
+    return {"params": jax.tree.map(jnp.copy, {k: picked[k] for k in params["params"]})}

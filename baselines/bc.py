@@ -305,12 +305,8 @@ def main(args: Args) -> dict | None:
     if args.eval_episodes <= 0:
         return None
     action_dim = int(demo_set.actions.shape[-1])
-    report = {"step": int(state.step), "episodes_per_goal": args.eval_episodes, "model": "bc",
-              "obs_noise_pos_cm": args.obs_noise_pos_cm, "obs_noise_rot_deg": args.obs_noise_rot_deg,
-              "success_scale": args.success_scale, "demos_per_goal": args.demos,
-              "nominal_orientation_prob": run.nominal}
     plan = students.one_action_plan(make_policy(args, action_dim))
-    return students.evaluate_run(args, data, run, state, plan, 1, action_dim, report, out_dir)
+    return students.evaluate_run(args, data, run, state, plan, 1, action_dim, {"model": "bc"}, out_dir)
 
 
 if __name__ == "__main__":

@@ -64,7 +64,7 @@ def test_a_distilled_student_starts_from_evenly_spaced_teacher_layers():
     init = lambda a: S.make_train(a, 5, 2).init(  # noqa: E731
         jax.random.PRNGKey(a.n_layer), students.identity_norms(5, 2)).ema_params
     teacher, student = init(args), init(dataclasses.replace(args, n_layer=2))
-    got = S.init_from_teacher(student, teacher)["params"]
+    got = students.init_from_teacher(student, teacher)["params"]
     assert sorted(got) == sorted(student["params"])
     for mine, theirs in [("DecoderLayer_0", "DecoderLayer_0"), ("DecoderLayer_1", "DecoderLayer_2"), ("head", "head"),
                          ("cond_obs_emb", "cond_obs_emb"), ("pos_emb", "pos_emb")]:
