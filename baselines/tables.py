@@ -4,6 +4,7 @@ script's main: ppo_expert.py, demos.py, diffusion_student.py, baselines/bc.py, b
 cell from the runs' eval.json files and writes the table in markdown with the paper's numbers beside ours.
 
     python -m baselines.tables --table all --scale default     # every table; trains whatever is missing
+    python -m baselines.tables --table all --records results   # ... continuing the expert runs kept in results/
     python -m baselines.tables --table 1 --scale paper         # Table I at the paper's scale
     python -m baselines.tables --table 3 --dry-run             # Table III's runs, finished or not; GPU minutes left
     python -m baselines.tables --table all --report-only       # tables from finished runs only ("-" elsewhere)
@@ -30,7 +31,9 @@ Runs live where their scripts put them by default (runs/experts, runs/demos, run
 the harness shares them with runs started by hand; a data set without goal clusters is clustered first
 (cluster_ae.py with SCALES' `clusters` settings). A run is reused when its eval file exists and its config.json
 holds the same run-defining arguments (everything but FREE_FIELDS); otherwise its script runs again and resumes
-its own checkpoints, so an interrupted reproduction continues where it stopped. Every cell is read from the
+its own checkpoints, so an interrupted reproduction continues where it stopped; with --records, an expert not
+started yet continues the matching kept run (a config.json and a compact record.npz, as results/ keeps them:
+matching_record), so reproductions carry on from one GPU slot to the next. Every cell is read from the
 files on disk (editing an eval.json changes its cell), and every table names the run directories its cells came
 from. Output: --out-dir (default runs/tables/{scale}): table1.md ... table5.md, summary.md, fig5_categories.png,
 curves_experts.png, curves_students.png, and timings.jsonl (appended by every harness that runs something: each
@@ -45,6 +48,7 @@ import gzip
 import json
 import math
 import pathlib
+import shutil
 import time
 from collections.abc import Callable
 from typing import Any, Literal
@@ -98,6 +102,9 @@ class Scale:
     demo_counts: tuple[int, ...] = (5, 10, 20)  # Table III's demos per goal
     table4_demos: int = 5  # Table IV's demos per goal
     clusters: dict = dataclasses.field(default_factory=dict)  # cluster_ae.Args, where the data set has no clusters
+    # per ppo_variants variant (se, sum, os, moe, moef, se-sub, moe-sub, moef-sub): overrides of `ppo` for its
+    # experts, "updates" giving the PPO updates (total_timesteps = updates x num_envs x num_steps)
+    ppo_variants: dict = dataclasses.field(default_factory=dict)
 
 
 _TINY_EVAL = {"episode_length": 3, "success_scale": 1e4, "eval_episodes": 1, "eval_envs": 4, "progress": False}
@@ -123,26 +130,33 @@ SCALES = {
                 "checkpoint_every": 10, "horizon": 2, "iteration_eval_episodes": 1, "eval_episodes": 1,
                 "progress": False},
         demo_counts=(1, 2, 3), table4_demos=1, clusters={"k": 5, "epochs": 5, "progress": False}),
-    # the built-in data set on one H100 with --impl warp: 4096 envs, 400 PPO updates of the authors' 12 steps per env
-    # (19.7M steps per expert). Measured there at 600 updates of 8 steps and 5 epochs, the same env steps and 2.5x
-    # the gradient passes (results/RESULTS.md section 6): an expert takes 48-64 s with its evaluation, 93-116 s for
-    # the first of a process (compiling; all clusters' experts then share the program), so Table II took 4.2
-    # minutes, Table III's 20 cluster experts take about 18 and Table I's 28 experts about 25 (7 after Table III).
-    # Learning takes off after 340-560 of those updates where it does, so most experts are far from converged (11
-    # of the first 15 cluster experts at 0%); more updates would cost proportionally more time. Students: 20000
-    # steps (the paper's 8 x 256 diffusion student's loss falls from 0.36 at 2000 steps to 0.24 at 20000 and 0.22
-    # at 50000 within one run, results/student_union_warp/); the diffusion student is evaluated on 2 episodes per
-    # goal: its DDPM 100 steps cost 0.38-0.41 s a control step at 4096 envs (results/RESULTS.md section 5), so 2 x
-    # 1151 goals take one 4096-env rollout of 300 steps, about 2.5 minutes. Table III's students and Tables IV and
-    # V are not timed yet.
+    # the built-in data set on one H100 with --impl warp, at the budgets and settings of the expert runs kept in
+    # results/ (results/RESULTS.md section 7, where each was measured), so that `--records results` continues them:
+    # the authors' 12 steps x 2 epochs, the paper's raw value targets (--no-normalize-value), and two of ours,
+    # actor and critic clipped separately and the start curriculum (half of the resets at rest, annealed over
+    # 1000 updates). One expert on many goals (Ours-SE, PPO-Sum, PPO-OS, SE (sub)) runs 40960 envs for 2520
+    # updates (1.24B env steps, about 23 minutes: Ours-SE reaches 52.5% of its training goals at 2350, still
+    # rising, 7h); a cluster expert 2048 envs (20 of them fill one program with --stack-experts) for 1620 updates
+    # (39.8M env steps: from scratch they are far from converged, 11.7% of their training goals, 7a), a fine-tune
+    # 900 (MoEF: 51.8%, flattening, 7g). Students: 20000 steps (the paper's 8 x 256 diffusion student's loss
+    # falls from 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000 within one run, results/student_union_warp/);
+    # the diffusion student is evaluated on 2 episodes per goal: its DDPM 100 steps cost 0.38-0.41 s a control step
+    # at 4096 envs (results/RESULTS.md section 5), so 2 x 1151 goals take one 4096-env rollout of 300 steps, about
+    # 2.5 minutes. Before 2026-12-25 this scale ran 4096 envs for 400 updates (19.7M env steps per expert): Table
+    # II in 4.2 minutes, 11 of the first 15 cluster experts at 0% (section 6).
     "default": Scale(
-        ppo={"num_envs": 4096, "total_timesteps": 4096 * 12 * 400, "eval_episodes": 4, "checkpoint_every": 100},
+        ppo={"num_envs": 2048, "num_steps": 12, "num_epochs": 2, "clip_separately": True, "normalize_value": False,
+             "rest_start_prob": 0.5, "rest_start_updates": 1000, "eval_episodes": 32, "checkpoint_every": 50,
+             "max_to_keep": 1, "updates_per_call": 10, "progress": False},
         os_objects=(1, 9, 100, 0),
         demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
         student={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 2, "eval_teacher": True},
         bc={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 4, "eval_teacher": True},
         dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 20000,
-                "checkpoint_every": 5000, "eval_episodes": 4}),
+                "checkpoint_every": 5000, "eval_episodes": 4},
+        ppo_variants={**{v: {"num_envs": 40960, "updates": 2520} for v in ("se", "sum", "os", "se-sub")},
+                      **{v: {"updates": 1620} for v in ("moe", "moe-sub")},
+                      **{v: {"updates": 900} for v in ("moef", "moef-sub")}}),
     # the paper's budgets: every script's defaults
     "paper": Scale(ppo={}, os_objects=(1, 9, 100, 0), demos={}, student={}, bc={}, dagger={}),
 }
@@ -212,6 +226,12 @@ class Args:
     """Where Table III's students go as rows (student_results: teacher, teacher_success, student, demos_per_goal,
     split, success, episodes, sampler, device, date; default {out-dir}/students.json), e.g.
     results/students_default.json."""
+    records: str | None = None
+    """A folder of kept expert runs (e.g. results: each a config.json and a compact record.npz, as
+    results/RESULTS.md section 7 keeps them). An expert the plan needs that has nothing in its run directory yet
+    starts from the kept run trained on the same data set (by content digest) with the same arguments (all but
+    FREE_FIELDS, the budget and the data set's path): its files are copied there and it continues to the
+    scale's budget, or is reused if it has reached it. --dry-run names it and counts from its update."""
     stack_experts: bool = False
     """Train the unfinished experts of one table row that differ only in their cluster (Ours' cluster experts,
     Ours (sub)) side by side in one program (ppo_expert.py --cluster each:IDS) instead of one after another;
@@ -244,6 +264,16 @@ def _json(x):
     return json.loads(json.dumps(x))
 
 
+def ran_with(recorded: dict, args) -> dict:
+    """A config's recorded arguments, completed for the flags added after it ran: such a field counts as its
+    default (the run ran with what the default does), unless the default has changed since
+    (experts.FORMER_DEFAULTS, for ppo_expert's Args)."""
+    defaults = _json(dataclasses.asdict(type(args)()))
+    if isinstance(args, PE.Args):
+        defaults.update(experts.FORMER_DEFAULTS)
+    return {**defaults, **recorded}
+
+
 def is_finished(run: Run) -> bool:
     """The run's eval file (demos: meta.json) exists, its config holds the planned run-defining arguments and the
     evaluation the planned settings."""
@@ -260,14 +290,9 @@ def is_finished(run: Run) -> bool:
     report_path, config_path = run.out_dir / run.eval_file, run.out_dir / "config.json"
     if not report_path.exists() or not config_path.exists():
         return False
-    before = json.loads(config_path.read_text()).get("args", {})
+    before = ran_with(json.loads(config_path.read_text()).get("args", {}), run.args)
     now = _json(dataclasses.asdict(run.args))
-    # a field the run's config lacks (a flag added after it ran) counts as that field's default: the run ran
-    # with what the default does; unless the default has changed since (experts.FORMER_DEFAULTS)
-    defaults = _json(dataclasses.asdict(type(run.args)()))
-    if isinstance(run.args, PE.Args):
-        defaults.update(experts.FORMER_DEFAULTS)
-    if any(before.get(k, defaults.get(k)) != v for k, v in now.items() if k not in FREE_FIELDS):
+    if any(before.get(k) != v for k, v in now.items() if k not in FREE_FIELDS):
         return False
     report = json.loads(report_path.read_text())
     if any(report.get(key, getattr(run.args, field)) != getattr(run.args, field)
@@ -283,7 +308,7 @@ def is_finished(run: Run) -> bool:
 def stackable_groups(runs: list[Run], data_name: str) -> list[list[Run]]:
     """The unfinished PPO runs that one `--cluster each:IDS` program can train together: two or more that differ
     only in their (single) cluster, none fine-tuned, each in the run directory the stacked run gives it (its
-    default name under one parent), and all at the same checkpoint (none, or the same update)."""
+    default name under one parent), and all at the same checkpoint or record (none, or the same update)."""
     groups: dict[tuple, list[Run]] = {}
     for r in runs:
         a = r.args
@@ -292,8 +317,9 @@ def stackable_groups(runs: list[Run], data_name: str) -> list[list[Run]]:
         if r.out_dir.name != experts.default_out_dir(a, data_name).name:
             continue
         found = common.latest_checkpoint(r.out_dir / "checkpoints")
+        at = found[0] if found else record_update(r.out_dir) if (r.out_dir / experts.RECORD_FILE).exists() else None
         rest = json.dumps(_json({**dataclasses.asdict(a), "cluster": None}), sort_keys=True)
-        groups.setdefault((rest, str(r.out_dir.parent), found and found[0]), []).append(r)
+        groups.setdefault((rest, str(r.out_dir.parent), at), []).append(r)
     return [g for g in groups.values() if len(g) > 1]
 
 
@@ -307,6 +333,60 @@ def planned_progress(kind: str, a) -> int:
     if kind == "ppo":
         return PE.count_updates(a)
     return a.iterations if kind == "dagger" else a.train_steps
+
+
+def kept_runs(root: pathlib.Path) -> list[pathlib.Path]:
+    """The run directories under `root` holding a compact expert record and its config.json (Args.records)."""
+    if not root.is_dir():
+        raise UsageError(f"--records {root}: no such folder; give the folder of kept expert runs, e.g. results")
+    return sorted(p.parent for p in root.rglob(experts.RECORD_FILE) if (p.parent / "config.json").exists())
+
+
+def matching_record(run: Run, kept: list[pathlib.Path], digest: str) -> pathlib.Path | None:
+    """The kept run (kept_runs) a planned PPO run continues from: trained on the data set with content digest
+    `digest`, with the planned arguments but for FREE_FIELDS, total_timesteps (it continues to the planned one)
+    and the data set's path (ran_with: a flag its config predates counts as its default)."""
+    now = _json(dataclasses.asdict(run.args))
+    same = [k for k in now if k not in FREE_FIELDS | {"data", "total_timesteps"}]
+    for path in kept:
+        config = json.loads((path / "config.json").read_text())
+        before = ran_with(config.get("args", {}), run.args)
+        if config.get("data_digest") == digest and all(before.get(k) == now[k] for k in same):
+            return path
+    return None
+
+
+def record_update(path: pathlib.Path) -> int:
+    """The PPO update a kept run's record.npz holds."""
+    with np.load(path / experts.RECORD_FILE) as f:
+        return int(json.loads(str(f["meta"]))["update"])
+
+
+def copy_record(kept: pathlib.Path, run: Run) -> None:
+    """Puts a kept run's config.json (its data set's path and out dir set to the plan's), record.npz,
+    metrics.jsonl (unpacked from metrics.jsonl.gz) and eval files into run.out_dir, which holds nothing yet:
+    written beside it and renamed into place, so a kill leaves the directory whole or absent."""
+    tmp = run.out_dir.with_name(f".{run.out_dir.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    config = json.loads((kept / "config.json").read_text())
+    config["args"] = {**config["args"], "data": run.args.data, "out_dir": str(run.out_dir)}
+    dataset.write_json(tmp / "config.json", config)
+    shutil.copy2(kept / experts.RECORD_FILE, tmp / experts.RECORD_FILE)
+    for f in kept.glob("eval*.json"):
+        shutil.copy2(f, tmp / f.name)
+    if (kept / "metrics.jsonl").exists():
+        shutil.copy2(kept / "metrics.jsonl", tmp / "metrics.jsonl")
+    elif (kept / "metrics.jsonl.gz").exists():
+        (tmp / "metrics.jsonl").write_bytes(gzip.decompress((kept / "metrics.jsonl.gz").read_bytes()))
+    if run.out_dir.exists():  # empty (has_nothing)
+        run.out_dir.rmdir()
+    tmp.rename(run.out_dir)
+
+
+def has_nothing(run_dir: pathlib.Path) -> bool:
+    """A run directory not started yet: absent or empty."""
+    return not run_dir.exists() or not any(run_dir.iterdir())
 
 
 def ensure(run: Run, execute: bool, log: Callable[[str], None] = print) -> bool:
@@ -337,16 +417,21 @@ def read_report(run: Run) -> dict | None:
 # ESTIMATES: GPU seconds of a run on one H100 with MuJoCo Warp, from THROUGHPUT
 
 
-def estimate_seconds(run: Run, first: bool = False) -> float | None:
+def estimate_seconds(run: Run, first: bool = False, from_update: int = 0) -> float | None:
     """GPU seconds `run` takes on one H100 with MuJoCo Warp (None: not timed, a DAgger with a diffusion student).
     Training counts from the run's last checkpoint (PPO, students) or finished iteration (DAgger) on; a run with
     another eval file than eval.json only evaluates (its eval.json run trains). first: the first PPO run of its
-    program in the process, which compiles. Demonstrations count as if every first episode succeeded."""
+    program in the process, which compiles; from_update: a PPO run's update to count from where its directory does
+    not hold it yet (a kept record a dry run would copy). Demonstrations count as if every first episode
+    succeeded."""
     a, data = run.args, _data(run.args.data)
     split = data.goal_split()
     trains = run.eval_file == "eval.json"
     found = common.latest_checkpoint(run.out_dir / "checkpoints") if trains and run.kind != "dagger" else None
     done = found[0] if found else 0
+    if run.kind == "ppo" and not found and (run.out_dir / experts.RECORD_FILE).exists():
+        done = record_update(run.out_dir)
+    done = max(done, from_update)
     eval_goals = len(a.eval_goals) if getattr(a, "eval_goals", ()) else int(
         sum((split == s).sum() for s in getattr(a, "eval_splits", ())))
     # demos.py's and DAgger's experts each roll out on their own goals: a cluster's training goals, or all of them
@@ -424,16 +509,33 @@ class Plan:
     seed: int
     splits: tuple[str, ...] = ("train", "test")  # the students' evaluation splits (those the data set has)
     impl: str = "jax"  # MJX backend of every run
+    expert_updates: int | None = None  # Args.expert_updates: every variant's PPO updates instead of the scale's
+
+    def ppo_args(self, variant: str) -> PE.Args:
+        """ppo_expert.Args of `variant`'s experts at this scale: `ppo`, then the variant's overrides, with their
+        "updates" (or --expert-updates) as total_timesteps."""
+        settings = {**self.scale.ppo, **self.scale.ppo_variants.get(variant, {}), "impl": self.impl}
+        updates = self.expert_updates or settings.pop("updates", None)
+        settings.pop("updates", None)
+        a = PE.Args(**settings)
+        return dataclasses.replace(a, total_timesteps=updates * a.num_envs * a.num_steps) if updates else a
 
     def ppo_variant(self, variant: str, clusters: list[int] | None = None, **kw) -> list[Run]:
-        pv = PV.Args(variant=variant, data=self.data, seed=self.seed, ppo=PE.Args(**self.scale.ppo, impl=self.impl),
-                     **kw)
+        pv = PV.Args(variant=variant, data=self.data, seed=self.seed, ppo=self.ppo_args(variant), **kw)
         return [Run("ppo", a, pathlib.Path(a.out_dir) if a.out_dir else experts.default_out_dir(a, self.data_name))
                 for a in PV.plan(pv, clusters)]
 
+    def expert_suffix(self, which: str) -> str:
+        """What follows -s{seed} in the directory names of the experts demos.py and DAgger act with (`which`: moe,
+        the cluster experts; single, Ours-SE), as this scale trains them (e.g. -rest0.5)."""
+        a = self.ppo_args("moe" if which == "moe" else "se")
+        return experts.run_name("x", nominal_orientation_prob=a.nominal_orientation_prob,
+                                rest_start_prob=a.rest_start_prob)[len(experts.run_name("x")):]
+
     def demos(self, experts: str = "moe", point_cloud: bool = False, per_goal: int | None = None) -> Run:
         a = D.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed, point_cloud=point_cloud,
-                   impl=self.impl, **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
+                   impl=self.impl, expert_suffix=self.expert_suffix(experts),
+                   **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
         out = D.default_out_dir(self.data_name, experts)
         suffix = ("-points" if point_cloud else "") + (f"-s{self.seed}" if self.seed else "")
         return Run("demos", a, out.with_name(out.name + suffix))
@@ -455,7 +557,8 @@ class Plan:
 
     def dagger(self, experts: str) -> Run:
         a = DG.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed,
-                    eval_splits=self.splits, impl=self.impl, **self.scale.dagger)
+                    expert_suffix=self.expert_suffix(experts), eval_splits=self.splits, impl=self.impl,
+                    **self.scale.dagger)
         return Run("dagger", a, DG.default_out_dir(a, self.data_name))
 
 
@@ -498,12 +601,8 @@ class Harness:
     def __init__(self, args: Args):
         self.args = args
         self.scale = SCALES[args.scale]
-        if args.expert_updates is not None:
-            if args.expert_updates < 1:
-                raise UsageError(f"--expert-updates {args.expert_updates}: give at least 1 PPO update per expert")
-            ppo = PE.Args(**self.scale.ppo)
-            self.scale = dataclasses.replace(self.scale, ppo={
-                **self.scale.ppo, "total_timesteps": args.expert_updates * ppo.num_envs * ppo.num_steps})
+        if args.expert_updates is not None and args.expert_updates < 1:
+            raise UsageError(f"--expert-updates {args.expert_updates}: give at least 1 PPO update per expert")
         self.data_spec = args.data or args.scale
         if (args.dry_run or args.report_only) and args.data is None and not (
                 build.default_root(args.scale) / "meta.json").exists():
@@ -513,8 +612,11 @@ class Harness:
         self.split = self.dataset.goal_split()
         self.has_test = bool((self.split == "test").any())
         self.plan = Plan(self.scale, self.data_spec, data_name, args.seed,
-                         ("train", "test") if self.has_test else ("train",), args.impl)
+                         ("train", "test") if self.has_test else ("train",), args.impl, args.expert_updates)
         self.execute = not (args.dry_run or args.report_only)
+        self.kept = kept_runs(pathlib.Path(args.records)) if args.records else []
+        self.digest = dataset.content_digest(self.dataset) if self.kept else None
+        self.continued: dict[str, pathlib.Path] = {}  # out dir -> the kept run it continues (Args.records)
         self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
         self.ran: list[dict] = []  # the runs this harness trained or evaluated, with their wall times
         self.estimates: dict[tuple, float | None] = {}  # dry run: each unfinished run's estimate_seconds
@@ -529,6 +631,8 @@ class Harness:
 
     def ensure(self, runs: list[Run]) -> bool:
         """Ensures every run (listing each once per harness, even after a missing one); True if all finished."""
+        for r in runs:
+            self.continue_kept(r)
         if self.execute and self.args.stack_experts:
             fresh = [r for r in runs if not self.seen.get((str(r.out_dir), r.eval_file))]
             for group in stackable_groups(fresh, self.plan.data_name):
@@ -546,12 +650,27 @@ class Harness:
                                      "seconds": round(time.monotonic() - start, 1)})
         return all(self.seen[(str(r.out_dir), r.eval_file)] for r in runs)
 
+    def continue_kept(self, run: Run) -> None:
+        """Args.records: a PPO run whose directory holds nothing yet starts from the kept run that matches it
+        (matching_record): copied there (a dry run only names it)."""
+        key = str(run.out_dir)
+        if run.kind != "ppo" or not self.kept or key in self.continued or not has_nothing(run.out_dir):
+            return
+        kept = matching_record(run, self.kept, self.digest)
+        if kept is None:
+            return
+        self.continued[key] = kept
+        print(f"  continues {kept} (update {record_update(kept)}) in {run.out_dir}", flush=True)
+        if self.execute:
+            copy_record(kept, run)
+
     def estimate(self, run: Run) -> str:
         """Lists an unfinished run for the dry run's planned minutes; its estimate, for its line."""
         key = (str(run.out_dir), run.eval_file)
         if key not in self.estimates:
             first = run.kind == "ppo" and run.args.obs not in self.compiled  # a program per PPO observation
-            self.estimates[key] = estimate_seconds(run, first)
+            kept = self.continued.get(str(run.out_dir)) if run.eval_file == "eval.json" else None
+            self.estimates[key] = estimate_seconds(run, first, record_update(kept) if kept else 0)
             if run.kind == "ppo":
                 self.compiled.add(run.args.obs)
         self.listed.append(key)

@@ -13,7 +13,7 @@
 # faster to evaluate). IMPL picks the MJX backend (jax or warp). DEMOS lists the demo counts (default "5 20").
 # DATA is the data set (default data/default), EXTRA more arguments for every command (for a smoke test on the
 # tiny data set: EXTRA="--episode-length 3 --success-scale 1e4"), STUDENT_EXTRA more for the students and DAgger
-# (there: STUDENT_EXTRA="--horizon 2 --eval-envs 4"). PYTHON names the interpreter. MEAN_SAMPLES=K (default 0: none) evaluates
+# (there: STUDENT_EXTRA="--horizon 2"; DAgger takes no --eval-envs). PYTHON names the interpreter. MEAN_SAMPLES=K (default 0: none) evaluates
 # each finished diffusion student once more with the mean of K sampled action sequences executed per step
 # (diffusion_student.py --action-samples K, into eval_mean<K>.json; a diagnostic for experts whose actions chatter,
 # results/RESULTS.md section 4, not the paper's policy). The five trainings run side by side on the card; when

@@ -10,6 +10,7 @@ them."""
 from __future__ import annotations
 
 import dataclasses
+import gzip
 import json
 import pathlib
 import re
@@ -22,6 +23,8 @@ import common
 import ppo_expert as PE
 from assets import dataset
 from baselines import tables as T
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def tiny_with_a_test_object(tiny_data, tmp_path, monkeypatch):
@@ -303,9 +306,75 @@ def test_dry_run_prints_the_planned_gpu_minutes(world, capsys):
     run = T.Harness(T.Args(table="2", scale="tiny", data=str(root))).plan.ppo_variant("os", objects=1)[0]
     longer = dataclasses.replace(run, args=dataclasses.replace(run.args, total_timesteps=run.args.total_timesteps * 99))
     assert 0 < T.estimate_seconds(run) < T.estimate_seconds(longer) < T.estimate_seconds(longer, first=True)
-    # the default scale's expert on a few goals: about what results/RESULTS.md section 6 measured (48-64 s)
-    default = dataclasses.replace(run, args=PE.Args(**T.SCALES["default"].ppo, data=str(root), goals="0,1"))
-    assert 40 < T.estimate_seconds(default) < 70
+    # the default scale's Ours-SE: 1.24B env steps at the 0.88M env steps/s results/RESULTS.md 7f measured
+    se = T.Plan(T.SCALES["default"], str(root), "tiny", 0).ppo_variant("se")[0]
+    assert PE.count_updates(se.args) == 2520 and se.args.num_envs == 40960
+    assert 22 * 60 < T.estimate_seconds(se) < 26 * 60
+    assert T.estimate_seconds(se, from_update=2350) < 0.1 * T.estimate_seconds(se)  # a kept record's update on
+
+
+def kept_copy(run: T.Run, where: pathlib.Path, dataset_: dataset.Dataset, labels, digest: str, update: int,
+              **changes) -> pathlib.Path:
+    """A kept expert run (config.json with the data set's digest, record.npz's update, eval.json, gzipped
+    metrics) as results/ keeps one: the planned run's arguments with `changes`."""
+    kept_args = dataclasses.replace(run.args, **changes)
+    write_run(T.Run("ppo", kept_args, where), dataset_, labels)
+    config = json.loads((where / "config.json").read_text())
+    dataset.write_json(where / "config.json", {**config, "data_digest": digest})
+    np.savez(where / "record.npz", meta=np.asarray(json.dumps({"update": update})))
+    (where / "metrics.jsonl.gz").write_bytes(gzip.compress(b'{"update": 1}\n'))
+    return where
+
+
+def test_records_continue_the_kept_expert_of_the_same_data_set_and_arguments(world, tmp_path, capsys):
+    """--records: a planned expert with an empty run directory starts from the kept run trained on the same data
+    set (by digest) with the same arguments (its path, budget and bookkeeping aside); a dry run only names it
+    and counts from its update; a kept run that reached the budget is reused, one that did not is continued."""
+    root, labels, calls = world
+    data = dataset.load(root)
+    digest = dataset.content_digest(data)
+    kept = tmp_path / "kept"
+    harness = T.Harness(T.Args(table="1", scale="tiny", data=str(root)))
+    se, pposum = harness.plan.ppo_variant("se")[0], harness.plan.ppo_variant("sum")[0]
+    updates = PE.count_updates(se.args)
+    elsewhere = {"data": "elsewhere/tiny", "out_dir": "runs/se_all", "time_limit": 60.0}
+    kept_copy(se, kept / "a_other_data", data, labels, "0" * 16, updates, **elsewhere)
+    kept_copy(se, kept / "b_other_lr", data, labels, digest, updates, learning_rate=1e-4, **elsewhere)
+    short = kept_copy(se, kept / "c_se", data, labels, digest, 3,
+                      total_timesteps=se.args.total_timesteps // 2, **elsewhere)
+    full = kept_copy(pposum, kept / "d_sum", data, labels, digest, updates, **elsewhere)
+
+    T.main(T.Args(table="1", scale="tiny", data=str(root), dry_run=True, records=str(kept)))
+    out = capsys.readouterr().out
+    assert f"continues {short} (update 3) in {se.out_dir}" in out
+    assert f"continues {full} (update {updates}) in {pposum.out_dir}" in out
+    assert not se.out_dir.exists() and not pposum.out_dir.exists() and calls == []  # a dry run copies nothing
+
+    harness = T.Harness(T.Args(table="1", scale="tiny", data=str(root), records=str(kept)))
+    assert harness.ensure([pposum]) and calls == []  # copied, and finished at the planned budget: reused
+    with pytest.raises(PE.UsageError, match="did not finish"):  # the recorder trains nothing
+        harness.ensure([se])
+    assert [(k, a.out_dir) for k, a in calls] == [("ppo", str(se.out_dir))]  # ppo_expert continues it
+    config = json.loads((se.out_dir / "config.json").read_text())
+    assert config["args"]["data"] == str(root) and config["data_digest"] == digest
+    assert (se.out_dir / "record.npz").exists() and (se.out_dir / "metrics.jsonl").read_text() == '{"update": 1}\n'
+    with pytest.raises(PE.UsageError, match="no such folder"):
+        T.Harness(T.Args(table="1", scale="tiny", data=str(root), records=str(tmp_path / "none")))
+
+
+def test_the_default_scale_continues_the_experts_kept_in_results():
+    """The default scale plans Ours-SE and the cluster experts with the arguments of the runs kept in results/
+    (results/RESULTS.md 7a, 7h), so that `--records results` continues them rather than starting again."""
+    kept = T.kept_runs(ROOT / "results")
+    se_dir = ROOT / "results" / "expert_se_default"
+    digest = json.loads((se_dir / "config.json").read_text())["data_digest"]
+    plan = T.Plan(T.SCALES["default"], "default", "default", 0)
+    assert T.matching_record(plan.ppo_variant("se")[0], kept, digest) == se_dir
+    moe = plan.ppo_variant("moe", [0, 7, 19], cluster="each")
+    assert [T.matching_record(r, kept, digest) for r in moe] == [
+        ROOT / "results" / "experts_each_default" / r.out_dir.name for r in moe]
+    assert T.matching_record(plan.ppo_variant("sum")[0], kept, digest) is None
+    assert plan.expert_suffix("moe") == plan.expert_suffix("single") == "-rest0.5"
 
 
 def test_bad_input_gets_one_sentence(world):
