@@ -417,13 +417,14 @@ def read_report(run: Run) -> dict | None:
 # ESTIMATES: GPU seconds of a run on one H100 with MuJoCo Warp, from THROUGHPUT
 
 
-def estimate_seconds(run: Run, first: bool = False, from_update: int = 0) -> float | None:
+def estimate_seconds(run: Run, first: bool = False, from_update: int = 0, stacked: int = 1) -> float | None:
     """GPU seconds `run` takes on one H100 with MuJoCo Warp (None: not timed, a DAgger with a diffusion student).
     Training counts from the run's last checkpoint (PPO, students) or finished iteration (DAgger) on; a run with
     another eval file than eval.json only evaluates (its eval.json run trains). first: the first PPO run of its
     program in the process, which compiles; from_update: a PPO run's update to count from where its directory does
-    not hold it yet (a kept record a dry run would copy). Demonstrations count as if every first episode
-    succeeded."""
+    not hold it yet (a kept record a dry run would copy); stacked: the experts trained in its program
+    (--stack-experts): each gets its share of the program's time at the speed of all their envs together.
+    Demonstrations count as if every first episode succeeded."""
     a, data = run.args, _data(run.args.data)
     split = data.goal_split()
     trains = run.eval_file == "eval.json"
@@ -441,7 +442,7 @@ def estimate_seconds(run: Run, first: bool = False, from_update: int = 0) -> flo
         goals = common.select_goals(data, a.cluster, a.objects, a.objects_seed, a.goals)
         env_steps = max(0, PE.count_updates(a) - done) * a.num_envs * a.num_steps
         batch = a.eval_envs or min(a.num_envs, E.EnvConfig.warp_envs)  # experts.evaluation_env's
-        return (env_steps / _speed("ppo", a.num_envs) + first * THROUGHPUT["ppo_compile_s"]
+        return (env_steps / _speed("ppo", a.num_envs * stacked) + first * THROUGHPUT["ppo_compile_s"]
                 + _rollouts((len(goals.train) + len(goals.test)) * a.eval_episodes, batch, a.episode_length))
     if run.kind == "demos":  # at most max_rounds rounds per expert
         return sum(_rollouts(min(n * a.per_goal, a.max_rounds * a.num_envs), a.num_envs, a.episode_length)
@@ -633,16 +634,20 @@ class Harness:
         """Ensures every run (listing each once per harness, even after a missing one); True if all finished."""
         for r in runs:
             self.continue_kept(r)
-        if self.execute and self.args.stack_experts:
+        stacked: dict[str, int] = {}  # out dir -> experts in its stacked program (a dry run's estimates)
+        if self.args.stack_experts:
             fresh = [r for r in runs if not self.seen.get((str(r.out_dir), r.eval_file))]
             for group in stackable_groups(fresh, self.plan.data_name):
-                self.ensure_stacked(group)
+                if self.execute:
+                    self.ensure_stacked(group)
+                stacked.update({str(r.out_dir): len(group) for r in group})
         for r in runs:
             key = (str(r.out_dir), r.eval_file)
             if not self.seen.get(key):
                 finished = is_finished(r)
                 runs_now = self.execute and not finished
-                note = self.estimate(r) if self.args.dry_run and not finished else ""  # for its "missing" line
+                note = (self.estimate(r, stacked.get(str(r.out_dir), 1)) if self.args.dry_run and not finished
+                        else "")  # for its "missing" line
                 start = time.monotonic()
                 self.seen[key] = ensure(r, self.execute, lambda line, note=note: print(line + note))
                 if runs_now:
@@ -664,13 +669,14 @@ class Harness:
         if self.execute:
             copy_record(kept, run)
 
-    def estimate(self, run: Run) -> str:
-        """Lists an unfinished run for the dry run's planned minutes; its estimate, for its line."""
+    def estimate(self, run: Run, stacked: int = 1) -> str:
+        """Lists an unfinished run for the dry run's planned minutes; its estimate, for its line (stacked: the
+        experts of its program with --stack-experts)."""
         key = (str(run.out_dir), run.eval_file)
         if key not in self.estimates:
             first = run.kind == "ppo" and run.args.obs not in self.compiled  # a program per PPO observation
             kept = self.continued.get(str(run.out_dir)) if run.eval_file == "eval.json" else None
-            self.estimates[key] = estimate_seconds(run, first, record_update(kept) if kept else 0)
+            self.estimates[key] = estimate_seconds(run, first, record_update(kept) if kept else 0, stacked)
             if run.kind == "ppo":
                 self.compiled.add(run.args.obs)
         self.listed.append(key)

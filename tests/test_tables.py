@@ -311,6 +311,9 @@ def test_dry_run_prints_the_planned_gpu_minutes(world, capsys):
     assert PE.count_updates(se.args) == 2520 and se.args.num_envs == 40960
     assert 22 * 60 < T.estimate_seconds(se) < 26 * 60
     assert T.estimate_seconds(se, from_update=2350) < 0.1 * T.estimate_seconds(se)  # a kept record's update on
+    # a cluster expert alone (2048 envs) against one of 20 stacked in one program (40960 envs, --stack-experts)
+    moe = T.Plan(T.SCALES["default"], str(root), "tiny", 0).ppo_variant("moe", [0], cluster="each")[0]
+    assert T.estimate_seconds(moe, stacked=20) < 0.5 * T.estimate_seconds(moe)
 
 
 def kept_copy(run: T.Run, where: pathlib.Path, dataset_: dataset.Dataset, labels, digest: str, update: int,
