@@ -186,12 +186,13 @@ THROUGHPUT = {
     "bc_train": 4000.0,
 }
 
-# arguments that do not change what a run computes (display, bookkeeping, where its evaluation is written);
+# arguments that do not change what a run computes (display, bookkeeping, where its evaluation is written; PPO's
+# total_timesteps only sets where a run stops, and the report's update must reach the plan's, report_progress);
 # everything else must match config.json for a run to be reused
 FREE_FIELDS = frozenset({"progress", "time_limit", "eval_at_stop", "out_dir", "max_to_keep", "checkpoint_every",
                          "distributed", "impl", "steps_per_call", "updates_per_call", "eval_file", "eval_envs",
                          "eval_splits", "eval_episodes", "obs_noise_pos_cm", "obs_noise_rot_deg", "success_scale",
-                         "rollout", "device_data_gb", "eval_teacher"})
+                         "rollout", "device_data_gb", "eval_teacher", "total_timesteps"})
 # ... except for the evaluation, whose settings eval.json records itself and which must match the plan
 EVAL_FIELDS = {"eval_episodes": "episodes_per_goal", "obs_noise_pos_cm": "obs_noise_pos_cm",
                "obs_noise_rot_deg": "obs_noise_rot_deg", "success_scale": "success_scale"}
@@ -344,10 +345,10 @@ def kept_runs(root: pathlib.Path) -> list[pathlib.Path]:
 
 def matching_record(run: Run, kept: list[pathlib.Path], digest: str) -> pathlib.Path | None:
     """The kept run (kept_runs) a planned PPO run continues from: trained on the data set with content digest
-    `digest`, with the planned arguments but for FREE_FIELDS, total_timesteps (it continues to the planned one)
-    and the data set's path (ran_with: a flag its config predates counts as its default)."""
+    `digest`, with the planned arguments but for FREE_FIELDS (its total_timesteps among them: it continues to the
+    planned one) and the data set's path (ran_with: a flag its config predates counts as its default)."""
     now = _json(dataclasses.asdict(run.args))
-    same = [k for k in now if k not in FREE_FIELDS | {"data", "total_timesteps"}]
+    same = [k for k in now if k not in FREE_FIELDS | {"data"}]
     for path in kept:
         config = json.loads((path / "config.json").read_text())
         before = ran_with(config.get("args", {}), run.args)
@@ -657,7 +658,8 @@ class Harness:
 
     def continue_kept(self, run: Run) -> None:
         """Args.records: a PPO run whose directory holds nothing yet starts from the kept run that matches it
-        (matching_record): copied there (a dry run only names it)."""
+        (matching_record): copied there. A dry run only names it, and counts it as finished where the kept run
+        has reached the plan (its eval file as is_finished wants it)."""
         key = str(run.out_dir)
         if run.kind != "ppo" or not self.kept or key in self.continued or not has_nothing(run.out_dir):
             return
@@ -665,9 +667,16 @@ class Harness:
         if kept is None:
             return
         self.continued[key] = kept
-        print(f"  continues {kept} (update {record_update(kept)}) in {run.out_dir}", flush=True)
         if self.execute:
+            print(f"  continues {kept} (update {record_update(kept)}) in {run.out_dir}", flush=True)
             copy_record(kept, run)
+            return
+        as_kept = json.loads((kept / "config.json").read_text())["args"]["data"]
+        if is_finished(dataclasses.replace(run, args=dataclasses.replace(run.args, data=as_kept), out_dir=kept)):
+            self.seen[(key, run.eval_file)] = True
+            print(f"  reused    {run.label} (kept: {kept}, update {record_update(kept)})", flush=True)
+        else:
+            print(f"  continues {kept} (update {record_update(kept)}) in {run.out_dir}", flush=True)
 
     def estimate(self, run: Run, stacked: int = 1) -> str:
         """Lists an unfinished run for the dry run's planned minutes; its estimate, for its line (stacked: the

@@ -332,7 +332,8 @@ def kept_copy(run: T.Run, where: pathlib.Path, dataset_: dataset.Dataset, labels
 def test_records_continue_the_kept_expert_of_the_same_data_set_and_arguments(world, tmp_path, capsys):
     """--records: a planned expert with an empty run directory starts from the kept run trained on the same data
     set (by digest) with the same arguments (its path, budget and bookkeeping aside); a dry run only names it
-    and counts from its update; a kept run that reached the budget is reused, one that did not is continued."""
+    and counts from its update (or as finished); a kept run that reached the budget is reused, one that did not
+    is continued."""
     root, labels, calls = world
     data = dataset.load(root)
     digest = dataset.content_digest(data)
@@ -350,7 +351,7 @@ def test_records_continue_the_kept_expert_of_the_same_data_set_and_arguments(wor
     T.main(T.Args(table="1", scale="tiny", data=str(root), dry_run=True, records=str(kept)))
     out = capsys.readouterr().out
     assert f"continues {short} (update 3) in {se.out_dir}" in out
-    assert f"continues {full} (update {updates}) in {pposum.out_dir}" in out
+    assert f"reused    ppo {pposum.out_dir} (kept: {full}, update {updates})" in out  # it reached the plan
     assert not se.out_dir.exists() and not pposum.out_dir.exists() and calls == []  # a dry run copies nothing
 
     harness = T.Harness(T.Args(table="1", scale="tiny", data=str(root), records=str(kept)))
