@@ -233,6 +233,11 @@ class Args:
     starts from the kept run trained on the same data set (by content digest) with the same arguments (all but
     FREE_FIELDS, the budget and the data set's path): its files are copied there and it continues to the
     scale's budget, or is reused if it has reached it. --dry-run names it and counts from its update."""
+    teachers: Literal["moe", "single"] = "moe"
+    """The experts the students of Tables III-V (and Fig. 5) learn from: moe, one per cluster (the paper's), or
+    single, Ours-SE (ours: at the default scale's budgets it solves 52.5% of its training goals where the cluster
+    experts from scratch solve 11.7%, results/RESULTS.md 7a, 7h). Their demonstrations, students and BC runs get
+    their own directories (runs/demos/{data}-{teachers}...); DAgger-SE and DAgger-MoE stay as they are."""
     stack_experts: bool = False
     """Train the unfinished experts of one table row that differ only in their cluster (Ours' cluster experts,
     Ours (sub)) side by side in one program (ppo_expert.py --cluster each:IDS) instead of one after another;
@@ -512,6 +517,7 @@ class Plan:
     splits: tuple[str, ...] = ("train", "test")  # the students' evaluation splits (those the data set has)
     impl: str = "jax"  # MJX backend of every run
     expert_updates: int | None = None  # Args.expert_updates: every variant's PPO updates instead of the scale's
+    teachers: str = "moe"  # Args.teachers: the experts the students' demonstrations come from
 
     def ppo_args(self, variant: str) -> PE.Args:
         """ppo_expert.Args of `variant`'s experts at this scale: `ppo`, then the variant's overrides, with their
@@ -534,7 +540,8 @@ class Plan:
         return experts.run_name("x", nominal_orientation_prob=a.nominal_orientation_prob,
                                 rest_start_prob=a.rest_start_prob)[len(experts.run_name("x")):]
 
-    def demos(self, experts: str = "moe", point_cloud: bool = False, per_goal: int | None = None) -> Run:
+    def demos(self, experts: str | None = None, point_cloud: bool = False, per_goal: int | None = None) -> Run:
+        experts = experts or self.teachers
         a = D.Args(data=self.data, experts=experts, seed=self.seed, expert_seed=self.seed, point_cloud=point_cloud,
                    impl=self.impl, expert_suffix=self.expert_suffix(experts),
                    **{**self.scale.demos, **({"per_goal": per_goal} if per_goal else {})})
@@ -614,7 +621,8 @@ class Harness:
         self.split = self.dataset.goal_split()
         self.has_test = bool((self.split == "test").any())
         self.plan = Plan(self.scale, self.data_spec, data_name, args.seed,
-                         ("train", "test") if self.has_test else ("train",), args.impl, args.expert_updates)
+                         ("train", "test") if self.has_test else ("train",), args.impl, args.expert_updates,
+                         args.teachers)
         self.execute = not (args.dry_run or args.report_only)
         self.kept = kept_runs(pathlib.Path(args.records)) if args.records else []
         self.digest = dataset.content_digest(self.dataset) if self.kept else None
@@ -625,7 +633,8 @@ class Harness:
         self.listed: list[tuple] = []  # dry run: the unfinished runs as listed, a table's a slice (repeats too)
         self.compiled: set[str] = set()  # dry run: the observations of the PPO programs estimated as compiled
         self.header = (f"scale `{args.scale}`, data set `{self.dataset.root}`, seed {args.seed}"
-                       + (f", {args.expert_updates} PPO updates per expert" if args.expert_updates else ""))
+                       + (f", {args.expert_updates} PPO updates per expert" if args.expert_updates else "")
+                       + (", the students' teacher Ours-SE" if args.teachers == "single" else ""))
 
     def ensure_after(self, ready: bool, runs: list[Run]) -> bool:
         """Ensures runs that need others first: only once those are `ready` (a dry run lists them anyway)."""
@@ -765,8 +774,12 @@ class Harness:
         return self.plan.ppo_variant("moe", np.unique(labels[self.split == "train"]).tolist(), cluster="each")
 
     def moe_experts(self) -> bool:
-        """Ensures the cluster experts (the students' teachers)."""
+        """Ensures the cluster experts (the paper's teachers of the students)."""
         return self.ensure(self.moe_runs())
+
+    def teacher_experts(self) -> bool:
+        """Ensures the students' teachers (Args.teachers): the cluster experts, or Ours-SE."""
+        return self.moe_experts() if self.args.teachers == "moe" else self.ensure(self.plan.ppo_variant("se"))
 
     def student_rows(self) -> dict[str, list[Run]]:
         rows = {"DAgger-SE": [self.plan.dagger("single")], "DAgger-MoE": [self.plan.dagger("moe")]}
@@ -777,7 +790,8 @@ class Harness:
         return rows
 
     def table3(self) -> str:
-        experts_ready = all([self.moe_experts(), self.ensure(self.plan.ppo_variant("se"))])  # a dry run lists both
+        moe, se = self.moe_experts(), self.ensure(self.plan.ppo_variant("se"))  # a dry run lists both
+        experts_ready = (moe and se) if self.args.teachers == "moe" else se
         rows = self.student_rows()
         demos = self.plan.demos(per_goal=max(self.scale.demo_counts))
         if self.ensure_after(experts_ready, [demos]) or not self.execute:  # a dry run lists the students too
@@ -816,7 +830,8 @@ class Harness:
     def table4(self) -> str:
         n = self.scale.table4_demos
         rows = {g: [self.plan.student(n, g, points=True)] for g in PAPER_T4}
-        if self.ensure_after(self.moe_experts(), [self.plan.demos(point_cloud=True, per_goal=n)]) or not self.execute:
+        demos = self.plan.demos(point_cloud=True, per_goal=n)
+        if self.ensure_after(self.teacher_experts(), [demos]) or not self.execute:
             for runs in rows.values():
                 self.ensure(runs)
         names = {"pose+pointcloud": "pose + point cloud", "pose+bbox": "pose + bounding box", "pose": "pose"}
@@ -831,7 +846,7 @@ class Harness:
         split = "test" if self.has_test else "train"
         base = self.scale.student.get("success_scale", 1.0)
         cells = {}
-        trained = self.ensure_after(self.moe_experts(), [self.plan.student(n)])
+        trained = self.ensure_after(self.teacher_experts(), [self.plan.student(n)])
         for pos, rot in NOISE_LEVELS:
             for k in THRESHOLD_SCALES:
                 run = self.plan.student(n, eval_file=f"eval_noise{pos:g}cm{rot:g}deg_x{k:g}.json",
@@ -857,7 +872,7 @@ class Harness:
         ours = self.plan.student(self.scale.demo_counts[-1])
         curves = {"PPO-Sum": self.plan.ppo_variant("sum"), "Ours-SE": self.plan.ppo_variant("se")}
         curves.update({f"Ours c{r.args.cluster}": [r] for r in self.moe_runs()[:4]})
-        if self.execute and self.moe_experts():
+        if self.execute and self.teacher_experts():
             self.ensure([ours])
         written = []
         per_cat = category_success([ours])

@@ -366,6 +366,21 @@ def test_records_continue_the_kept_expert_of_the_same_data_set_and_arguments(wor
         T.Harness(T.Args(table="1", scale="tiny", data=str(root), records=str(tmp_path / "none")))
 
 
+def test_teachers_single_has_the_students_learn_from_ours_se(world, capsys):
+    """--teachers single: the demonstrations of Tables III-V come from Ours-SE, into their own directories, and
+    wait on Ours-SE only; the paper's cluster experts stay the default."""
+    root, labels, calls = world
+    plan = T.Harness(T.Args(table="3", scale="tiny", data=str(root), teachers="single")).plan
+    demos, moe_demos = plan.demos(), T.Harness(T.Args(table="3", scale="tiny", data=str(root))).plan.demos()
+    assert demos.args.experts == "single" and moe_demos.args.experts == "moe" and demos.out_dir != moe_demos.out_dir
+    assert plan.student(3).args.demos_dir == plan.bc(3).args.demos_dir == str(demos.out_dir)
+    fill(root, labels, table="1")  # Table I's experts, Ours-SE among them, finished
+    capsys.readouterr()
+    T.main(T.Args(table="3", scale="tiny", data=str(root), dry_run=True, teachers="single"))
+    out = capsys.readouterr().out
+    assert f"missing   demos {demos.out_dir}" in out and str(moe_demos.out_dir) not in out and calls == []
+
+
 def test_the_default_scale_continues_the_experts_kept_in_results():
     """The default scale plans Ours-SE and the cluster experts with the arguments of the runs kept in results/
     (results/RESULTS.md 7a, 7h), so that `--records results` continues them rather than starting again."""
