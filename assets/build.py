@@ -103,13 +103,16 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
     rng = np.random.default_rng([seed, 1, index])
+    # the contact fallback draws from a stream of its own, so that it leaves every `close` candidate as a build
+    # without it makes them (the same goals wherever `close` finds some)
+    fallback_rng = np.random.default_rng([seed, 2, index])
     # synthesise on the object as the data set will store it (float32 arrays), so a re-check sees the same model
     obj = objects_lib.from_parts(obj.name, obj.category, obj.parts, points=obj.points,
                                  **{k: np.float32(getattr(obj, k)) for k in ("mass", "inertia", "iquat", "bbox")})
     synth, contact = grasps.GraspSynthesizer(obj), None
     rows, attempts, by_contact = [], 0, 0
 
-    def search(s: grasps.GraspSynthesizer, labels: list[str], limit: int) -> tuple[list, int]:
+    def search(s: grasps.GraspSynthesizer, labels: list[str], limit: int, rng: np.random.Generator) -> tuple[list, int]:
         """The goals of up to `limit` candidates of `s` on `labels`, stopping at preset.goals_per_intent; and
         the candidates tried."""
         goals, tried = [], 0
@@ -124,10 +127,10 @@ def _object_goals(index: int, obj, category: str, seed: int, preset: Preset, par
         labels = [lab for lab in labels if any(p.label == lab for p in obj.parts)]
         if not labels:
             continue
-        goals, tried = search(synth, labels, preset.max_attempts)
+        goals, tried = search(synth, labels, preset.max_attempts, rng)
         if not goals and preset.contact_fallback:  # Preset.contact_fallback
             contact = contact or grasps.GraspSynthesizer(obj, grasps.SynthConfig(search="contact"))
-            goals, more = search(contact, labels, preset.contact_fallback)
+            goals, more = search(contact, labels, preset.contact_fallback, fallback_rng)
             tried, by_contact = tried + more, by_contact + len(goals)
         rows += [(intent, g) for g in goals]
         attempts += tried

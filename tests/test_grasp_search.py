@@ -75,3 +75,28 @@ def test_build_falls_back_to_the_contact_search_where_closing_in_place_finds_non
         assert 2 < int(out["attempts"]) <= 2 + fallback or fallback == 0
     synth = grasps.GraspSynthesizer(obj)  # what the fallback found holds under the close search's own re-check
     assert synth.recheck(out["obj_pos"][0], out["obj_quat"][0], out["hand_joints"][0], out["hold_ctrl"][0])["valid"]
+
+
+def test_the_contact_fallback_leaves_the_close_candidates_as_a_build_without_it(tmp_path, monkeypatch):
+    # the fallback draws from a stream of its own: every close candidate of an object (every intent's) is what a
+    # build without the fallback draws, so the goals `close` finds are the same with it (and the default data set,
+    # built without it, is unchanged)
+    from assets import build
+
+    draws = []
+
+    def attempt(self, rng, label):  # records each candidate's first draw; no candidate holds
+        draws.append((self.config.search, label, float(rng.random())))
+
+    monkeypatch.setattr(grasps.GraspSynthesizer, "attempt", attempt)
+    obj, _ = object_set.sample_object("apple", 1, 0)
+    runs = {}
+    for fallback in (0, 2):
+        draws.clear()
+        preset = build.Preset(per_category=1, goals_per_intent=1, max_attempts=3, contact_fallback=fallback)
+        (tmp_path / str(fallback)).mkdir()
+        build._object_goals(0, obj, "apple", 0, preset, tmp_path / str(fallback),
+                            intents={"use": ("body",), "hold": ("body",)})
+        runs[fallback] = list(draws)
+    assert [d for d in runs[2] if d[0] == "close"] == runs[0] and len(runs[0]) == 6
+    assert [d[0] for d in runs[2]].count("contact") == 4  # two per intent, between them
