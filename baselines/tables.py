@@ -341,21 +341,22 @@ def planned_progress(kind: str, a) -> int:
     return a.iterations if kind == "dagger" else a.train_steps
 
 
-def kept_runs(root: pathlib.Path) -> list[pathlib.Path]:
-    """The run directories under `root` holding a compact expert record and its config.json (Args.records)."""
+def kept_runs(root: pathlib.Path) -> dict[pathlib.Path, dict]:
+    """The run directories under `root` holding a compact expert record, with their config.json read once
+    (Args.records)."""
     if not root.is_dir():
         raise UsageError(f"--records {root}: no such folder; give the folder of kept expert runs, e.g. results")
-    return sorted(p.parent for p in root.rglob(experts.RECORD_FILE) if (p.parent / "config.json").exists())
+    dirs = sorted(p.parent for p in root.rglob(experts.RECORD_FILE) if (p.parent / "config.json").exists())
+    return {d: json.loads((d / "config.json").read_text()) for d in dirs}
 
 
-def matching_record(run: Run, kept: list[pathlib.Path], digest: str) -> pathlib.Path | None:
+def matching_record(run: Run, kept: dict[pathlib.Path, dict], digest: str) -> pathlib.Path | None:
     """The kept run (kept_runs) a planned PPO run continues from: trained on the data set with content digest
     `digest`, with the planned arguments but for FREE_FIELDS (its total_timesteps among them: it continues to the
     planned one) and the data set's path (ran_with: a flag its config predates counts as its default)."""
     now = _json(dataclasses.asdict(run.args))
     same = [k for k in now if k not in FREE_FIELDS | {"data"}]
-    for path in kept:
-        config = json.loads((path / "config.json").read_text())
+    for path, config in kept.items():
         before = ran_with(config.get("args", {}), run.args)
         if config.get("data_digest") == digest and all(before.get(k) == now[k] for k in same):
             return path
@@ -523,8 +524,8 @@ class Plan:
         """ppo_expert.Args of `variant`'s experts at this scale: `ppo`, then the variant's overrides, with their
         "updates" (or --expert-updates) as total_timesteps."""
         settings = {**self.scale.ppo, **self.scale.ppo_variants.get(variant, {}), "impl": self.impl}
-        updates = self.expert_updates or settings.pop("updates", None)
-        settings.pop("updates", None)
+        scale_updates = settings.pop("updates", None)
+        updates = self.expert_updates or scale_updates
         a = PE.Args(**settings)
         return dataclasses.replace(a, total_timesteps=updates * a.num_envs * a.num_steps) if updates else a
 
@@ -624,7 +625,7 @@ class Harness:
                          ("train", "test") if self.has_test else ("train",), args.impl, args.expert_updates,
                          args.teachers)
         self.execute = not (args.dry_run or args.report_only)
-        self.kept = kept_runs(pathlib.Path(args.records)) if args.records else []
+        self.kept = kept_runs(pathlib.Path(args.records)) if args.records else {}
         self.digest = dataset.content_digest(self.dataset) if self.kept else None
         self.continued: dict[str, pathlib.Path] = {}  # out dir -> the kept run it continues (Args.records)
         self.seen: dict[tuple, bool] = {}  # (out dir, eval file) -> finished, so each run is listed once
@@ -676,16 +677,16 @@ class Harness:
         if kept is None:
             return
         self.continued[key] = kept
-        if self.execute:
-            print(f"  continues {kept} (update {record_update(kept)}) in {run.out_dir}", flush=True)
-            copy_record(kept, run)
-            return
-        as_kept = json.loads((kept / "config.json").read_text())["args"]["data"]
-        if is_finished(dataclasses.replace(run, args=dataclasses.replace(run.args, data=as_kept), out_dir=kept)):
+        update = record_update(kept)
+        as_kept = dataclasses.replace(run, args=dataclasses.replace(run.args, data=self.kept[kept]["args"]["data"]),
+                                      out_dir=kept)
+        if not self.execute and is_finished(as_kept):
             self.seen[(key, run.eval_file)] = True
-            print(f"  reused    {run.label} (kept: {kept}, update {record_update(kept)})", flush=True)
-        else:
-            print(f"  continues {kept} (update {record_update(kept)}) in {run.out_dir}", flush=True)
+            print(f"  reused    {run.label} (kept: {kept}, update {update})", flush=True)
+            return
+        print(f"  continues {kept} (update {update}) in {run.out_dir}", flush=True)
+        if self.execute:
+            copy_record(kept, run)
 
     def estimate(self, run: Run, stacked: int = 1) -> str:
         """Lists an unfinished run for the dry run's planned minutes; its estimate, for its line (stacked: the
