@@ -13,10 +13,13 @@
 # faster to evaluate). IMPL picks the MJX backend (jax or warp). DEMOS lists the demo counts (default "5 20").
 # DATA is the data set (default data/default), EXTRA more arguments for every command (for a smoke test on the
 # tiny data set: EXTRA="--episode-length 3 --success-scale 1e4"), STUDENT_EXTRA more for the students and DAgger
-# (there: STUDENT_EXTRA="--horizon 2"; DAgger takes no --eval-envs). PYTHON names the interpreter. MEAN_SAMPLES=K (default 0: none) evaluates
-# each finished diffusion student once more with the mean of K sampled action sequences executed per step
-# (diffusion_student.py --action-samples K, into eval_mean<K>.json; a diagnostic for experts whose actions chatter,
-# results/RESULTS.md section 4, not the paper's policy). The five trainings run side by side on the card; when
+# (there: STUDENT_EXTRA="--horizon 2"; DAgger takes no --eval-envs). EVAL_ENVS (default 4096): BC's and the
+# diffusion student's parallel evaluation envs; a split of fewer episodes is padded to it (so a value near the larger
+# split's episodes, e.g. 1024 for 578, spends less of the 100-step sampler's time on padding). PYTHON names the
+# interpreter. MEAN_SAMPLES=K (default 0: none) evaluates each finished diffusion student once more with the mean
+# of K sampled action sequences executed per step (diffusion_student.py --action-samples K, into
+# eval_mean<K>.json; a diagnostic for experts whose actions chatter, results/RESULTS.md section 4, not the paper's
+# policy). The five trainings run side by side on the card; when
 # the same command runs again, every run resumes from its checkpoints and one with its eval file is skipped.
 # The diffusion student of the largest demo count also evaluates the expert (--eval-teacher) on its goals and
 # resets, which BC's and the other student's evaluations share (same seed, goals and eval envs); DAgger's differ.
@@ -37,6 +40,7 @@ MIN_EPISODES=${MIN_EPISODES:-500}
 DATA=${DATA:-data/default}
 EXTRA=${EXTRA:-}
 STUDENT_EXTRA=${STUDENT_EXTRA:-}
+EVAL_ENVS=${EVAL_ENVS:-4096}
 PY=${PYTHON:-python}
 ROOT=runs/f4
 export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
@@ -62,10 +66,10 @@ run() {  # name, then the command's arguments; EVAL_FILE (default eval.json) mar
 run demos demos.py "${common[@]}" --expert-run "$EXPERT" --per-goal 20 --max-rounds 10 --out-dir "$ROOT/demos"
 last=${DEMOS##* }
 for n in $DEMOS; do
-  run "bc-d$n" baselines/bc.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
-      --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
-  dp=(diffusion_student.py "${common[@]}" "${evals[@]}" --demos-dir "$ROOT/demos" --demos "$n" \
-      --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n")
+  run "bc-d$n" -m baselines.bc "${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" --demos-dir "$ROOT/demos" \
+      --demos "$n" --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
+  dp=(diffusion_student.py "${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" --demos-dir "$ROOT/demos" \
+      --demos "$n" --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n")
   [ "$n" = "$last" ] && dp+=(--eval-teacher)
   {
     run "dp-d$n" "${dp[@]}"
