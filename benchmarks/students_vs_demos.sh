@@ -19,7 +19,9 @@
 # interpreter. MEAN_SAMPLES=K (default 0: none) evaluates each finished diffusion student once more with the mean
 # of K sampled action sequences executed per step (diffusion_student.py --action-samples K, into
 # eval_mean<K>.json; a diagnostic for experts whose actions chatter, results/RESULTS.md section 4, not the paper's
-# policy). The five trainings run side by side on the card; when
+# policy). BC_CURVE (default none) lists more training-step counts for BC at the largest demo count (e.g. "10000
+# 25000 100000": runs bc-d20-s10000 ...), each trained from scratch with its own schedule: BC's budget curve, printed
+# in the table, not written as rows. The trainings run side by side on the card; when
 # the same command runs again, every run resumes from its checkpoints and one with its eval file is skipped.
 # The diffusion student of the largest demo count also evaluates the expert (--eval-teacher) on its goals and
 # resets, which BC's and the other student's evaluations share (same seed, goals and eval envs); DAgger's differ.
@@ -41,6 +43,7 @@ DATA=${DATA:-data/default}
 EXTRA=${EXTRA:-}
 STUDENT_EXTRA=${STUDENT_EXTRA:-}
 EVAL_ENVS=${EVAL_ENVS:-4096}
+BC_CURVE=${BC_CURVE:-}
 PY=${PYTHON:-python}
 ROOT=runs/f4
 export XLA_PYTHON_CLIENT_PREALLOCATE=${XLA_PYTHON_CLIENT_PREALLOCATE:-false}
@@ -78,17 +81,23 @@ for n in $DEMOS; do
       run "dp-d$n" "${dp[@]}" --action-samples "$MEAN_SAMPLES" --eval-file "eval_mean$MEAN_SAMPLES.json"
   } &
 done
+# BC's budget curve: the largest demo count again at each of BC_CURVE's step counts (each run its own schedule)
+for steps in $BC_CURVE; do
+  run "bc-d$last-s$steps" -m baselines.bc "${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" \
+      --demos-dir "$ROOT/demos" --demos "$last" --train-steps "$steps" --out-dir "$ROOT/bc-d$last-s$steps" &
+done
 # DAgger with the BC student: 5 iterations x 4 episodes per goal (20, Table III's largest demo budget)
 run dagger -m baselines.dagger "${common[@]}" "${evals[@]}" --expert-run "$EXPERT" \
     --train-steps "$STEPS" --out-dir "$ROOT/dagger" &
 wait
 for f in "$ROOT"/*.log; do echo "== $(tail -1 "$f")"; done
-"$PY" - "$ROOT" "$MEAN_SAMPLES" "$EXPERT" $DEMOS <<'PYEOF'
-import json, pathlib, sys
+BC_CURVE="$BC_CURVE" "$PY" - "$ROOT" "$MEAN_SAMPLES" "$EXPERT" $DEMOS <<'PYEOF'
+import json, os, pathlib, sys
 import students
 root, k, expert, demos = pathlib.Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4:]
 rows = [(f"{m}-d{n}", "eval.json") for n in demos for m in ("bc", "dp")] + [("dagger", "eval.json")]
 rows += [(f"dp-d{n}", f"eval_mean{k}.json") for n in demos] if k > 0 else []
+rows += [(f"bc-d{demos[-1]}-s{s}", "eval.json") for s in os.environ["BC_CURVE"].split()]  # printed, not rows
 teacher_path = root / f"dp-d{demos[-1]}" / "eval.json"
 teacher = json.loads(teacher_path.read_text()).get("teacher") if teacher_path.exists() else None
 results = []
