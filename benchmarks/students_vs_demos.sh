@@ -68,11 +68,11 @@ run() {  # name, then the command's arguments; EVAL_FILE (default eval.json) mar
 }
 run demos demos.py "${common[@]}" --expert-run "$EXPERT" --per-goal 20 --max-rounds 10 --out-dir "$ROOT/demos"
 last=${DEMOS##* }
+learn=("${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" --demos-dir "$ROOT/demos")  # BC's and the student's
 for n in $DEMOS; do
-  run "bc-d$n" -m baselines.bc "${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" --demos-dir "$ROOT/demos" \
-      --demos "$n" --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
-  dp=(diffusion_student.py "${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" --demos-dir "$ROOT/demos" \
-      --demos "$n" --train-steps "$STEPS" --sampler "$SAMPLER" --out-dir "$ROOT/dp-d$n")
+  run "bc-d$n" -m baselines.bc "${learn[@]}" --demos "$n" --train-steps "$STEPS" --out-dir "$ROOT/bc-d$n" &
+  dp=(diffusion_student.py "${learn[@]}" --demos "$n" --train-steps "$STEPS" --sampler "$SAMPLER"
+      --out-dir "$ROOT/dp-d$n")
   [ "$n" = "$last" ] && dp+=(--eval-teacher)
   {
     run "dp-d$n" "${dp[@]}"
@@ -83,8 +83,8 @@ for n in $DEMOS; do
 done
 # BC's budget curve: the largest demo count again at each of BC_CURVE's step counts (each run its own schedule)
 for steps in $BC_CURVE; do
-  run "bc-d$last-s$steps" -m baselines.bc "${common[@]}" "${evals[@]}" --eval-envs "$EVAL_ENVS" \
-      --demos-dir "$ROOT/demos" --demos "$last" --train-steps "$steps" --out-dir "$ROOT/bc-d$last-s$steps" &
+  run "bc-d$last-s$steps" -m baselines.bc "${learn[@]}" --demos "$last" --train-steps "$steps" \
+      --out-dir "$ROOT/bc-d$last-s$steps" &
 done
 # DAgger with the BC student: 5 iterations x 4 episodes per goal (20, Table III's largest demo budget)
 run dagger -m baselines.dagger "${common[@]}" "${evals[@]}" --expert-run "$EXPERT" \
