@@ -184,18 +184,20 @@ EXPERTS_DIR = pathlib.Path("runs") / "experts"  # where ppo_expert.py writes run
 def run_name(data_name: str, cluster: str = "all", seed: int = 0, *, goals: str = "", reward: str = "mutual",
              obs: str = "teacher", objects: int = 0, fine_tuned: bool = False,
              nominal_orientation_prob: float = E.EnvConfig.nominal_orientation_prob,
-             rest_start_prob: float = 0.0) -> str:
+             rest_start_prob: float = 0.0, failure_goals: bool = False) -> str:
     """The name of an expert's run directory (ppo_expert.py's default --out-dir under EXPERTS_DIR), by which
     demos.py and the tables find it: {data}-c{cluster}-{reward}-{obs}-s{seed}, e.g. default-c3-mutual-teacher-s0;
     a cluster list is written c1-4-7, --goals 3,5 gives g3-5 in place of the cluster, --objects N appends -o{N},
-    --init-from -ft, a --nominal-orientation-prob other than the env's -nom{p}, --rest-start-prob -rest{p}."""
+    --init-from -ft, a --nominal-orientation-prob other than the env's -nom{p}, --rest-start-prob -rest{p},
+    --goal-sampling failure -fail."""
     which = f"g{goals.replace(',', '-')}" if goals else f"c{cluster.replace(',', '-')}"
     name = f"{data_name}-{which}-{reward}-{obs}-s{seed}"
     name += f"-o{objects}" if objects else ""
     name += "-ft" if fine_tuned else ""
     name += f"-nom{nominal_orientation_prob:g}" if nominal_orientation_prob != E.EnvConfig.nominal_orientation_prob \
         else ""
-    return name + (f"-rest{rest_start_prob:g}" if rest_start_prob else "")
+    name += f"-rest{rest_start_prob:g}" if rest_start_prob else ""
+    return name + ("-fail" if failure_goals else "")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -522,7 +524,8 @@ def default_out_dir(args: Args, data_name: str) -> pathlib.Path:
     return EXPERTS_DIR / run_name(data_name, args.cluster, args.seed, goals=args.goals, reward=args.reward,
                                   obs=args.obs, objects=args.objects, fine_tuned=bool(args.init_from),
                                   nominal_orientation_prob=args.nominal_orientation_prob,
-                                  rest_start_prob=args.rest_start_prob)
+                                  rest_start_prob=args.rest_start_prob,
+                                  failure_goals=args.goal_sampling == "failure")
 
 
 def check_finite_loss(metrics: dict, update: int, managers: Sequence[ocp.CheckpointManager]) -> None:
@@ -949,6 +952,11 @@ def check_args(args: Args) -> None:
     check_impl(args.impl)
     if not 0.0 <= args.rest_start_prob <= 1.0:
         raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
+    if not 0.0 <= args.failure_mix <= 1.0:
+        raise UsageError(f"--failure-mix {args.failure_mix} is a share of the resets; pass one in [0, 1]")
+    if not 0.0 <= args.failure_decay < 1.0:
+        raise UsageError(f"--failure-decay {args.failure_decay} must be in [0, 1): the counts of past episodes "
+                         "shrink by it every update")
     check_numbers(args, counts=("num_envs", "num_steps", "num_epochs", "num_minibatches", "updates_per_call",
                                 "checkpoint_every", "max_to_keep", "episode_length", "total_timesteps",
                                 "stack_seeds", "hidden_sizes"),
@@ -987,6 +995,43 @@ def rest_starts(args: Args, env_state: E.State, update) -> tuple[E.State, jax.Ar
         return env_state, p
     return env_state.replace(info={**info, "params": info["params"]._replace(settings=s._replace(
         rest_start_prob=jnp.full_like(s.rest_start_prob, p)))}), p
+
+
+def goal_outcomes(stats: jax.Array, goal, done, success, decay: float, axis: str) -> jax.Array:
+    """Ours, --goal-sampling failure: the decayed counts of episodes and successes per goal id, (2, L), updated
+    with one rollout's ended episodes (goal, done, success: (T, X, n), goal ids into the task set's L goals), summed
+    over the devices of mesh axis `axis` so that every device draws from the same counts."""
+    goal, ended = goal.reshape(-1), done.reshape(-1)
+    counts = jnp.stack([jax.ops.segment_sum(ended, goal, stats.shape[-1]),
+                        jax.ops.segment_sum(ended * success.reshape(-1), goal, stats.shape[-1])])
+    return decay * stats + jax.lax.psum(counts, axis)
+
+
+def failure_goals(args: Args, env_state: E.State, pool: GoalPool, stats: jax.Array, keys: jax.Array,
+                  expert_of_env: np.ndarray) -> tuple[E.State, jax.Array]:
+    """Ours, --goal-sampling failure: the goal each env's next reset takes, drawn for every env slot once per update
+    from its expert's pool (count, start: (X,)), a share args.failure_mix of the draws in proportion to the goals'
+    failure rates in `stats` (goal_outcomes') and the rest uniformly; it becomes the env's pool (one goal), so the
+    env's own reset draws it. `keys` (X,): one per expert. Also returns the mean failure rate of the drawn goals
+    over that of the pools' goals (1: no preference; logged)."""
+    L = pool.ids.shape[0]
+    position = jnp.arange(L)
+    in_pool = (position >= pool.start[:, None]) & (position < (pool.start + pool.count)[:, None])  # (X, L)
+    episodes, successes = stats[0][pool.ids], stats[1][pool.ids]  # (L,) at each pool position
+    fail = jnp.where(episodes > 0, 1.0 - successes / jnp.maximum(episodes, 1e-9), 1.0)
+    uniform = in_pool / pool.count[:, None]
+    weight = in_pool * fail
+    total = weight.sum(-1, keepdims=True)
+    by_failure = jnp.where(total > 0, weight / jnp.maximum(total, 1e-9), uniform)  # all solved: uniform
+    cdf = jnp.cumsum((1 - args.failure_mix) * uniform + args.failure_mix * by_failure, axis=-1)
+    X, n = len(keys), len(expert_of_env) // len(keys)
+    u = jax.vmap(lambda k: jax.random.uniform(k, (n,)))(keys) * cdf[:, -1:]
+    drawn = jnp.clip(jax.vmap(jnp.searchsorted)(cdf, u), pool.start[:, None],
+                     (pool.start + pool.count - 1)[:, None]).reshape(X * n).astype(jnp.int32)
+    info = env_state.info
+    env_pool = info["params"].pool._replace(start=drawn, count=jnp.ones_like(drawn))
+    preference = jnp.mean(fail[drawn]) / jnp.maximum(jnp.sum(uniform * fail, -1).mean(), 1e-9)
+    return env_state.replace(info={**info, "params": info["params"]._replace(pool=env_pool)}), preference
 
 
 def make_mesh(args: Args) -> tuple[Args, Mesh]:

@@ -86,6 +86,8 @@ from experts import (
     evaluates_now,
     evaluation_env,
     expert_runs,
+    failure_goals,
+    goal_outcomes,
     goal_slots,
     make_mesh,
     normalize,
@@ -164,6 +166,15 @@ class Args:
     evaluation always uses the paper's resets."""
     rest_start_updates: int = 0
     """Anneal --rest-start-prob linearly to 0 over this many updates (0: keep it)."""
+    goal_sampling: Literal["uniform", "failure"] = "uniform"
+    """Which goal a training reset draws from the expert's pool: uniform (the paper's), or, ours, failure: a share
+    --failure-mix of the draws weighted by each goal's recent failure rate (1 - its success over the episodes
+    of about the last 1 / (1 - --failure-decay) updates; a goal without episodes yet counts as failing), the rest
+    uniform. Evaluation always takes the paper's uniform goals."""
+    failure_mix: float = 0.5
+    """With --goal-sampling failure: the share of resets drawn by failure rate (1: all of them)."""
+    failure_decay: float = 0.98
+    """With --goal-sampling failure: each update multiplies the goals' episode and success counts by this."""
     stagger_starts: bool = True
     """Start each env's first episode at a random step of the time limit, so that the envs do not all time out
     together every episode_length steps (as Isaac Gym's legged_gym does; the paper does not say)."""
@@ -248,6 +259,7 @@ class Args:
 # The adaptive-KL learning-rate schedule of rl_games and legged_gym (rsl_rl), as the authors' code uses it.
 LR_FACTOR = 1.5
 LR_MIN, LR_MAX = 1e-5, 1e-2
+GOAL_DRAW = 0x60A1  # folded into an expert's key for --goal-sampling failure's draws (ours)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -273,6 +285,7 @@ class Runner:
     env_state: E.State
     episode: EpisodeStats
     pool: GoalPool
+    goal_stats: jax.Array  # (2, L) decayed episodes and successes per goal id (--goal-sampling failure), replicated
 
 
 class Transition(NamedTuple):
@@ -480,7 +493,8 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         if args.stagger_starts:  # first episodes of random lengths: the envs' time-outs spread over the limit
             env_state = env_state.replace(info={**env_state.info, "step": start.reshape(N).astype(jnp.int32)})
         zeros = jnp.zeros(N)
-        return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool)
+        return Runner(train=train, env_state=env_state, episode=EpisodeStats(ret=zeros, length=zeros), pool=pool,
+                      goal_stats=jnp.zeros((2, pool.ids.shape[0])))
 
     def clip_grads(grads):
         """Gradients clipped to args.max_grad_norm: jointly (the authors' PPO) or each network alone."""
@@ -574,6 +588,10 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
             return v
 
         env_state, p_rest = rest_starts(args, runner.env_state, train.update[0])  # the experts update in lockstep
+        if args.goal_sampling == "failure":  # the keys of the draws fold in a constant: the others' are unchanged
+            goal_keys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, GOAL_DRAW), device))(train.key)
+            env_state, preference = failure_goals(args, env_state, runner.pool, runner.goal_stats, goal_keys,
+                                                  expert_of_env)
 
         # COLLECT TRAJECTORIES
         def env_step(carry, k):  # k: (X, 2)
@@ -597,9 +615,10 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
                                     reward=reward, done=done, truncation=by_expert(env_state.info["truncation"]),
                                     bootstrap_value=bootstrap_value, mean=mean)
             episode = EpisodeStats(ret=(ret * (1 - done)).reshape(N), length=(length * (1 - done)).reshape(N))
-            return (env_state, episode), (transition, log)
+            outcome = (goal, done, env_metrics["success"])  # for --goal-sampling failure's counts
+            return (env_state, episode), (transition, log, outcome)
 
-        (env_state, episode), (traj, log) = jax.lax.scan(
+        (env_state, episode), (traj, log, outcome) = jax.lax.scan(
             env_step, (env_state, runner.episode), jnp.swapaxes(step_keys, 0, 1))  # traj: (T, X, n, ...)
 
         # CALCULATE ADVANTAGE
@@ -612,10 +631,14 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         train, metrics = jax.vmap(learn)(train, jax.tree.map(experts_first, traj), experts_first(advantage),
                                          experts_first(target), jax.tree.map(experts_first, log), k_epochs, key)
         metrics["rest_start_prob"] = jnp.broadcast_to(p_rest if args.rest_start_prob > 0 else 0.0, (X,))
-        return runner.replace(train=train, env_state=env_state, episode=episode), metrics
+        goal_stats = runner.goal_stats
+        if args.goal_sampling == "failure":
+            goal_stats = goal_outcomes(goal_stats, *outcome, args.failure_decay, AXIS)
+            metrics["goal_draw/failure_preference"] = jnp.broadcast_to(preference, (X,))
+        return runner.replace(train=train, env_state=env_state, episode=episode, goal_stats=goal_stats), metrics
 
     # the train state is replicated; envs and episode statistics are split along their leading axis
-    spec = Runner(train=P(), env_state=P(AXIS), episode=P(AXIS), pool=P())
+    spec = Runner(train=P(), env_state=P(AXIS), episode=P(AXIS), pool=P(), goal_stats=P())
 
     def chunk_local(runner):
         return jax.lax.scan(update_local, runner, None, length=args.updates_per_call)

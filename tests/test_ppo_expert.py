@@ -540,6 +540,44 @@ def test_clip_separately_clips_each_network_alone():
     assert np.all(np.asarray(apart["grad_clip_scale"])[:1] > np.asarray(joint["grad_clip_scale"])[:1])
 
 
+def test_failure_goal_sampling_draws_the_failing_goals_more():
+    """--goal-sampling failure (ours): each env's next goal is drawn from its own expert's pool, a share
+    --failure-mix by the goals' failure rates and the rest uniformly; in training the decayed counts add up to the
+    episodes the metrics count, the preference is logged, and uniform sampling (the paper's) is untouched."""
+    env = ToyEnv()
+    pool = GoalPool(ids=jnp.asarray([0, 1, 2, 3], jnp.int32), count=jnp.asarray([3, 1], jnp.int32),
+                    start=jnp.asarray([0, 3], jnp.int32))
+    n = 20000
+    state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2 * n))
+    expert_of_env = np.arange(2 * n) // n
+    # goal 0 always solved, goal 1 never, goal 2 without episodes (counts as failing), goal 3 half
+    stats = jnp.asarray([[50.0, 50.0, 0.0, 10.0], [50.0, 0.0, 0.0, 5.0]])
+    keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
+    for mix, expected in ((1.0, [0.0, 0.5, 0.5]), (0.5, [1 / 6, 5 / 12, 5 / 12]), (0.0, [1 / 3, 1 / 3, 1 / 3])):
+        args = dataclasses.replace(TOY, goal_sampling="failure", failure_mix=mix)
+        drawn, preference = experts.failure_goals(args, state, pool, stats, keys, expert_of_env)
+        p = drawn.info["params"].pool
+        assert np.all(np.asarray(p.count) == 1)
+        goals = np.asarray(pool.ids[p.start]).reshape(2, n)
+        np.testing.assert_allclose(np.bincount(goals[0], minlength=4)[:3] / n, expected, atol=0.012)
+        assert np.all(goals[1] == 3)  # the second expert's pool is goal 3 alone
+        # the drawn goals' mean failure rate over the pools' (expert 0: 2/3, expert 1: 1/2)
+        np.testing.assert_allclose(float(preference), (np.dot(expected, [0, 1, 1]) + 0.5) / 2 / (7 / 12), atol=0.02)
+    # the env's own reset then takes the drawn goal
+    reset = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), 2 * n), drawn.info["params"])
+    np.testing.assert_array_equal(np.asarray(reset.info["goal"]), np.asarray(pool.ids[p.start]))
+    # in training: the counts are the decayed sums of the episodes each update's metrics count
+    args = dataclasses.replace(TOY, total_timesteps=64 * 8 * 4, goal_sampling="failure", failure_decay=0.5)
+    runner, metrics = PE.make_train(args, env).train(jax.random.PRNGKey(0))
+    episodes = np.asarray(metrics["goal/episodes"])  # (4 updates, 4 goals)
+    decayed = sum(0.5 ** (3 - u) * episodes[u] for u in range(4))
+    np.testing.assert_allclose(np.asarray(runner.goal_stats[0]), decayed, rtol=1e-5)
+    assert np.all(np.asarray(runner.goal_stats[1]) <= np.asarray(runner.goal_stats[0]))
+    assert metrics["goal_draw/failure_preference"].shape == (4,)
+    _, uniform = PE.make_train(dataclasses.replace(TOY, total_timesteps=64 * 8 * 4), env).train(jax.random.PRNGKey(0))
+    assert "goal_draw/failure_preference" not in uniform
+
+
 def test_normalize_value_standardises_the_critic_targets(tmp_path):
     """--normalize-value: each stacked expert keeps its own statistics of the value targets (off: the identity,
     never updated), both experts still learn the toy task, and a compact record carries the statistics."""
