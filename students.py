@@ -335,7 +335,8 @@ def write_config(out_dir: pathlib.Path, args, check: dict, num_steps: int, step:
     path = out_dir / "config.json"
     if step < args.train_steps or not path.exists():
         dataset.write_json(path, {"args": dataclasses.asdict(args), **check, "num_steps": num_steps,
-                                  "devices": [str(d) for d in jax.devices()]})
+                                  "devices": [str(d) for d in jax.devices()],
+                                  "device_kind": jax.devices()[0].device_kind})
 
 
 def fit(args, demos: D.Demos, out_dir, make_trainer: Callable, check: dict, norm: Norms | None = None,
@@ -587,11 +588,15 @@ def result_rows(run_dir, eval_file: str = "eval.json", *, student: str, teacher:
     """The rows of results/students_*.json for one finished student run, one per split it evaluated: teacher (a
     name), teacher_success (teacher_report's, else the run's own eval.json "teacher": on the same goals and resets;
     None without one), student ("diffusion", "bc" or "dagger"), demos_per_goal, split, success, episodes, sampler,
-    device (its config.json's first) and date (of its eval file)."""
+    device (its config.json's device kind, e.g. "NVIDIA H100 80GB HBM3"; runs before 2026-12-25 name only the
+    device, "cuda:0"; DAgger's come from its last iteration's student) and date (of its eval file)."""
     run_dir = pathlib.Path(run_dir)
     path, config = run_dir / eval_file, run_dir / "config.json"
     report = json.loads(path.read_text())
     config = json.loads(config.read_text()) if config.exists() else {}
+    iterations = sorted(run_dir.glob("iter_*/config.json"))  # DAgger's students
+    trained = json.loads(iterations[-1].read_text()) if iterations else config
+    device = trained.get("device_kind") or (trained.get("devices") or [None])[0]
     ours = teacher_report if teacher_report is not None else report.get("teacher")
     sampler = {"bc": "regression", "dagger": f"{report.get('student')} student"}.get(student) or "-".join(
         str(report[k]) for k in ("sampler", "inference_steps") if k in report) or None
@@ -599,7 +604,7 @@ def result_rows(run_dir, eval_file: str = "eval.json", *, student: str, teacher:
     return [{"teacher": teacher, "teacher_success": ours[split]["success"] if ours and ours.get(split) else None,
              "student": student, "demos_per_goal": demos_per_goal, "split": split,
              "success": report[split]["success"], "episodes": report[split]["num_goals"] * report["episodes_per_goal"],
-             "sampler": sampler, "device": (config.get("devices") or [None])[0], "date": date}
+             "sampler": sampler, "device": device, "date": date}
             for split in ("train", "test") if report.get(split)]
 
 

@@ -179,6 +179,8 @@ def test_bc_main_end_to_end_on_the_tiny_data_set(tiny_data, tmp_path, fake_exper
     config = json.loads((out / "config.json").read_text())
     assert config["obs_dim"] == E.STUDENT_OBS_DIM + 6 and config["num_trajectories"] == len(train)
     assert config["num_windows"] == len(train) * (5 - 4 + 2)  # the student's padded windows, L - T_p + T_o
+    rows = students.result_rows(out, student="bc", teacher="t", demos_per_goal=1)
+    assert [(r["split"], r["success"], r["device"]) for r in rows] == [("train", 1.0, jax.devices()[0].device_kind)]
     student = BC.load_policy(out)
     action = student.policy(student.params, student.norm, {"obs": jnp.zeros((3, 2, E.STUDENT_OBS_DIM + 6))}, None)
     assert action.shape == (3, E.ACTION_DIM) and np.all(np.isfinite(np.asarray(action)))
@@ -352,6 +354,9 @@ def test_dagger_main_end_to_end_on_the_tiny_data_set(clustered_data, tmp_path, f
         assert set(labels[np.load(shard / "traj_goal.npy")].tolist()) == {int(shard.name.split("-")[1][1:])}
     assert set(json.loads((out / "config.json").read_text())["settings"]["expert_dirs"]) == {"c0", "c2"}
     assert (out / "iter_01" / "checkpoints").is_dir() and list(out.glob("events.out.tfevents.*"))
+    rows = students.result_rows(out, student="dagger", teacher="t", demos_per_goal=None)  # its last student's card
+    assert [(r["split"], r["device"], r["sampler"]) for r in rows] == [("train", jax.devices()[0].device_kind,
+                                                                         "bc student")]
     assert DG.default_out_dir(DG.Args(experts="single"), "default").as_posix() == \
         "runs/baselines/dagger-default-single-bc-s0"
     run = subprocess.run([sys.executable, "-m", "baselines.dagger", "--data", str(clustered_data), "--experts-dir",
