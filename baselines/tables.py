@@ -138,8 +138,9 @@ SCALES = {
     # updates (1.24B env steps, about 23 minutes: Ours-SE reaches 52.5% of its training goals at 2350, still
     # rising, 7h); a cluster expert 2048 envs (20 of them fill one program with --stack-experts) for 1620 updates
     # (39.8M env steps: from scratch they are far from converged, 11.7% of their training goals, 7a), a fine-tune
-    # 900 (MoEF: 51.8%, flattening, 7g). Students: 20000 steps (the paper's 8 x 256 diffusion student's loss
-    # falls from 0.36 at 2000 steps to 0.24 at 20000 and 0.22 at 50000 within one run, results/student_union_warp/);
+    # 900 (MoEF: 51.8%, flattening, 7g). Students, BC and DAgger: the paper's 100000 steps (BC on Ours-SE's 20
+    # demos per goal, 573 goals, reaches 0.2 / 0.7 / 6.1% of the training goals at 10000 / 25000 / 100000 steps, still
+    # rising, results/RESULTS.md section 4, student_se_default_h200/; until 2026-12-25 this scale gave them 20000);
     # the diffusion student is evaluated on 2 episodes per goal: its DDPM 100 steps cost 0.38-0.41 s a control step
     # at 4096 envs (results/RESULTS.md section 5), so 2 x 1151 goals take one 4096-env rollout of 300 steps, about
     # 2.5 minutes. Before 2026-12-25 this scale ran 4096 envs for 400 updates (19.7M env steps per expert): Table
@@ -150,9 +151,9 @@ SCALES = {
              "max_to_keep": 1, "updates_per_call": 10, "progress": False},
         os_objects=(1, 9, 100, 0),
         demos={"num_envs": 4096, "per_goal": 20, "max_rounds": 4},
-        student={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 2, "eval_teacher": True},
-        bc={"train_steps": 20000, "checkpoint_every": 5000, "eval_episodes": 4, "eval_teacher": True},
-        dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 20000,
+        student={"train_steps": 100000, "checkpoint_every": 5000, "eval_episodes": 2, "eval_teacher": True},
+        bc={"train_steps": 100000, "checkpoint_every": 5000, "eval_episodes": 4, "eval_teacher": True},
+        dagger={"iterations": 3, "episodes_per_goal": 2, "num_envs": 4096, "train_steps": 100000,
                 "checkpoint_every": 5000, "eval_episodes": 4},
         ppo_variants={**{v: {"num_envs": 40960, "updates": 2520} for v in ("se", "sum", "os", "se-sub")},
                       **{v: {"updates": 1620} for v in ("moe", "moe-sub")},
