@@ -1008,12 +1008,12 @@ def goal_outcomes(stats: jax.Array, goal, done, success, decay: float, axis: str
 
 
 def failure_goals(args: Args, env_state: E.State, pool: GoalPool, stats: jax.Array, keys: jax.Array,
-                  expert_of_env: np.ndarray) -> tuple[E.State, jax.Array]:
+                  expert_of_env: np.ndarray, axis: str) -> tuple[E.State, jax.Array]:
     """Ours, --goal-sampling failure: the goal each env's next reset takes, drawn for every env slot once per update
     from its expert's pool (count, start: (X,)), a share args.failure_mix of the draws in proportion to the goals'
     failure rates in `stats` (goal_outcomes') and the rest uniformly; it becomes the env's pool (one goal), so the
     env's own reset draws it. `keys` (X,): one per expert. Also returns the mean failure rate of the drawn goals
-    over that of the pools' goals (1: no preference; logged)."""
+    over that of the pools' goals (1: no preference; logged), averaged over the devices of mesh axis `axis`."""
     L = pool.ids.shape[0]
     position = jnp.arange(L)
     in_pool = (position >= pool.start[:, None]) & (position < (pool.start + pool.count)[:, None])  # (X, L)
@@ -1030,7 +1030,7 @@ def failure_goals(args: Args, env_state: E.State, pool: GoalPool, stats: jax.Arr
                      (pool.start + pool.count - 1)[:, None]).reshape(X * n).astype(jnp.int32)
     info = env_state.info
     env_pool = info["params"].pool._replace(start=drawn, count=jnp.ones_like(drawn))
-    preference = jnp.mean(fail[drawn]) / jnp.maximum(jnp.sum(uniform * fail, -1).mean(), 1e-9)
+    preference = jax.lax.pmean(jnp.mean(fail[drawn]), axis) / jnp.maximum(jnp.sum(uniform * fail, -1).mean(), 1e-9)
     return env_state.replace(info={**info, "params": info["params"]._replace(pool=env_pool)}), preference
 
 

@@ -182,6 +182,10 @@ args = PE.dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps 
 runner, metrics = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
 obs = runner.env_state.obs["teacher"]
 kernel = runner.train.params["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"]
+# --goal-sampling failure: the counts summed over both devices' envs, the same on both
+failing, fail_metrics = PE.make_train(PE.dataclasses.replace(args, goal_sampling="failure"), ToyEnv()).train(
+    jax.random.PRNGKey(0))
+episodes = np.asarray(fail_metrics["episodes"])
 try:
     PE.make_train(PE.dataclasses.replace(TOY, num_envs=5), ToyEnv())
     error = None
@@ -192,20 +196,25 @@ print(json.dumps({
     "finite": bool(np.all(np.isfinite(np.asarray(metrics["loss/total"])))),
     "env_shards": [list(s.data.shape) for s in obs.addressable_shards],
     "param_copies_equal": bool(np.array_equal(*[np.asarray(s.data) for s in kernel.addressable_shards])),
+    "counts": [float(np.asarray(failing.goal_stats[0]).sum()),
+               float(sum(0.98 ** (4 - u) * episodes[u] for u in range(5)))],
+    "counts_equal": bool(np.array_equal(*[np.asarray(s.data) for s in failing.goal_stats.addressable_shards])),
     "error": error}))
 """
 
 
 def test_data_parallel_on_two_cpu_devices():
     """The same toy run on two forced host devices (a subprocess: the device count is fixed when jax starts):
-    envs split 32 + 32, parameters identical on both, metrics shaped as on one device; --num-envs 5 is
-    refused with one sentence."""
+    envs split 32 + 32, parameters identical on both, metrics shaped as on one device, --goal-sampling failure's
+    counts over both devices' episodes and the same on both; --num-envs 5 is refused with one sentence."""
     run = subprocess.run([sys.executable, "-c", _TWO_DEVICES], cwd=ROOT, capture_output=True, text=True,
                          env=dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{ROOT / 'tests'}"), timeout=300)
     assert run.returncode == 0, run.stderr[-3000:]
     out = json.loads(run.stdout.strip().splitlines()[-1])
     assert out["env_shards"] == [[32, 6], [32, 6]]
     assert out["param_copies_equal"] and out["finite"]
+    assert out["counts_equal"] and out["counts"][0] > 0
+    assert out["counts"][0] == pytest.approx(out["counts"][1], rel=1e-5)
     args = dataclasses.replace(TOY, total_timesteps=TOY.num_envs * TOY.num_steps * 5)
     _, metrics = PE.make_train(args, ToyEnv()).train(jax.random.PRNGKey(0))
     assert out["shapes"] == {k: list(np.shape(v)) for k, v in metrics.items()}
@@ -555,7 +564,9 @@ def test_failure_goal_sampling_draws_the_failing_goals_more():
     keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
     for mix, expected in ((1.0, [0.0, 0.5, 0.5]), (0.5, [1 / 6, 5 / 12, 5 / 12]), (0.0, [1 / 3, 1 / 3, 1 / 3])):
         args = dataclasses.replace(TOY, goal_sampling="failure", failure_mix=mix)
-        drawn, preference = experts.failure_goals(args, state, pool, stats, keys, expert_of_env)
+        drawn, preference = jax.vmap(  # the mesh axis of one device
+            lambda s, a=args: experts.failure_goals(a, s, pool, stats, keys, expert_of_env, "data"),
+            axis_name="data", in_axes=None, out_axes=None, axis_size=1)(state)
         p = drawn.info["params"].pool
         assert np.all(np.asarray(p.count) == 1)
         goals = np.asarray(pool.ids[p.start]).reshape(2, n)
