@@ -170,7 +170,8 @@ class Args:
     """Which goal a training reset draws from the expert's pool: uniform (the paper's), or, ours, failure: a share
     --failure-mix of the draws weighted by each goal's recent failure rate (1 - its success over the episodes
     of about the last 1 / (1 - --failure-decay) updates; a goal without episodes yet counts as failing), the rest
-    uniform. Evaluation always takes the paper's uniform goals."""
+    uniform. Evaluation always takes the paper's uniform goals. The counts are kept per goal, so experts stacked in
+    one program (--cluster each) that share goals (--stack-seeds) draw by their pooled counts."""
     failure_mix: float = 0.5
     """With --goal-sampling failure: the share of resets drawn by failure rate (1: all of them)."""
     failure_decay: float = 0.98
