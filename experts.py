@@ -952,8 +952,6 @@ def check_args(args: Args) -> None:
     check_impl(args.impl)
     if not 0.0 <= args.rest_start_prob <= 1.0:
         raise UsageError(f"--rest-start-prob {args.rest_start_prob} is a probability; pass one in [0, 1]")
-    if not 0.0 <= args.failure_mix <= 1.0:
-        raise UsageError(f"--failure-mix {args.failure_mix} is a share of the resets; pass one in [0, 1]")
     if not 0.0 <= args.failure_decay < 1.0:
         raise UsageError(f"--failure-decay {args.failure_decay} must be in [0, 1): the counts of past episodes "
                          "shrink by it every update")
@@ -963,7 +961,7 @@ def check_args(args: Args) -> None:
                   nonnegative=("eval_episodes", "eval_envs", "objects", "rest_start_updates"),
                   positive=("learning_rate", "target_kl", "clip_eps", "max_grad_norm", "init_std"),
                   finite=("vf_coef", "ent_coef", "time_limit", "action_rate_coef"),
-                  fractions=("gamma", "gae_lambda"))
+                  fractions=("gamma", "gae_lambda", "failure_mix"))
     if not 0 < args.finger_action_scale < math.inf:  # NaN too
         raise UsageError(f"--finger-action-scale {args.finger_action_scale}: pass a speed above 0 in rad/s at full "
                          f"action ({E.EnvConfig.finger_action_scale:g}, the authors', moves a target 0.667 rad a step)")
@@ -1008,11 +1006,12 @@ def goal_outcomes(stats: jax.Array, goal, done, success, decay: float, axis: str
 
 
 def failure_goals(args: Args, env_state: E.State, pool: GoalPool, stats: jax.Array, keys: jax.Array,
-                  expert_of_env: np.ndarray, axis: str) -> tuple[E.State, jax.Array]:
+                  n: int, axis: str) -> tuple[E.State, jax.Array]:
     """Ours, --goal-sampling failure: the goal each env's next reset takes, drawn for every env slot once per update
     from its expert's pool (count, start: (X,)), a share args.failure_mix of the draws in proportion to the goals'
     failure rates in `stats` (goal_outcomes') and the rest uniformly; it becomes the env's pool (one goal), so the
-    env's own reset draws it. `keys` (X,): one per expert. Also returns the mean failure rate of the drawn goals
+    env's own reset draws it. `keys` (X,): one per expert, whose n env slots on this device are consecutive
+    (make_train's layout). Also returns the mean failure rate of the drawn goals
     over that of the pools' goals (1: no preference; logged), averaged over the devices of mesh axis `axis`."""
     L = pool.ids.shape[0]
     position = jnp.arange(L)
@@ -1024,7 +1023,7 @@ def failure_goals(args: Args, env_state: E.State, pool: GoalPool, stats: jax.Arr
     total = weight.sum(-1, keepdims=True)
     by_failure = jnp.where(total > 0, weight / jnp.maximum(total, 1e-9), uniform)  # all solved: uniform
     cdf = jnp.cumsum((1 - args.failure_mix) * uniform + args.failure_mix * by_failure, axis=-1)
-    X, n = len(keys), len(expert_of_env) // len(keys)
+    X = len(keys)
     u = jax.vmap(lambda k: jax.random.uniform(k, (n,)))(keys) * cdf[:, -1:]
     drawn = jnp.clip(jax.vmap(jnp.searchsorted)(cdf, u), pool.start[:, None],
                      (pool.start + pool.count - 1)[:, None]).reshape(X * n).astype(jnp.int32)

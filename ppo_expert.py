@@ -591,8 +591,8 @@ def make_train(args: Args, env, mesh: Mesh | None = None, num_experts: int | Non
         env_state, p_rest = rest_starts(args, runner.env_state, train.update[0])  # the experts update in lockstep
         if args.goal_sampling == "failure":  # the keys of the draws fold in a constant: the others' are unchanged
             goal_keys = jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, GOAL_DRAW), device))(train.key)
-            env_state, preference = failure_goals(args, env_state, runner.pool, runner.goal_stats, goal_keys,
-                                                  expert_of_env, AXIS)
+            env_state, preference = failure_goals(args, env_state, runner.pool, runner.goal_stats, goal_keys, n,
+                                                  AXIS)
 
         # COLLECT TRAJECTORIES
         def env_step(carry, k):  # k: (X, 2)

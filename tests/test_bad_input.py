@@ -40,7 +40,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
     ("gamma", 1.5, r"--gamma 1.5: pass a number in \[0, 1\]"),
     ("hidden_sizes", (64, 0), "--hidden-sizes 64 0: pass at least 1"),
     ("rest_start_prob", 2.0, "--rest-start-prob 2.0 is a probability"),
-    ("failure_mix", 1.5, r"--failure-mix 1.5 is a share of the resets; pass one in \[0, 1\]"),
+    ("failure_mix", 1.5, r"--failure-mix 1.5: pass a number in \[0, 1\]"),
     ("failure_decay", 1.0, r"--failure-decay 1.0 must be in \[0, 1\)"),
     ("action_rate_coef", -0.1, "--action-rate-coef -0.1: pass a finite number, 0 or more"),
     ("action_rate_coef", math.nan, "--action-rate-coef nan: pass a finite number, 0 or more"),

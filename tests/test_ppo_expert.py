@@ -558,14 +558,13 @@ def test_failure_goal_sampling_draws_the_failing_goals_more():
                     start=jnp.asarray([0, 3], jnp.int32))
     n = 20000
     state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2 * n))
-    expert_of_env = np.arange(2 * n) // n
     # goal 0 always solved, goal 1 never, goal 2 without episodes (counts as failing), goal 3 half
     stats = jnp.asarray([[50.0, 50.0, 0.0, 10.0], [50.0, 0.0, 0.0, 5.0]])
     keys = jnp.stack([jax.random.PRNGKey(1), jax.random.PRNGKey(2)])
     for mix, expected in ((1.0, [0.0, 0.5, 0.5]), (0.5, [1 / 6, 5 / 12, 5 / 12]), (0.0, [1 / 3, 1 / 3, 1 / 3])):
         args = dataclasses.replace(TOY, goal_sampling="failure", failure_mix=mix)
         drawn, preference = jax.vmap(  # the mesh axis of one device
-            lambda s, a=args: experts.failure_goals(a, s, pool, stats, keys, expert_of_env, "data"),
+            lambda s, a=args: experts.failure_goals(a, s, pool, stats, keys, n, "data"),
             axis_name="data", in_axes=None, out_axes=None, axis_size=1)(state)
         p = drawn.info["params"].pool
         assert np.all(np.asarray(p.count) == 1)
